@@ -1,0 +1,41 @@
+# smms — the two commands: `make run` (set up + run the default scenario) and `make test`.
+PYTHON ?= python3
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+OUT    ?= out/default
+
+.PHONY: run test bench lint reproduce reproduce-quick clean
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+
+# stamps: reinstall when pyproject.toml changes
+$(VENV)/.stamp-run: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install --quiet -e .
+	touch $@
+
+$(VENV)/.stamp-test: pyproject.toml | $(VENV)/bin/python
+	$(PY) -m pip install --quiet -e ".[test,sweep]"
+	touch $@ $(VENV)/.stamp-run
+
+run: $(VENV)/.stamp-run
+	$(VENV)/bin/smms run --out $(OUT)
+
+test: $(VENV)/.stamp-test
+	$(PY) -m pytest -rs -q
+
+bench: $(VENV)/.stamp-test
+	$(PY) benchmarks/run_all.py --write docs/performance.md
+
+lint: $(VENV)/.stamp-test
+	$(PY) -m ruff check src tests benchmarks examples
+
+reproduce: $(VENV)/.stamp-test
+	$(VENV)/bin/smms reproduce --out report
+
+reproduce-quick: $(VENV)/.stamp-test
+	$(VENV)/bin/smms reproduce --quick --out report-quick
+
+clean:
+	rm -rf out report report-quick sweep-out .pytest_cache

@@ -1,0 +1,231 @@
+"""The result of one simulation: decimated time series, the event log and the summary.
+
+================  ===============  ==============================================================
+field             shape            meaning
+================  ===============  ==============================================================
+``t``             (L,)             log times (every ``log_dt``, t = 0 included)
+``q dq x dx tau`` (L, a, n)        logged agents' joints, virtual systems, torques
+``theta_hat``     (L, a, p)        logged agents' parameter estimates
+``log_agents``    (a,)             which agents are logged (0 = master)
+``sync``          (L, min(N, 64))  |q_m − (q_si − γ_i)| of the first slaves
+``sync_max``      (L,)             max over all slaves of the same
+``sync_ms``       (L,)             mean over all slaves of its square
+``events``        dict of (E,)     ``t``, ``agent``, ``kind`` (0 control, 1 forward,
+                                   2 backward), ``slave`` (picked slave, −2 all, −1 n/a)
+================  ===============  ==============================================================
+
+The summary holds every field of DESIGN's ``--json`` contract.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+EVENT_KINDS = ("control", "forward", "backward")
+
+
+def agent_name(k: int) -> str:
+    """``0 → 'm'``, ``i → 's{i}'``."""
+    return "m" if k == 0 else f"s{k}"
+
+
+@dataclass
+class Result:
+    """One run's logged data, events and summary (see module docstring)."""
+
+    scenario: Any
+    t: np.ndarray
+    q: np.ndarray
+    dq: np.ndarray
+    x: np.ndarray
+    dx: np.ndarray
+    theta_hat: np.ndarray
+    tau: np.ndarray
+    log_agents: np.ndarray
+    sync: np.ndarray
+    sync_max: np.ndarray
+    sync_ms: np.ndarray
+    events: dict[str, np.ndarray]
+    summary: dict[str, Any]
+    theta: np.ndarray  # true parameters (A, p)
+    offsets: np.ndarray  # (A, n)
+    final_state: np.ndarray = field(repr=False, default=None)
+
+    # ------------------------------------------------------------------ construction
+    @classmethod
+    def from_state(cls, sc, st, wall_time: float, Q_used=None, certificate=None) -> Result:
+        """Build a result from a finished (or stopped) :class:`~smms.simulate.EngineState`."""
+        from smms import engine as E
+
+        rows = int(st.ist[E.S_LOGROW])
+        nev = int(st.ist[E.S_NEV])
+        kept = min(nev, st.ev_t.size)
+        steps = int(st.ist[E.S_STEP])
+        status = int(st.ist[E.S_STATUS])
+        A = st.S.shape[0]
+        N = A - 1
+        events = {"t": st.ev_t[:kept].copy(), "agent": st.ev_agent[:kept].copy(),
+                  "kind": st.ev_kind[:kept].copy(), "slave": st.ev_slave[:kept].copy()}
+        err = final_sync_errors(st.S, sc.offsets)
+        ok_rows = slice(0, rows)
+        sync_ms = st.log_sync_stats[ok_rows, 1].copy()
+        sync_max = st.log_sync_stats[ok_rows, 0].copy()
+        t = st.log_t[ok_rows].copy()
+        periodic = steps // sc.h_steps + 1
+        ctrl = st.st_ctrl[:, E.ST_COUNT].astype(int).tolist()
+        fwd = int(st.st_f[0, E.ST_COUNT])
+        bwd = int(st.st_b[0, E.ST_COUNT])
+
+        def ie(stats_row) -> dict:
+            c = stats_row[E.ST_COUNT]
+            if c < 2:
+                return {"count": int(c), "min": None, "mean": None, "max": None}
+            return {"count": int(c), "min": float(stats_row[E.ST_MIN]),
+                    "mean": float(stats_row[E.ST_SUM] / (c - 1)),
+                    "max": float(stats_row[E.ST_MAX])}
+
+        ctrl_ie = [ie(st.st_ctrl[k]) for k in range(A)]
+        summary: dict[str, Any] = {
+            "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
+            "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
+            "status": ("ok", "diverged", "overflow")[status],
+            "t_end": steps * sc.dt, "steps": steps,
+            "final_sync_error": float(err.max()) if N else 0.0,
+            "sync_error_rms": float(math.sqrt(np.nanmean(sync_ms))) if rows else None,
+            "sync_error_max": float(np.nanmax(sync_max)) if rows else None,
+            "sync_error_initial": float(sync_max[0]) if rows else None,
+            "settling_time": settling_time(t, sync_max),
+            "control_updates": ctrl,
+            "control_updates_total": int(sum(ctrl)),
+            "transmissions": {"forward": fwd, "backward": bwd},
+            "periodic_transmissions": periodic,
+            "transmissions_saved_pct": {
+                "forward": 100.0 * (1 - fwd / periodic),
+                "backward": 100.0 * (1 - bwd / periodic)},
+            "control_updates_saved_pct": 100.0 * (1 - sum(ctrl) / (A * (steps + 1))),
+            "tod_picks": st.picks.astype(int).tolist(),
+            "min_inter_event": {
+                "control": [d["min"] for d in ctrl_ie],
+                "forward": ie(st.st_f[0])["min"], "backward": ie(st.st_b[0])["min"]},
+            "inter_event": {"control": ctrl_ie, "forward": ie(st.st_f[0]),
+                            "backward": ie(st.st_b[0])},
+            "theta_error_final": np.linalg.norm(st.S[:, 8:] - sc.theta, axis=1).tolist(),
+            "Q": None if Q_used is None else np.asarray(Q_used).tolist(),
+            "events_logged": kept, "events_total": nev, "events_truncated": nev > kept,
+            "wall_time_s": wall_time,
+            "robot_steps_per_s": A * steps / wall_time if wall_time > 0 else None,
+        }
+        if certificate is not None:
+            summary["certificate"] = certificate
+        if status == E.STATUS_DIVERGED:
+            k = int(st.ist[E.S_BADAGENT])
+            summary["divergence"] = {
+                "time": int(st.ist[E.S_BADSTEP]) * sc.dt, "agent": agent_name(k),
+                "quantity": E.QUANTITIES[int(st.ist[E.S_BADQTY])],
+                "message": (f"diverged at t = {int(st.ist[E.S_BADSTEP]) * sc.dt:.4f} s: agent "
+                            f"{agent_name(k)}, quantity {E.QUANTITIES[int(st.ist[E.S_BADQTY])]} "
+                            f"non-finite or beyond limits.divergence"),
+            }
+        elif status == E.STATUS_OVERFLOW:
+            summary["divergence"] = {"time": steps * sc.dt, "agent": None,
+                                     "quantity": "network buffer",
+                                     "message": "a channel ring buffer overflowed"}
+        return cls(
+            scenario=sc, t=t, q=st.log_q[ok_rows].copy(), dq=st.log_dq[ok_rows].copy(),
+            x=st.log_x[ok_rows].copy(), dx=st.log_dx[ok_rows].copy(),
+            theta_hat=st.log_th[ok_rows].copy(), tau=st.log_tau[ok_rows].copy(),
+            log_agents=st.log_idx.copy(), sync=st.log_sync[ok_rows].copy(), sync_max=sync_max,
+            sync_ms=sync_ms, events=events, summary=summary, theta=sc.theta.copy(),
+            offsets=sc.offsets.copy(), final_state=st.S.copy(),
+        )
+
+    # ------------------------------------------------------------------ views
+    @property
+    def ok(self) -> bool:
+        return self.summary["status"] == "ok"
+
+    def event_times(self, kind: str, agent: int | None = None) -> np.ndarray:
+        """Logged event times of ``kind`` (``control``/``forward``/``backward``)."""
+        m = self.events["kind"] == EVENT_KINDS.index(kind)
+        if agent is not None:
+            m &= self.events["agent"] == agent
+        return self.events["t"][m]
+
+    def inter_event_percentiles(self, kind: str, agent: int | None = None,
+                                pct=(1, 5, 50, 95)) -> dict[str, float] | None:
+        """Percentiles of inter-event intervals from the event log (None if < 2 events)."""
+        t = self.event_times(kind, agent)
+        if t.size < 2:
+            return None
+        d = np.diff(t)
+        return {f"p{p}": float(np.percentile(d, p)) for p in pct}
+
+    def sync_error_at(self, t: float) -> float:
+        """Max-over-slaves sync error at the log sample nearest ``t``."""
+        return float(self.sync_max[int(np.argmin(np.abs(self.t - t)))])
+
+    # ------------------------------------------------------------------ I/O
+    def save(self, out: str | Path, plots: bool = True) -> Path:
+        """Write ``summary.json``, ``result.npz``, the resolved ``scenario.toml`` and
+        (unless ``plots=False``) the figures into directory ``out``."""
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "summary.json").write_text(json.dumps(self.summary, indent=1, default=_json))
+        np.savez_compressed(
+            out / "result.npz", t=self.t, q=self.q, dq=self.dq, x=self.x, dx=self.dx,
+            theta_hat=self.theta_hat, tau=self.tau, log_agents=self.log_agents, sync=self.sync,
+            sync_max=self.sync_max, sync_ms=self.sync_ms, theta=self.theta, offsets=self.offsets,
+            final_state=self.final_state,
+            **{f"events_{k}": v for k, v in self.events.items()})
+        self.scenario.save(out / "scenario.toml")
+        if plots:
+            from smms.analysis.plots import save_figures
+
+            save_figures(self, out)
+        return out
+
+    @classmethod
+    def load(cls, out: str | Path) -> Result:
+        """Read a result written by :meth:`save` (scenario re-validated from its TOML)."""
+        from smms.scenario import load_scenario
+
+        out = Path(out)
+        z = np.load(out / "result.npz")
+        summary = json.loads((out / "summary.json").read_text())
+        sc = load_scenario(out / "scenario.toml")
+        events = {k[len("events_"):]: z[k] for k in z.files if k.startswith("events_")}
+        return cls(scenario=sc, t=z["t"], q=z["q"], dq=z["dq"], x=z["x"], dx=z["dx"],
+                   theta_hat=z["theta_hat"], tau=z["tau"], log_agents=z["log_agents"],
+                   sync=z["sync"], sync_max=z["sync_max"], sync_ms=z["sync_ms"], events=events,
+                   summary=summary, theta=z["theta"], offsets=z["offsets"],
+                   final_state=z["final_state"])
+
+
+def final_sync_errors(S: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """|q_m − (q_si − γ_i)| for every slave from an engine state array ``S`` (A, ≥2)."""
+    return np.linalg.norm(S[0, 0:2] - (S[1:, 0:2] - offsets[1:]), axis=1)
+
+
+def settling_time(t: np.ndarray, err: np.ndarray, frac: float = 0.02) -> float | None:
+    """First time after which ``err`` stays below ``frac`` of its initial value (None if never)."""
+    if err.size == 0 or not np.isfinite(err[0]) or err[0] == 0:
+        return None
+    above = np.nonzero(~(err < frac * err[0]))[0]
+    if above.size == 0:
+        return float(t[0])
+    last = above[-1]
+    return float(t[last + 1]) if last + 1 < t.size else None
+
+
+def _json(o):
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(type(o))

@@ -1,0 +1,717 @@
+r"""Scenarios: the TOML schema, strict validation, load/save, ``--set`` overrides and presets.
+
+A scenario is validated completely before any work starts: unknown keys, wrong shapes,
+out-of-range values and non-finite numbers raise :class:`ScenarioError` naming the dotted key
+and the reason (DESIGN §3). The result is a frozen :class:`Scenario` that holds the resolved
+data (every default filled in) and the typed arrays the simulator needs.
+
+Keys (SI units; ``N`` slaves, ``n`` joints, ``p`` parameters)::
+
+    name scheme duration dt log_dt seed description
+    [plant]        model gravity; [plant.master] and [[plant.slaves]] or [plant.slave] count
+    [formation]    offsets (N×n) | radius
+    [gains]        kappa lam Gamma (scalar or N+1, master first) alpha_m beta_m
+                   alpha_s beta_s (scalar or N) theta0 ("zero" | "true" | p values)
+    [trigger]      sigma epsilon nu (scalar or N+1) c_m c_s (scalar or N) epsilon_c nu_c
+    [network]      protocol h Q heartbeat hold_init; [network.forward], [network.backward]
+    [operator]     kind = none | spring | pulse
+    [environment]  [[environment.walls]] slave joint position side stiffness damping
+    [disturbance]  amplitude frequency decay phase agents
+    [limits]       tau_max divergence
+    [log]          agents max_events
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smms.network import DELAY_KINDS, PROTOCOLS, DelayModel, load_trace, random_walk_knots
+from smms.robots import get_model
+
+SCHEMES = ("etc", "etcom", "periodic")
+DEFAULT_PRESET = "paper-etc"
+
+
+class ScenarioError(ValueError):
+    """A scenario problem, naming the dotted key and the reason."""
+
+    def __init__(self, key: str, reason: str):
+        self.key = key
+        self.reason = reason
+        super().__init__(f"scenario key '{key}': {reason}")
+
+
+# --------------------------------------------------------------------------- schema
+# Each section maps allowed keys to a default (None: required or derived).
+_TOP = {"name": "scenario", "description": "", "scheme": "etc", "duration": 10.0,
+        "dt": 1e-3, "log_dt": 0.01, "seed": 0}
+_SECTIONS = {
+    "plant": {"model": "planar2", "gravity": 9.81, "master": None, "slaves": None,
+              "slave": None},
+    "formation": {"offsets": None, "radius": None},
+    "gains": {"kappa": 5.0, "lam": 1.5, "Gamma": 1.0, "alpha_m": 8.0, "alpha_s": 8.0,
+              "beta_m": 4.0, "beta_s": 4.0, "theta0": "zero"},
+    "trigger": {"sigma": 0.8, "epsilon": 0.05, "nu": 0.2, "c_m": 0.3, "c_s": 0.3,
+                "epsilon_c": 1e-4, "nu_c": 0.2},
+    "network": {"protocol": "tod", "h": 0.02, "Q": 1.0, "heartbeat": True, "hold_init": "zero",
+                "forward": None, "backward": None},
+    "operator": {"kind": "none", "stiffness": 20.0, "damping": 2.0, "amplitude": None,
+                 "frequency": 0.2, "phase": None, "center": None, "t_on": 0.0, "t_off": None,
+                 "width": None},
+    "environment": {"walls": None},
+    "disturbance": {"amplitude": 0.0, "frequency": 1.0, "decay": 0.5, "phase": 0.0,
+                    "agents": "all"},
+    "limits": {"tau_max": None, "divergence": 1e6},
+    "log": {"agents": None, "max_events": 1_000_000},
+}
+_DELAY_KEYS = {"kind", "bound", "rate", "value", "period", "phase", "interval", "start", "file"}
+_WALL_KEYS = {"slave", "joint", "position", "side", "stiffness", "damping"}
+_ARM_KEYS_EXTRA = {"q0", "dq0"}
+_SLAVE_TABLE_EXTRA = {"count", "q0_spread"}
+
+
+def _fail(key: str, reason: str):
+    raise ScenarioError(key, reason)
+
+
+def _num(key: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        _fail(key, f"must be a number (got {v!r})")
+    v = float(v)
+    if not math.isfinite(v):
+        _fail(key, f"must be finite (got {v})")
+    if positive and v <= 0:
+        _fail(key, f"must be > 0 (got {v})")
+    if nonneg and v < 0:
+        _fail(key, f"must be ≥ 0 (got {v})")
+    return v
+
+
+def _int(key: str, v: Any, *, minimum: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        _fail(key, f"must be an integer (got {v!r})")
+    if minimum is not None and v < minimum:
+        _fail(key, f"must be ≥ {minimum} (got {v})")
+    return int(v)
+
+
+def _vec(key: str, v: Any, length: int, **kw) -> np.ndarray:
+    """A scalar (broadcast) or a list of ``length`` numbers."""
+    if isinstance(v, (list, tuple)):
+        if len(v) != length:
+            _fail(key, f"must have {length} values (got {len(v)})")
+        return np.array([_num(f"{key}[{i}]", x, **kw) for i, x in enumerate(v)])
+    return np.full(length, _num(key, v, **kw))
+
+
+def _list(key: str, v: Any, length: int, **kw) -> np.ndarray:
+    """Exactly a list of ``length`` numbers (no broadcasting)."""
+    if not isinstance(v, (list, tuple)):
+        _fail(key, f"must be a list of {length} numbers (got {v!r})")
+    return _vec(key, v, length, **kw)
+
+
+def _choice(key: str, v: Any, options: tuple[str, ...]) -> str:
+    if v not in options:
+        _fail(key, f"must be one of {', '.join(options)} (got {v!r})")
+    return v
+
+
+def _multiple(key: str, v: float, dt: float) -> int:
+    k = round(v / dt)
+    if k < 1 or abs(k * dt - v) > 1e-9 * max(1.0, v):
+        _fail(key, f"must be a whole multiple of dt = {dt:g} (got {v:g})")
+    return int(k)
+
+
+def _check_keys(key: str, table: Any, allowed: set[str]) -> dict:
+    if not isinstance(table, dict):
+        _fail(key, f"must be a table (got {table!r})")
+    for k in table:
+        if k not in allowed:
+            where = f"{key}.{k}" if key else k
+            _fail(where, f"unknown key (allowed: {', '.join(sorted(allowed))})")
+    return table
+
+
+# --------------------------------------------------------------------------- typed scenario
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: the resolved data plus the typed arrays of the closed loop.
+
+    Build with :func:`load_scenario`, :func:`from_dict` or :func:`preset`; every array has a
+    leading agent axis (0 = master) or a slave axis (length N) as noted.
+    """
+
+    data: dict
+    source: str = "<dict>"
+    N: int = 0
+    n: int = 2
+    p: int = 5
+    scheme: str = "etc"
+    n_steps: int = 0
+    h_steps: int = 1
+    log_every: int = 1
+    theta: np.ndarray = field(default=None, repr=False)  # (A, p) true plant parameters
+    theta0: np.ndarray = field(default=None, repr=False)  # (A, p) initial estimates
+    q0: np.ndarray = field(default=None, repr=False)  # (A, n)
+    dq0: np.ndarray = field(default=None, repr=False)  # (A, n)
+    offsets: np.ndarray = field(default=None, repr=False)  # (A, n), row 0 zero
+    kappa: np.ndarray = field(default=None, repr=False)  # (A,)
+    lam: np.ndarray = field(default=None, repr=False)
+    Gamma: np.ndarray = field(default=None, repr=False)
+    alpha: np.ndarray = field(default=None, repr=False)  # (A,) α_m, α_s1..α_sN
+    beta: np.ndarray = field(default=None, repr=False)  # (A,) β_m, β_s1..β_sN
+    sigma: np.ndarray = field(default=None, repr=False)  # (A,)
+    epsilon: np.ndarray = field(default=None, repr=False)
+    nu: np.ndarray = field(default=None, repr=False)
+    c: np.ndarray = field(default=None, repr=False)  # (A,) c_m, c_s1..c_sN
+    Q: np.ndarray | str = field(default=None, repr=False)  # (N,) or "certificate"
+    forward: DelayModel = field(default=None, repr=False)
+    backward: DelayModel = field(default=None, repr=False)
+    tau_max: np.ndarray | None = field(default=None, repr=False)
+    log_agents: np.ndarray = field(default=None, repr=False)
+
+    # -- convenience
+    @property
+    def name(self) -> str:
+        return self.data["name"]
+
+    @property
+    def duration(self) -> float:
+        return float(self.data["duration"])
+
+    @property
+    def dt(self) -> float:
+        return float(self.data["dt"])
+
+    @property
+    def h(self) -> float:
+        return float(self.data["network"]["h"])
+
+    @property
+    def seed(self) -> int:
+        return int(self.data["seed"])
+
+    @property
+    def gravity(self) -> float:
+        return float(self.data["plant"]["gravity"])
+
+    @property
+    def protocol(self) -> str:
+        return self.data["network"]["protocol"]
+
+    def with_overrides(self, overrides: dict[str, Any] | list[str]) -> Scenario:
+        """A new validated scenario with dotted-key overrides (``{"network.h": 0.01}`` or
+        ``["network.h=0.01"]``)."""
+        return from_dict(apply_overrides(self.data, overrides), source=self.source)
+
+    def to_toml(self) -> str:
+        """The resolved scenario as TOML (every default written out)."""
+        import tomli_w
+
+        return tomli_w.dumps(_toml_safe(self.data))
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(self.to_toml())
+        return path
+
+
+def _toml_safe(obj):
+    if isinstance(obj, dict):
+        return {k: _toml_safe(v) for k, v in obj.items() if v is not None}
+    if isinstance(obj, (list, tuple)):
+        return [_toml_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _toml_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+# --------------------------------------------------------------------------- parsing
+def _parse_arm(key: str, table: Any, model, extra: set[str] = frozenset()) -> dict:
+    allowed = set(model.physical_keys) | _ARM_KEYS_EXTRA | set(extra)
+    table = _check_keys(key, table, allowed)
+    out = {}
+    for k in model.physical_keys:
+        if k not in table:
+            _fail(f"{key}.{k}", "missing physical parameter")
+        out[k] = _num(f"{key}.{k}", table[k], positive=not k.startswith("I"), nonneg=True)
+    if "q0" not in table:
+        _fail(f"{key}.q0", "missing initial joint positions")
+    out["q0"] = _list(f"{key}.q0", table["q0"], model.n).tolist()
+    out["dq0"] = _list(f"{key}.dq0", table.get("dq0", [0.0] * model.n), model.n).tolist()
+    for k in extra:
+        if k in table:
+            out[k] = table[k]
+    return out
+
+
+def _parse_delay(key: str, table: Any, duration: float, rng_seed: int,
+                 base_dir: Path | None) -> tuple[dict, DelayModel]:
+    if table is None:
+        table = {"kind": "none"}
+    table = _check_keys(key, table, _DELAY_KEYS)
+    kind = _choice(f"{key}.kind", table.get("kind", "none"), DELAY_KINDS)
+    out: dict[str, Any] = {"kind": kind}
+    if kind == "none":
+        for k in table:
+            if k != "kind":
+                _fail(f"{key}.{k}", "not used by kind = 'none'")
+        return out, DelayModel()
+    if kind == "constant":
+        value = _num(f"{key}.value", table.get("value", table.get("bound")), nonneg=True)
+        bound = _num(f"{key}.bound", table.get("bound", value), nonneg=True)
+        if value > bound:
+            _fail(f"{key}.value", f"must be ≤ bound = {bound:g} (got {value:g})")
+        out.update(value=value, bound=bound, rate=0.0)
+        return out, DelayModel("constant", bound, 0.0, value=value)
+    if kind == "sine":
+        if "bound" not in table:
+            _fail(f"{key}.bound", "required for kind = 'sine'")
+        bound = _num(f"{key}.bound", table["bound"], positive=True)
+        period = _num(f"{key}.period", table.get("period", 1.0), positive=True)
+        phase = _num(f"{key}.phase", table.get("phase", 0.0))
+        rate = math.pi * bound / period
+        if rate >= 1.0:
+            _fail(f"{key}.period", f"rate bound π·bound/period = {rate:.3g} must be < 1 "
+                  "(Assumption 3)")
+        if "rate" in table:
+            given = _num(f"{key}.rate", table["rate"], nonneg=True)
+            if given < rate - 1e-12:
+                _fail(f"{key}.rate", f"{given:g} is below the sine's true rate bound {rate:.4g}")
+            rate = given
+            if rate >= 1.0:
+                _fail(f"{key}.rate", f"must be < 1 (got {rate:g})")
+        out.update(bound=bound, period=period, phase=phase, rate=rate)
+        return out, DelayModel("sine", bound, rate, period=period, phase=phase)
+    if kind == "random":
+        for k in ("bound", "rate"):
+            if k not in table:
+                _fail(f"{key}.{k}", "required for kind = 'random'")
+        bound = _num(f"{key}.bound", table["bound"], positive=True)
+        rate = _num(f"{key}.rate", table["rate"], nonneg=True)
+        if rate >= 1.0:
+            _fail(f"{key}.rate", f"must be < 1 (Assumption 3; got {rate:g})")
+        interval = _num(f"{key}.interval", table.get("interval", 0.05), positive=True)
+        start = _num(f"{key}.start", table.get("start", bound / 2), nonneg=True)
+        if start > bound:
+            _fail(f"{key}.start", f"must be ≤ bound = {bound:g}")
+        rng = np.random.default_rng(rng_seed)
+        kt, kv = random_walk_knots(bound, rate, interval, duration, start, rng)
+        out.update(bound=bound, rate=rate, interval=interval, start=start)
+        return out, DelayModel("random", bound, rate, knots_t=kt, knots_v=kv)
+    # trace
+    if "file" not in table:
+        _fail(f"{key}.file", "required for kind = 'trace'")
+    path = Path(table["file"])
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        kt, kv = load_trace(path)
+    except ValueError as exc:
+        _fail(f"{key}.file", str(exc))
+    slopes = np.diff(kv) / np.diff(kt)
+    bound = _num(f"{key}.bound", table.get("bound", float(kv.max())), nonneg=True)
+    if kv.max() > bound + 1e-12:
+        _fail(f"{key}.bound", f"trace reaches {kv.max():g} > bound {bound:g}")
+    rate = _num(f"{key}.rate", table.get("rate", max(float(slopes.max()), 0.0)), nonneg=True)
+    if slopes.max() > rate + 1e-12:
+        _fail(f"{key}.rate", f"trace slope reaches {slopes.max():g} > rate {rate:g}")
+    if rate >= 1.0:
+        _fail(f"{key}.rate", f"the trace's rate bound {rate:g} must be < 1 (Assumption 3)")
+    out.update(file=str(path), bound=bound, rate=rate)
+    return out, DelayModel("trace", bound, rate, knots_t=kt, knots_v=kv)
+
+
+def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
+    """Validate ``raw`` (a parsed TOML document) and build a :class:`Scenario`.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the dotted key and the reason, for every class of bad input.
+    """
+    raw = copy.deepcopy(raw)
+    if not isinstance(raw, dict):
+        _fail("", "a scenario must be a table")
+    allowed = set(_TOP) | set(_SECTIONS)
+    _check_keys("", raw, allowed)
+    d: dict[str, Any] = {}
+    for k, default in _TOP.items():
+        d[k] = raw.get(k, default)
+    if not isinstance(d["name"], str):
+        _fail("name", "must be a string")
+    if not isinstance(d["description"], str):
+        _fail("description", "must be a string")
+    scheme = _choice("scheme", d["scheme"], SCHEMES)
+    duration = _num("duration", d["duration"], positive=True)
+    dt = _num("dt", d["dt"], positive=True)
+    if dt > duration:
+        _fail("dt", f"must be ≤ duration = {duration:g}")
+    log_dt = _num("log_dt", d["log_dt"], positive=True)
+    log_every = _multiple("log_dt", log_dt, dt)
+    seed = _int("seed", d["seed"], minimum=0)
+    n_steps = int(round(duration / dt))
+    if abs(n_steps * dt - duration) > 1e-9 * max(1.0, duration):
+        _fail("duration", f"must be a whole multiple of dt = {dt:g} (got {duration:g})")
+    d.update(duration=duration, dt=dt, log_dt=log_dt, seed=seed)
+
+    sec = {}
+    for s, schema in _SECTIONS.items():
+        t = raw.get(s, {})
+        sec[s] = _check_keys(s, t, set(schema))
+
+    # ---- plant
+    plant = sec["plant"]
+    model = get_model(plant.get("model", "planar2"))
+    gravity = _num("plant.gravity", plant.get("gravity", 9.81))
+    if "master" not in plant:
+        _fail("plant.master", "missing (the master arm's parameters)")
+    master = _parse_arm("plant.master", plant["master"], model)
+    if ("slaves" in plant) == ("slave" in plant):
+        _fail("plant.slaves", "give either [[plant.slaves]] (a list) or [plant.slave] with "
+              "count, not both and not neither")
+    rng = np.random.default_rng(seed)
+    if "slaves" in plant:
+        if not isinstance(plant["slaves"], list) or not plant["slaves"]:
+            _fail("plant.slaves", "must be a non-empty list of tables")
+        slaves = [_parse_arm(f"plant.slaves[{i}]", t, model)
+                  for i, t in enumerate(plant["slaves"])]
+        plant_out = {"model": model.name, "gravity": gravity, "master": master,
+                     "slaves": slaves}
+        slave_q0 = np.array([s["q0"] for s in slaves])
+        slave_dq0 = np.array([s["dq0"] for s in slaves])
+        slave_theta = np.array([model.theta(s) for s in slaves])
+    else:
+        st = _parse_arm("plant.slave", plant["slave"], model, extra=_SLAVE_TABLE_EXTRA)
+        count = _int("plant.slave.count", st.get("count", 1), minimum=1)
+        spread = _num("plant.slave.q0_spread", st.get("q0_spread", 0.0), nonneg=True)
+        st["count"] = count
+        st["q0_spread"] = spread
+        plant_out = {"model": model.name, "gravity": gravity, "master": master, "slave": st}
+        base = np.array(st["q0"])
+        slave_q0 = base + rng.uniform(-spread, spread, size=(count, model.n)) * (spread > 0)
+        slave_dq0 = np.tile(st["dq0"], (count, 1))
+        slave_theta = np.tile(model.theta(st), (count, 1))
+    N = slave_q0.shape[0]
+    A = N + 1
+    n, p = model.n, model.p
+    theta = np.vstack([model.theta(master), slave_theta])
+    q0 = np.vstack([master["q0"], slave_q0])
+    dq0 = np.vstack([master["dq0"], slave_dq0])
+
+    # ---- formation
+    form = sec["formation"]
+    if "offsets" in form and "radius" in form:
+        _fail("formation", "give offsets or radius, not both")
+    if "offsets" in form:
+        off = form["offsets"]
+        if not isinstance(off, list) or len(off) != N:
+            _fail("formation.offsets", f"must be a list of N = {N} rows of {n} numbers")
+        offs = np.array([_list(f"formation.offsets[{i}]", row, n) for i, row in enumerate(off)])
+        if np.max(np.abs(offs.sum(axis=0))) > 1e-9 * max(1.0, float(np.abs(offs).max())):
+            _fail("formation.offsets", f"must sum to zero over the slaves (Σγ_i = 0); sum = "
+                  f"{offs.sum(axis=0).tolist()}")
+        form_out = {"offsets": offs.tolist()}
+    elif "radius" in form:
+        radius = _num("formation.radius", form["radius"], nonneg=True)
+        if N == 1 and radius > 0:
+            _fail("formation.radius", "a single slave has offset zero (Σγ_i = 0)")
+        phi = 2 * np.pi * np.arange(N) / N
+        offs = np.zeros((N, n))
+        offs[:, 0] = radius * np.cos(phi)
+        offs[:, 1] = radius * np.sin(phi)
+        offs[np.abs(offs) < 1e-15] = 0.0
+        form_out = {"radius": radius}
+    else:
+        offs = np.zeros((N, n))
+        form_out = {}
+    offsets = np.vstack([np.zeros(n), offs])
+
+    # ---- gains
+    gsec = {**_SECTIONS["gains"], **sec["gains"]}
+    kappa = _vec("gains.kappa", gsec["kappa"], A, positive=True)
+    lam = _vec("gains.lam", gsec["lam"], A, positive=True)
+    Gamma = _vec("gains.Gamma", gsec["Gamma"], A, nonneg=True)
+    alpha_m = _num("gains.alpha_m", gsec["alpha_m"], positive=True)
+    beta_m = _num("gains.beta_m", gsec["beta_m"], positive=True)
+    alpha_s = _vec("gains.alpha_s", gsec["alpha_s"], N, positive=True)
+    beta_s = _vec("gains.beta_s", gsec["beta_s"], N, positive=True)
+    th0 = gsec["theta0"]
+    if th0 == "zero":
+        theta0 = np.zeros((A, p))
+    elif th0 == "true":
+        theta0 = theta.copy()
+    elif isinstance(th0, list):
+        theta0 = np.tile(_list("gains.theta0", th0, p), (A, 1))
+    else:
+        _fail("gains.theta0", f"must be 'zero', 'true' or a list of p = {p} numbers "
+              f"(got {th0!r})")
+    gains_out = {"kappa": _compact(kappa), "lam": _compact(lam), "Gamma": _compact(Gamma),
+                 "alpha_m": alpha_m, "alpha_s": _compact(alpha_s), "beta_m": beta_m,
+                 "beta_s": _compact(beta_s), "theta0": th0}
+
+    # ---- trigger
+    tsec = {**_SECTIONS["trigger"], **sec["trigger"]}
+    sigma = _vec("trigger.sigma", tsec["sigma"], A, positive=True)
+    epsilon = _vec("trigger.epsilon", tsec["epsilon"], A, nonneg=True)
+    nu = _vec("trigger.nu", tsec["nu"], A, positive=True)
+    c_m = _num("trigger.c_m", tsec["c_m"], positive=True)
+    c_s = _vec("trigger.c_s", tsec["c_s"], N, positive=True)
+    eps_c = _num("trigger.epsilon_c", tsec["epsilon_c"], nonneg=True)
+    nu_c = _num("trigger.nu_c", tsec["nu_c"], positive=True)
+    trig_out = {"sigma": _compact(sigma), "epsilon": _compact(epsilon), "nu": _compact(nu),
+                "c_m": c_m, "c_s": _compact(c_s), "epsilon_c": eps_c, "nu_c": nu_c}
+
+    # ---- network
+    nsec = {**_SECTIONS["network"], **sec["network"]}
+    protocol = _choice("network.protocol", nsec["protocol"], PROTOCOLS)
+    h = _num("network.h", nsec["h"], positive=True)
+    h_steps = _multiple("network.h", h, dt)
+    if isinstance(nsec["Q"], str):
+        if nsec["Q"] != "certificate":
+            _fail("network.Q", f"must be positive numbers or 'certificate' (got {nsec['Q']!r})")
+        Q: np.ndarray | str = "certificate"
+        q_out: Any = "certificate"
+    else:
+        Q = _vec("network.Q", nsec["Q"], N, positive=True)
+        q_out = _compact(Q)
+    if not isinstance(nsec["heartbeat"], bool):
+        _fail("network.heartbeat", f"must be true or false (got {nsec['heartbeat']!r})")
+    hold_init = _choice("network.hold_init", nsec["hold_init"], ("zero", "initial"))
+    fwd_out, forward = _parse_delay("network.forward", nsec["forward"], duration,
+                                    seed * 2 + 1, base_dir)
+    bwd_out, backward = _parse_delay("network.backward", nsec["backward"], duration,
+                                     seed * 2 + 2, base_dir)
+    net_out = {"protocol": protocol, "h": h, "Q": q_out, "heartbeat": nsec["heartbeat"],
+               "hold_init": hold_init, "forward": fwd_out, "backward": bwd_out}
+
+    # ---- operator
+    osec = sec["operator"]
+    kind = _choice("operator.kind", osec.get("kind", "none"), ("none", "spring", "pulse"))
+    op_out: dict[str, Any] = {"kind": kind}
+    if kind == "none":
+        for k in osec:
+            if k != "kind":
+                _fail(f"operator.{k}", "not used by kind = 'none'")
+    elif kind == "spring":
+        for k in ("width",):
+            if k in osec:
+                _fail(f"operator.{k}", "not used by kind = 'spring'")
+        op_out["stiffness"] = _compact(_vec("operator.stiffness", osec.get("stiffness", 20.0), n,
+                                            nonneg=True))
+        op_out["damping"] = _compact(_vec("operator.damping", osec.get("damping", 2.0), n,
+                                          nonneg=True))
+        op_out["amplitude"] = _compact(_vec("operator.amplitude", osec.get("amplitude", 0.3), n))
+        op_out["frequency"] = _num("operator.frequency", osec.get("frequency", 0.2), nonneg=True)
+        op_out["phase"] = _compact(_vec("operator.phase", osec.get("phase", 0.0), n))
+        op_out["center"] = _list("operator.center", osec.get("center", master["q0"]), n).tolist()
+        op_out["t_on"] = _num("operator.t_on", osec.get("t_on", 0.0), nonneg=True)
+        op_out["t_off"] = _num("operator.t_off", osec.get("t_off", duration / 2), nonneg=True)
+        if op_out["t_off"] <= op_out["t_on"]:
+            _fail("operator.t_off", "must be > t_on (a finite-energy operator force)")
+    else:
+        for k in ("stiffness", "damping", "frequency", "phase", "center", "t_off"):
+            if k in osec:
+                _fail(f"operator.{k}", "not used by kind = 'pulse' (amplitude, t_on, width)")
+        op_out["amplitude"] = _compact(_vec("operator.amplitude", osec.get("amplitude", 1.0), n))
+        op_out["t_on"] = _num("operator.t_on", osec.get("t_on", 1.0), nonneg=True)
+        op_out["width"] = _num("operator.width", osec.get("width", 1.0), positive=True)
+
+    # ---- environment
+    esec = sec["environment"]
+    walls_in = esec.get("walls", [])
+    if not isinstance(walls_in, list):
+        _fail("environment.walls", "must be a list of tables ([[environment.walls]])")
+    walls = []
+    for w, wt in enumerate(walls_in):
+        key = f"environment.walls[{w}]"
+        wt = _check_keys(key, wt, _WALL_KEYS)
+        for k in ("slave", "joint", "position"):
+            if k not in wt:
+                _fail(f"{key}.{k}", "required")
+        slave = _int(f"{key}.slave", wt["slave"], minimum=1)
+        if slave > N:
+            _fail(f"{key}.slave", f"must be in 1..N = {N} (got {slave})")
+        joint = _int(f"{key}.joint", wt["joint"], minimum=1)
+        if joint > n:
+            _fail(f"{key}.joint", f"must be in 1..n = {n} (got {joint})")
+        walls.append({
+            "slave": slave, "joint": joint,
+            "position": _num(f"{key}.position", wt["position"]),
+            "side": _choice(f"{key}.side", wt.get("side", "upper"), ("upper", "lower")),
+            "stiffness": _num(f"{key}.stiffness", wt.get("stiffness", 500.0), positive=True),
+            "damping": _num(f"{key}.damping", wt.get("damping", 5.0), nonneg=True),
+        })
+    env_out = {"walls": walls} if walls else {}
+
+    # ---- disturbance
+    dsec = {**_SECTIONS["disturbance"], **sec["disturbance"]}
+    dist_out = {
+        "amplitude": _compact(_vec("disturbance.amplitude", dsec["amplitude"], n)),
+        "frequency": _num("disturbance.frequency", dsec["frequency"], nonneg=True),
+        "decay": _num("disturbance.decay", dsec["decay"], nonneg=True),
+        "phase": _num("disturbance.phase", dsec["phase"]),
+        "agents": dsec["agents"],
+    }
+    ag = dsec["agents"]
+    if isinstance(ag, str):
+        _choice("disturbance.agents", ag, ("all", "master", "slaves"))
+    elif isinstance(ag, list):
+        for i, a in enumerate(ag):
+            if _int(f"disturbance.agents[{i}]", a, minimum=0) > N:
+                _fail(f"disturbance.agents[{i}]", f"agent index must be in 0..N = {N}")
+    else:
+        _fail("disturbance.agents", "must be 'all', 'master', 'slaves' or a list of indices")
+
+    # ---- limits and log
+    lsec = sec["limits"]
+    tau_max = None
+    if lsec.get("tau_max") is not None:
+        tau_max = _vec("limits.tau_max", lsec["tau_max"], A, positive=True)
+    divergence = _num("limits.divergence", lsec.get("divergence", 1e6), positive=True)
+    lim_out = {"divergence": divergence}
+    if tau_max is not None:
+        lim_out["tau_max"] = _compact(tau_max)
+    gsec_log = sec["log"]
+    agents = gsec_log.get("agents")
+    if agents is None:
+        log_agents = np.arange(min(A, 17))
+        agents_out: Any = "default"
+    elif agents == "all":
+        log_agents = np.arange(A)
+        agents_out = "all"
+    elif agents == "default":
+        log_agents = np.arange(min(A, 17))
+        agents_out = "default"
+    elif isinstance(agents, list) and agents:
+        idx = [_int(f"log.agents[{i}]", a, minimum=0) for i, a in enumerate(agents)]
+        if max(idx) > N:
+            _fail("log.agents", f"agent indices must be in 0..N = {N}")
+        log_agents = np.array(sorted(set(idx)))
+        agents_out = log_agents.tolist()
+    else:
+        _fail("log.agents", "must be 'all', 'default' or a non-empty list of agent indices")
+    max_events = _int("log.max_events", gsec_log.get("max_events", 1_000_000), minimum=0)
+    log_out = {"agents": agents_out, "max_events": max_events}
+
+    d.update(plant=plant_out, formation=form_out, gains=gains_out, trigger=trig_out,
+             network=net_out, operator=op_out, environment=env_out, disturbance=dist_out,
+             limits=lim_out, log=log_out)
+    return Scenario(
+        data=d, source=source, N=N, n=n, p=p, scheme=scheme, n_steps=n_steps, h_steps=h_steps,
+        log_every=log_every, theta=theta, theta0=theta0, q0=q0, dq0=dq0, offsets=offsets,
+        kappa=kappa, lam=lam, Gamma=Gamma, alpha=np.concatenate([[alpha_m], alpha_s]),
+        beta=np.concatenate([[beta_m], beta_s]), sigma=sigma, epsilon=epsilon, nu=nu,
+        c=np.concatenate([[c_m], c_s]), Q=Q, forward=forward, backward=backward,
+        tau_max=tau_max, log_agents=log_agents.astype(np.int64),
+    )
+
+
+def _compact(v: np.ndarray) -> float | list[float]:
+    """Write a per-agent array back as a scalar when all entries are equal."""
+    v = np.asarray(v, dtype=float)
+    if v.size and np.all(v == v.flat[0]):
+        return float(v.flat[0])
+    return v.tolist()
+
+
+# --------------------------------------------------------------------------- overrides
+def parse_override(item: str) -> tuple[str, Any]:
+    """``"network.h=0.02"`` → ``("network.h", 0.02)``; values are TOML literals, bare words
+    are strings (``network.protocol=rr``)."""
+    if "=" not in item:
+        raise ScenarioError(item, "an override must look like key=value")
+    key, _, text = item.partition("=")
+    key = key.strip()
+    text = text.strip()
+    if not key:
+        raise ScenarioError(item, "empty key in override")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text
+    return key, value
+
+
+def apply_overrides(data: dict, overrides: dict[str, Any] | list[str] | None) -> dict:
+    """Set dotted keys (``plant.slave.count``, ``plant.slaves.0.m1``) in a copy of ``data``."""
+    out = copy.deepcopy(data)
+    if not overrides:
+        return out
+    items = overrides.items() if isinstance(overrides, dict) else map(parse_override, overrides)
+    for key, value in items:
+        parts = key.split(".")
+        node: Any = out
+        for i, part in enumerate(parts[:-1]):
+            where = ".".join(parts[: i + 1])
+            if isinstance(node, list):
+                if not part.isdigit() or int(part) >= len(node):
+                    raise ScenarioError(where, "list index out of range in override")
+                node = node[int(part)]
+                continue
+            if not isinstance(node, dict):
+                raise ScenarioError(where, "is not a table; cannot set a sub-key")
+            if part not in node or node[part] is None:
+                node[part] = {}
+            node = node[part]
+        last = parts[-1]
+        if isinstance(node, list):
+            if not last.isdigit() or int(last) >= len(node):
+                raise ScenarioError(key, "list index out of range in override")
+            node[int(last)] = value
+        elif isinstance(node, dict):
+            node[last] = value
+        else:
+            raise ScenarioError(key, "parent is not a table")
+    return out
+
+
+# --------------------------------------------------------------------------- load / presets
+def preset_names() -> list[str]:
+    """Names of the shipped presets (``smms presets``)."""
+    files = resources.files("smms") / "presets"
+    return sorted(p.name[:-5] for p in files.iterdir() if p.name.endswith(".toml"))
+
+
+def preset_path(name: str) -> Path:
+    path = Path(str(resources.files("smms") / "presets" / f"{name}.toml"))
+    if not path.exists():
+        raise ScenarioError("scenario", f"no preset called {name!r}; presets: "
+                            f"{', '.join(preset_names())}")
+    return path
+
+
+def load_scenario(source: str | Path | None = None,
+                  overrides: dict[str, Any] | list[str] | None = None) -> Scenario:
+    """Load a scenario from a TOML path or a preset name (default: ``paper-etc``), apply
+    dotted-key overrides, and validate.
+
+    Raises
+    ------
+    ScenarioError
+        On any invalid key or value (before any work starts).
+    """
+    source = DEFAULT_PRESET if source is None else source
+    path = Path(source)
+    if not path.suffix == ".toml" or not path.exists():
+        if path.suffix == ".toml":
+            raise ScenarioError("scenario", f"file not found: {path}")
+        path = preset_path(str(source))
+    try:
+        raw = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError("scenario", f"{path}: invalid TOML: {exc}") from exc
+    return from_dict(apply_overrides(raw, overrides), source=str(path),
+                     base_dir=path.parent)

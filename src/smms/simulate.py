@@ -1,0 +1,314 @@
+"""Scenario → engine arrays → compiled loop → :class:`~smms.result.Result`.
+
+:class:`EngineState` owns every array the engine reads or writes; :func:`simulate` allocates
+it from a scenario, runs :func:`smms.engine.run_chunk` in chunks (progress on stderr for long
+runs) and wraps the outcome. A diverging run stops with time, agent and quantity, and keeps
+what it computed.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from smms import engine as E
+from smms.network import P_ALL, PROTOCOLS
+from smms.result import Result
+from smms.scenario import Scenario
+
+
+@dataclass
+class EngineState:
+    """All arrays of one run (inputs, state, outputs, scratch); see :mod:`smms.engine`."""
+
+    S: np.ndarray
+    theta: np.ndarray
+    gains: np.ndarray
+    offsets: np.ndarray
+    Q: np.ndarray
+    fcfg: np.ndarray
+    icfg: np.ndarray
+    dpar: np.ndarray
+    dkt: np.ndarray
+    dkv: np.ndarray
+    dkn: np.ndarray
+    op: np.ndarray
+    walls: np.ndarray
+    dist: np.ndarray
+    ist: np.ndarray
+    tau: np.ndarray
+    yk: np.ndarray
+    rk: np.ndarray
+    xbar_m: np.ndarray
+    xhat: np.ndarray
+    xbar_s: np.ndarray
+    recv_m: np.ndarray
+    recv_hat: np.ndarray
+    recv_sum: np.ndarray
+    fbuf_step: np.ndarray
+    fbuf_slave: np.ndarray
+    fbuf_val: np.ndarray
+    fptr: np.ndarray
+    bbuf_step: np.ndarray
+    bbuf_slave: np.ndarray
+    bbuf_val: np.ndarray
+    bptr: np.ndarray
+    picks: np.ndarray
+    st_ctrl: np.ndarray
+    st_f: np.ndarray
+    st_b: np.ndarray
+    ev_t: np.ndarray
+    ev_agent: np.ndarray
+    ev_kind: np.ndarray
+    ev_slave: np.ndarray
+    log_idx: np.ndarray
+    log_t: np.ndarray
+    log_q: np.ndarray
+    log_dq: np.ndarray
+    log_x: np.ndarray
+    log_dx: np.ndarray
+    log_th: np.ndarray
+    log_tau: np.ndarray
+    log_sync: np.ndarray
+    log_sync_stats: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    k3: np.ndarray
+    k4: np.ndarray
+    tmp: np.ndarray
+    target: np.ndarray
+    eta: np.ndarray
+    ydot: np.ndarray
+
+    def chunk_args(self) -> tuple:
+        """Arguments of :func:`smms.engine.run_chunk` after ``n_end``, in order."""
+        return tuple(getattr(self, f.name) for f in fields(self))
+
+    def init_args(self) -> tuple:
+        s = self
+        return (s.S, s.gains, s.offsets, s.fcfg, s.icfg, s.ist, s.tau, s.yk, s.rk, s.xbar_m,
+                s.xhat, s.xbar_s, s.fbuf_step, s.fbuf_slave, s.fbuf_val, s.fptr, s.bbuf_step,
+                s.bbuf_slave, s.bbuf_val, s.bptr, s.picks, s.Q, s.st_ctrl, s.st_f, s.st_b,
+                s.ev_t, s.ev_agent, s.ev_kind, s.ev_slave, s.log_idx, s.log_t, s.log_q,
+                s.log_dq, s.log_x, s.log_dx, s.log_th, s.log_tau, s.log_sync,
+                s.log_sync_stats, s.eta)
+
+
+def _stats(A: int) -> np.ndarray:
+    st = np.zeros((A, 5))
+    st[:, E.ST_MIN] = np.inf
+    return st
+
+
+def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
+    """Allocate and fill every engine array for scenario ``sc``.
+
+    ``Q`` overrides the TOD weights (used when ``network.Q = "certificate"``).
+    """
+    N, n, A = sc.N, sc.n, sc.N + 1
+    S = np.zeros((A, E.NS))
+    S[:, 0:2] = sc.q0
+    S[:, 2:4] = sc.dq0
+    S[:, 4:6] = sc.q0  # x(0) = q(0), ẋ(0) = 0
+    S[:, 8:] = sc.theta0
+    gains = np.zeros((A, E.NGAINS))
+    gains[:, E.G_KAPPA] = sc.kappa
+    gains[:, E.G_LAM] = sc.lam
+    gains[:, E.G_GAMMA] = sc.Gamma
+    gains[:, E.G_ALPHA] = sc.alpha
+    gains[:, E.G_BETA] = sc.beta
+    gains[:, E.G_SIGMA] = sc.sigma
+    gains[:, E.G_EPS] = sc.epsilon
+    gains[:, E.G_NU] = sc.nu
+    gains[:, E.G_C] = sc.c
+    gains[:, E.G_TAUMAX] = sc.tau_max if sc.tau_max is not None else np.inf
+    if Q is None:
+        if isinstance(sc.Q, str):
+            raise ValueError("network.Q = 'certificate': pass the certificate's weights "
+                             "(smms.simulate.simulate does this)")
+        Q = sc.Q
+    data = sc.data
+    fcfg = np.zeros(E.NFCFG)
+    fcfg[E.F_DT] = sc.dt
+    fcfg[E.F_G] = sc.gravity
+    fcfg[E.F_EPSC] = data["trigger"]["epsilon_c"]
+    fcfg[E.F_NUC] = data["trigger"]["nu_c"]
+    fcfg[E.F_PM] = sc.forward.rate
+    fcfg[E.F_PS] = sc.backward.rate
+    fcfg[E.F_BETAM] = sc.beta[0]
+    fcfg[E.F_DIVLIM] = data["limits"]["divergence"]
+    protocol = PROTOCOLS.index(sc.protocol)
+    op, opkind = _operator_array(data["operator"])
+    walls = _walls_array(data["environment"].get("walls", []))
+    icfg = np.zeros(E.NICFG, dtype=np.int64)
+    icfg[E.I_SCHEME] = E.SCHEMES.index(sc.scheme)
+    icfg[E.I_PROTOCOL] = protocol
+    icfg[E.I_HSTEPS] = sc.h_steps
+    icfg[E.I_LOGEVERY] = sc.log_every
+    icfg[E.I_HEARTBEAT] = int(data["network"]["heartbeat"])
+    icfg[E.I_MAXEV] = data["log"]["max_events"]
+    icfg[E.I_OPKIND] = opkind
+    icfg[E.I_NWALLS] = walls.shape[0]
+    icfg[E.I_DKF] = sc.forward.code
+    icfg[E.I_DKB] = sc.backward.code
+    icfg[E.I_SATURATE] = int(sc.tau_max is not None)
+    icfg[E.I_NLOG] = len(sc.log_agents)
+    # delays
+    dpar = np.vstack([sc.forward.params(), sc.backward.params()])
+    K = max(sc.forward.knots_t.size, sc.backward.knots_t.size)
+    dkt = np.zeros((2, K))
+    dkv = np.zeros((2, K))
+    dkn = np.zeros(2, dtype=np.int64)
+    for ch, dm in enumerate((sc.forward, sc.backward)):
+        dkn[ch] = dm.knots_t.size
+        dkt[ch, : dm.knots_t.size] = dm.knots_t
+        dkv[ch, : dm.knots_v.size] = dm.knots_v
+    dist = _disturbance_array(data["disturbance"], A)
+    ist = np.zeros(E.NISTATE, dtype=np.int64)
+    ist[E.S_RNG] = (sc.seed * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) % (2**63 - 1) or 1
+    # initial hold (Definition 1: zero; or the initial state)
+    xhat = np.zeros((N, n))
+    recv_m = np.zeros(n)
+    if data["network"]["hold_init"] == "initial":
+        xhat[:] = sc.q0[1:]
+        recv_m[:] = sc.q0[0]
+    # ring buffers: entries in flight within one delay bound, per instant 1 (or N for 'all')
+    cap_f = int(math.ceil(sc.forward.bound / sc.dt)) + 4
+    cap_b = (int(math.ceil(sc.backward.bound / sc.dt)) + 4) * (N if protocol == P_ALL else 1)
+    L = sc.n_steps // sc.log_every + 1
+    la = len(sc.log_agents)
+    n_sync = min(N, 64)
+    max_ev = data["log"]["max_events"]
+    return EngineState(
+        S=S, theta=np.ascontiguousarray(sc.theta), gains=gains,
+        offsets=np.ascontiguousarray(sc.offsets), Q=np.ascontiguousarray(Q, dtype=float),
+        fcfg=fcfg, icfg=icfg, dpar=dpar, dkt=dkt, dkv=dkv, dkn=dkn, op=op, walls=walls,
+        dist=dist, ist=ist, tau=np.zeros((A, n)), yk=np.zeros((A, n)), rk=np.zeros((A, n)),
+        xbar_m=np.zeros(n), xhat=xhat, xbar_s=np.zeros((N, n)), recv_m=recv_m,
+        recv_hat=xhat.copy(), recv_sum=xhat.sum(axis=0),
+        fbuf_step=np.zeros(cap_f, dtype=np.int64), fbuf_slave=np.zeros(cap_f, dtype=np.int64),
+        fbuf_val=np.zeros((cap_f, n)), fptr=np.zeros(2, dtype=np.int64),
+        bbuf_step=np.zeros(cap_b, dtype=np.int64), bbuf_slave=np.zeros(cap_b, dtype=np.int64),
+        bbuf_val=np.zeros((cap_b, n)), bptr=np.zeros(2, dtype=np.int64),
+        picks=np.zeros(N, dtype=np.int64), st_ctrl=_stats(A), st_f=_stats(1), st_b=_stats(1),
+        ev_t=np.zeros(max_ev), ev_agent=np.zeros(max_ev, dtype=np.int64),
+        ev_kind=np.zeros(max_ev, dtype=np.int64), ev_slave=np.zeros(max_ev, dtype=np.int64),
+        log_idx=sc.log_agents, log_t=np.full(L, np.nan), log_q=np.full((L, la, n), np.nan),
+        log_dq=np.full((L, la, n), np.nan), log_x=np.full((L, la, n), np.nan),
+        log_dx=np.full((L, la, n), np.nan), log_th=np.full((L, la, sc.p), np.nan),
+        log_tau=np.full((L, la, n), np.nan), log_sync=np.full((L, n_sync), np.nan),
+        log_sync_stats=np.full((L, 2), np.nan),
+        k1=np.zeros((A, E.NS)), k2=np.zeros((A, E.NS)), k3=np.zeros((A, E.NS)),
+        k4=np.zeros((A, E.NS)), tmp=np.zeros((A, E.NS)), target=np.zeros((A, n)),
+        eta=np.zeros((N, n)), ydot=np.zeros(sc.p),
+    )
+
+
+def _operator_array(op: dict) -> tuple[np.ndarray, int]:
+    arr = np.zeros(E.NOP)
+    kind = op["kind"]
+    if kind == "none":
+        return arr, E.OPK_NONE
+    amp = np.broadcast_to(op["amplitude"], (2,))
+    arr[E.OP_A0], arr[E.OP_A1] = amp
+    arr[E.OP_TON] = op["t_on"]
+    if kind == "pulse":
+        arr[E.OP_TOFF] = op["t_on"] + op["width"]
+        return arr, E.OPK_PULSE
+    arr[E.OP_K0], arr[E.OP_K1] = np.broadcast_to(op["stiffness"], (2,))
+    arr[E.OP_B0], arr[E.OP_B1] = np.broadcast_to(op["damping"], (2,))
+    arr[E.OP_PH0], arr[E.OP_PH1] = np.broadcast_to(op["phase"], (2,))
+    arr[E.OP_C0], arr[E.OP_C1] = op["center"]
+    arr[E.OP_FREQ] = op["frequency"]
+    arr[E.OP_TOFF] = op["t_off"]
+    return arr, E.OPK_SPRING
+
+
+def _walls_array(walls: list[dict]) -> np.ndarray:
+    arr = np.zeros((max(len(walls), 1), E.NWALL))
+    for w, wall in enumerate(walls):
+        arr[w, E.W_AGENT] = wall["slave"]
+        arr[w, E.W_JOINT] = wall["joint"] - 1
+        arr[w, E.W_POS] = wall["position"]
+        arr[w, E.W_SIDE] = 1.0 if wall["side"] == "upper" else -1.0
+        arr[w, E.W_K] = wall["stiffness"]
+        arr[w, E.W_B] = wall["damping"]
+    return arr if walls else arr[:0]
+
+
+def _disturbance_array(d: dict, A: int) -> np.ndarray:
+    arr = np.zeros((A, E.NDIST))
+    agents = d["agents"]
+    if agents == "all":
+        idx = np.arange(A)
+    elif agents == "master":
+        idx = np.array([0])
+    elif agents == "slaves":
+        idx = np.arange(1, A)
+    else:
+        idx = np.array(agents, dtype=int)
+    amp = np.broadcast_to(d["amplitude"], (2,))
+    arr[idx, E.DI_A0], arr[idx, E.DI_A1] = amp
+    arr[:, E.DI_FREQ] = d["frequency"]
+    arr[:, E.DI_DECAY] = d["decay"]
+    arr[:, E.DI_PHASE] = d["phase"]
+    return arr
+
+
+def run_state(st: EngineState, n_steps: int, *, progress: bool | None = None,
+              chunk: int | None = None) -> float:
+    """Run the t = 0 events and then ``n_steps`` steps on ``st``; returns wall time (s)."""
+    t0 = time.perf_counter()
+    E.initialize(*st.init_args())
+    A = st.S.shape[0]
+    if chunk is None:
+        chunk = max(1000, int(2e7 // max(A, 1)))
+    done = 0
+    shown = False
+    while done < n_steps and st.ist[E.S_STATUS] == E.STATUS_OK:
+        nxt = min(n_steps, done + chunk)
+        E.run_chunk(nxt, *st.chunk_args())
+        done = int(st.ist[E.S_STEP])
+        elapsed = time.perf_counter() - t0
+        show = progress if progress is not None else (elapsed > 2.0 and sys.stderr.isatty())
+        if show and done < n_steps:
+            eta = elapsed / done * (n_steps - done)
+            sys.stderr.write(f"\r  step {done}/{n_steps} ({100 * done / n_steps:5.1f} %), "
+                             f"{elapsed:6.1f} s elapsed, ~{eta:6.1f} s left")
+            sys.stderr.flush()
+            shown = True
+    if shown:
+        sys.stderr.write("\n")
+    return time.perf_counter() - t0
+
+
+def simulate(scenario: Scenario, *, progress: bool | None = None,
+             Q: np.ndarray | None = None) -> Result:
+    """Simulate ``scenario`` and return its :class:`~smms.result.Result`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A validated scenario (:func:`smms.scenario.load_scenario`).
+    progress : bool, optional
+        Show progress on stderr (default: only for runs longer than ~2 s on a terminal).
+    Q : ndarray, optional
+        TOD weights to use instead of the scenario's; with ``network.Q = "certificate"`` the
+        certificate's weights are computed here when not given.
+
+    References
+    ----------
+    Paper Algorithms 1 and 2; DESIGN §1 (discrete-time contract).
+    """
+    cert_info = None
+    if Q is None and isinstance(scenario.Q, str):
+        from smms.certificates import certificate_weights
+
+        Q, cert_info = certificate_weights(scenario)
+    st = build_state(scenario, Q=Q)
+    wall = run_state(st, scenario.n_steps, progress=progress)
+    return Result.from_state(scenario, st, wall, Q_used=st.Q.copy(), certificate=cert_info)

@@ -1,0 +1,66 @@
+r"""Trigger guards: the control trigger ι (Algorithm 1), the communication trigger ι′
+(Algorithm 2), periodic instants and the heartbeat.
+
+A trigger is a guard (these functions) plus a reset (done by the engine, which owns the state).
+
+==================  ====================  ==================================================
+paper               code                  meaning
+==================  ====================  ==================================================
+ρ_z                 ``rho``               ``Yθ̂ − (Yθ̂)(t_k)`` (eq. (Y_error))
+ε_z                 ``eps_r``             ``r − r(t_k)`` (eq. (s_error))
+γ_z, ε_z, ν_z       ``sigma``, ``epsilon``, ``nu``   control-trigger constants
+δ_z                 ``delta``             ``x − x̄`` (eq. (delta))
+c_z, ε′_z, ν′_z     ``c``, ``epsilon_c``, ``nu_c``   communication-trigger constants
+p_z                 ``p``                 delay-rate bound of the agent's channel
+==================  ====================  ==================================================
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+
+@njit(cache=True, inline="always")
+def control_trigger(rho_norm, eps_norm, r_norm, kappa, sigma, epsilon, nu, t):
+    """ι_z = |ρ_z| + κ_z |ε_z| − (σ_z/2) |r_z| − ε_z e^{−ν_z t}; update τ when ι_z ≥ 0.
+
+    References
+    ----------
+    Paper eqs. (eq:event_iota1) and (eq:event1). Theorem 1 needs κ_z > σ_z.
+    """
+    return rho_norm + kappa * eps_norm - 0.5 * sigma * r_norm - epsilon * math.exp(-nu * t)
+
+
+@njit(cache=True, inline="always")
+def comm_threshold(c, p, beta_m, epsilon_c, nu_c, dx_sq, t):
+    """Right-hand side of ι′_z ≥ 0: ``(2 c (1 − p)/β_m) |ẋ|² + ε′ e^{−ν′ t}``.
+
+    The paper's trigger definition (eq. (triggering condition)) writes β_z; its proof of
+    Theorem 2 uses β_m for the slaves too. We follow the proof: pass β_m for every agent.
+    """
+    return 2.0 * c * (1.0 - p) / beta_m * dx_sq + epsilon_c * math.exp(-nu_c * t)
+
+
+@njit(cache=True, inline="always")
+def comm_trigger(delta_sq, c, p, beta_m, epsilon_c, nu_c, dx_sq, t):
+    """ι′_z = |δ_z|² − (2 c_z (1 − p_z)/β_m) |ẋ_z|² − ε′_z e^{−ν′_z t}; transmit when ≥ 0.
+
+    References
+    ----------
+    Paper eqs. (eq:event_iota2), (eq:triggering condition), (eq:delta).
+    """
+    return delta_sq - comm_threshold(c, p, beta_m, epsilon_c, nu_c, dx_sq, t)
+
+
+@njit(cache=True, inline="always")
+def periodic_due(step, h_steps):
+    """True at the step ends that are periodic instants k·h (step counts step ends, from 1)."""
+    return step % h_steps == 0
+
+
+@njit(cache=True, inline="always")
+def heartbeat_due(step, last_step, h_steps):
+    """True when h has passed since the last slave-side instant (keeps Assumption 2)."""
+    return step - last_step >= h_steps
