@@ -1,0 +1,92 @@
+"""The command line, end to end (subprocess, as a user runs it)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from smms.result import Result
+
+DESIGN_FIELDS = {"final_sync_error", "sync_error_rms", "control_updates", "transmissions",
+                 "tod_picks", "min_inter_event", "wall_time_s", "robot_steps_per_s"}
+
+
+def smms(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
+    cp = subprocess.run([sys.executable, "-m", "smms.cli", *args], capture_output=True,
+                        text=True, env=env, timeout=300)
+    if check and cp.returncode != 0:
+        raise AssertionError(f"smms {' '.join(args)} failed ({cp.returncode}):\n{cp.stderr}")
+    return cp
+
+
+def test_run_json_has_every_design_field(tmp_path):
+    cp = smms("run", "--set", "duration=1.0", "--json", "--no-certify")
+    s = json.loads(cp.stdout)
+    assert DESIGN_FIELDS <= set(s)
+    assert set(s["transmissions"]) == {"forward", "backward"}
+    assert set(s["min_inter_event"]) == {"control", "forward", "backward"}
+    assert len(s["control_updates"]) == s["N"] + 1 == 4
+    assert len(s["tod_picks"]) == 3
+
+
+def test_run_out_writes_results_and_figures(tmp_path):
+    out = tmp_path / "out"
+    cp = smms("run", "paper-etcom", "--set", "duration=1.0", "--set", "network.h=0.04",
+              "--out", str(out), "--no-certify")
+    assert "scenario   paper-etcom" in cp.stdout
+    for f in ("summary.json", "result.npz", "scenario.toml", "positions.png", "sync_errors.png",
+              "events.png", "tod_picks.png", "parameters.png", "torques.png"):
+        assert (out / f).stat().st_size > 0, f
+    res = Result.load(out)
+    assert res.scenario.h == 0.04 and res.scenario.scheme == "etcom"
+    assert res.summary["transmissions"] == json.loads((out / "summary.json").read_text())[
+        "transmissions"]
+
+
+def test_run_no_plots(tmp_path):
+    out = tmp_path / "o"
+    smms("run", "--set", "duration=0.2", "--out", str(out), "--no-plots", "--no-certify")
+    assert (out / "summary.json").exists() and not list(out.glob("*.png"))
+
+
+def test_run_scenario_file(tmp_path):
+    ref = Path(__file__).parent / "reference" / "golden-etc.toml"
+    cp = smms("run", str(ref), "--set", "duration=0.5", "--json", "--no-certify")
+    assert json.loads(cp.stdout)["name"] == "golden-etc"
+
+
+@pytest.mark.parametrize("args,key", [
+    (["--set", "network.h=0.0125"], "network.h"),
+    (["--set", "gains.kapa=1"], "gains.kapa"),
+    (["--set", "network.backward.rate=1.5", "--set", "network.backward.kind=random",
+      "--set", "network.backward.bound=0.1"], "network.backward.rate"),
+    (["no-such-preset"], "scenario"),
+])
+def test_bad_input_exits_2_naming_the_key(args, key):
+    cp = smms("run", *args, check=False)
+    assert cp.returncode == 2
+    assert f"'{key}'" in cp.stderr and "Traceback" not in cp.stderr
+
+
+def test_diverging_run_exits_3_and_keeps_partial(tmp_path):
+    out = tmp_path / "d"
+    cp = smms("run", "--set", "gains.kappa=[5.0, 5.0, 4000.0, 5.0]", "--set", "dt=0.005",
+              "--set", "duration=5", "--out", str(out), "--no-plots", "--no-certify",
+              check=False)
+    assert cp.returncode == 3
+    assert "diverged at t =" in cp.stdout and "agent s2" in cp.stdout
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "diverged" and s["divergence"]["agent"] == "s2"
+
+
+def test_presets_lists_the_default():
+    cp = smms("presets")
+    assert "paper-etc" in cp.stdout and "(default)" in cp.stdout
+    names = {p["name"] for p in json.loads(smms("presets", "--json").stdout)}
+    assert {"paper-etc", "paper-etcom", "paper-periodic", "paper-etc-rr"} <= names
