@@ -2,7 +2,8 @@
 
 The golden-run tests compare against reference answers produced by an independent
 implementation of DESIGN.md, copied into ``tests/reference/`` from the shared folder
-(``golden-etc.toml/json``, ``golden-etcom.toml/json``; tolerances from that directory's README.md: event counts within a few
+(``golden-etc.toml/json``, ``golden-etcom.toml/json``; tolerances from that directory's
+README.md: event counts within a few
 percent, errors within ~10 %).
 
 Note on the golden files: their ``sync_error_at`` values are logged at t = key + 0.001 s (the

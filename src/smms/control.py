@@ -22,12 +22,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from smms.robots.planar2 import regressor_theta_1, regressor_transpose_1
+from smms.robots.planar2 import regressor_theta_t, regressor_transpose_t, trig_1
 
 
 @njit(cache=True, inline="always")
-def control_terms_1(theta_hat, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, kappa, g):
-    """(r, Yθ̂, τ) of one planar2 agent as 6 scalars: r0, r1, y0, y1, tau0, tau1.
+def control_terms_t(theta_hat, c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, kappa,
+                    g):
+    """(r, Yθ̂, τ) of one planar2 agent given its trigonometric terms (``trig_1``).
+
+    Returns the 6 scalars r0, r1, y0, y1, tau0, tau1.
 
     References
     ----------
@@ -37,20 +40,36 @@ def control_terms_1(theta_hat, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, kappa, g
     e1 = q1 - x1
     r0 = dq0 + lam * e0
     r1 = dq1 + lam * e1
-    y0, y1 = regressor_theta_1(theta_hat, q0, q1, dq0, dq1,
+    y0, y1 = regressor_theta_t(theta_hat, c1, c2, s2, c12, dq0, dq1,
                                lam * (dq0 - dx0), lam * (dq1 - dx1), lam * e0, lam * e1, g)
     return r0, r1, y0, y1, -kappa * r0 - y0, -kappa * r1 - y1
 
 
 @njit(cache=True, inline="always")
-def adaptation_rate_1(q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, Gamma, g, out):  # noqa: N803
+def control_terms_1(theta_hat, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, kappa, g):
+    """(r, Yθ̂, τ) of one planar2 agent as 6 scalars: r0, r1, y0, y1, tau0, tau1."""
+    c1, c2, s2, c12 = trig_1(q0, q1)
+    return control_terms_t(theta_hat, c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam,
+                           kappa, g)
+
+
+@njit(cache=True, inline="always")
+def adaptation_rate_t(c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, Gamma, g,
+                      out):  # noqa: N803
     """Write θ̂̇ = Γ Yᵀ r (5,) of one planar2 agent into ``out`` (paper eq. (tol_c))."""
     e0 = q0 - x0
     e1 = q1 - x1
-    regressor_transpose_1(q0, q1, dq0, dq1, lam * (dq0 - dx0), lam * (dq1 - dx1),
+    regressor_transpose_t(c1, c2, s2, c12, dq0, dq1, lam * (dq0 - dx0), lam * (dq1 - dx1),
                           lam * e0, lam * e1, g, dq0 + lam * e0, dq1 + lam * e1, out)
     for k in range(out.shape[0]):
         out[k] *= Gamma
+
+
+@njit(cache=True, inline="always")
+def adaptation_rate_1(q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, Gamma, g, out):  # noqa: N803
+    """Write θ̂̇ = Γ Yᵀ r (5,) of one planar2 agent into ``out`` (paper eq. (tol_c))."""
+    c1, c2, s2, c12 = trig_1(q0, q1)
+    adaptation_rate_t(c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, Gamma, g, out)
 
 
 @njit(cache=True)

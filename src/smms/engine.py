@@ -23,7 +23,7 @@ import math
 import numpy as np
 from numba import njit
 
-from smms.control import adaptation_rate_1, control_terms_1
+from smms.control import adaptation_rate_t, control_terms_1, control_terms_t
 from smms.network import (
     P_ALL,
     P_RANDOM,
@@ -36,7 +36,7 @@ from smms.network import (
     xorshift_uniform,
 )
 from smms.observers import observer_accel
-from smms.robots.planar2 import forward_dynamics_1
+from smms.robots.planar2 import forward_dynamics_t, trig_1
 from smms.triggers import comm_trigger, control_trigger, heartbeat_due, periodic_due
 
 # state columns
@@ -109,9 +109,10 @@ def _deriv(t, S, out, theta, gains, g, tau, target, op, opkind, walls, nwalls, d
         dx1 = S[k, 7]
         lam = gains[k, G_LAM]
         kappa = gains[k, G_KAPPA]
+        c1, c2, s2, c12 = trig_1(q0, q1)
         if continuous:
-            _, _, _, _, u0, u1 = control_terms_1(S[k, 8:], q0, q1, dq0, dq1, x0, x1, dx0, dx1,
-                                                 lam, kappa, g)
+            _, _, _, _, u0, u1 = control_terms_t(S[k, 8:], c1, c2, s2, c12, q0, q1, dq0, dq1,
+                                                 x0, x1, dx0, dx1, lam, kappa, g)
         else:
             u0 = tau[k, 0]
             u1 = tau[k, 1]
@@ -131,9 +132,9 @@ def _deriv(t, S, out, theta, gains, g, tau, target, op, opkind, walls, nwalls, d
                 2.0 * math.pi * dist[k, DI_FREQ] * t + dist[k, DI_PHASE])
             u0 += da0 * env
             u1 += da1 * env
-        dd0, dd1 = forward_dynamics_1(theta[k], q0, q1, dq0, dq1, u0, u1, g)
         if nwalls > 0:
-            dd0, dd1 = _walls(k, walls, nwalls, theta[k], q0, q1, dq0, dq1, u0, u1, g, dd0, dd1)
+            u0, u1 = _walls(k, walls, nwalls, q0, q1, dq0, dq1, u0, u1)
+        dd0, dd1 = forward_dynamics_t(theta[k], c1, c2, s2, c12, dq0, dq1, u0, u1, g)
         alpha = gains[k, G_ALPHA]
         beta = gains[k, G_BETA]
         out[k, 0] = dq0
@@ -144,17 +145,15 @@ def _deriv(t, S, out, theta, gains, g, tau, target, op, opkind, walls, nwalls, d
         out[k, 5] = dx1
         out[k, 6] = observer_accel(x0, dx0, q0, target[k, 0], alpha, kappa, beta)
         out[k, 7] = observer_accel(x1, dx1, q1, target[k, 1], alpha, kappa, beta)
-        adaptation_rate_1(q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, gains[k, G_GAMMA], g, ydot)
+        adaptation_rate_t(c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam,
+                          gains[k, G_GAMMA], g, ydot)
         for j in range(NP):
             out[k, 8 + j] = ydot[j]
 
 
-@njit(cache=True)
-def _walls(k, walls, nwalls, th, q0, q1, dq0, dq1, u0, u1, g, dd0, dd1):
-    """Add stiff joint-space walls acting on agent k (environment force f_si)."""
-    f0 = 0.0
-    f1 = 0.0
-    hit = False
+@njit(cache=True, inline="always")
+def _walls(k, walls, nwalls, q0, q1, dq0, dq1, u0, u1):
+    """Add the stiff joint-space walls acting on agent k (environment force f_si) to u."""
     for w in range(nwalls):
         if int(walls[w, W_AGENT]) != k:
             continue
@@ -169,13 +168,10 @@ def _walls(k, walls, nwalls, th, q0, q1, dq0, dq1, u0, u1, g, dd0, dd1):
                 f = 0.0
             f *= walls[w, W_SIDE]
             if j == 0:
-                f0 += f
+                u0 += f
             else:
-                f1 += f
-            hit = True
-    if not hit:
-        return dd0, dd1
-    return forward_dynamics_1(th, q0, q1, dq0, dq1, u0 + f0, u1 + f1, g)
+                u1 += f
+    return u0, u1
 
 
 @njit(cache=True)
