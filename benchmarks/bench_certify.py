@@ -89,7 +89,7 @@ def main(argv: list[str] | None = None) -> dict:
     print(f"{'N':>9} {'h':>8} {'status':>11} {'best of 3 [ms]':>15}")
     rows = []
     for N in (2, 10, 1000, 10**6):
-        h = 0.5 if N < 1000 else 1e-3
+        h = {2: 0.5, 10: 0.05}.get(N, 1e-3)
         d = Design.identical(N, h=h, **GOLDEN1)
         t, c = _best_of(lambda d=d: certify(d, diagnose=False))
         rows.append({"N": N, "h": h, "status": c.status, "time_ms": 1e3 * t})
@@ -97,10 +97,12 @@ def main(argv: list[str] | None = None) -> dict:
     res["identical"] = rows
 
     print("\n## 1000 heterogeneous slaves, one certificate (reduced), target <= 5 s")
-    for h in (1e-4,):
-        t, c = _best_of(lambda h=h: certify(_hetero(1000, h), diagnose=False), 1)
-        res["hetero1000"] = {"h": h, "status": c.status, "time_s": t}
-        print(f"h = {h:g}: {c.status}, {t:.2f} s")
+    res["hetero1000"] = []
+    for h, margin in ((1e-4, 1e-9), (1e-4, 1e-6)):
+        t, c = _best_of(lambda h=h, m=margin: certify(_hetero(1000, h), margin=m,
+                                                      diagnose=False), 1)
+        res["hetero1000"].append({"h": h, "margin": margin, "status": c.status, "time_s": t})
+        print(f"h = {h:g}, margin {margin:g}: {c.status}, {t:.2f} s")
     d100 = _hetero(100, 1e-3)
     t, c = _best_of(lambda: certify(d100, diagnose=False), 1)
     print(f"(N = 100, h = 1e-3: {c.status}, {t:.3f} s)")

@@ -207,7 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default: 1 for etc/periodic, 2 for etcom")
     c.add_argument("--max", action="append", choices=("h", "delay", "c"),
                    help="also search the largest certified h, delay bound or threshold c")
-    c.add_argument("--method", choices=("auto", "symmetric", "scalar", "full"), default="auto")
+    c.add_argument("--method", choices=("auto", "symmetric", "reduced", "scalar", "full"),
+                   default="auto")
     c.add_argument("--json", action="store_true")
     c.set_defaults(func=cmd_certify)
 

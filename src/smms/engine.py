@@ -1,19 +1,27 @@
 r"""The compiled hybrid loop: RK4 over every agent, held inputs, and the step-end checks of
 triggers, transmissions and controller updates (the DESIGN discrete-time contract).
 
-All state lives in arrays owned by the caller (:class:`EngineState` in :mod:`smms.simulate`);
+All state lives in arrays owned by the caller (:class:`~smms.simulate.EngineState`);
 :func:`run_chunk` advances it from one step index to another, so long runs can be chunked for
 progress reporting and resumed. No Python objects and no allocation per step.
 
-Discrete-time contract (DESIGN §1): base step ``dt``; classic RK4 on (q, q̇, x, ẋ, θ̂); held
-torques and every received value are evaluated at the step start and held over the step; delays
-are evaluated at the step start; triggers, transmissions and controller updates are evaluated at
-step ends (master first, then the slave side); at t = 0 both channels transmit and every
-controller computes its first torque.
+Discrete-time contract (DESIGN §1, ``docs/semantics.md``): base step ``dt``; classic RK4 on
+(q, q̇, x, ẋ, θ̂); held torques and every received value are evaluated at the step start and
+held over the step; delays are evaluated at the step start; triggers, transmissions and
+controller updates are evaluated at step ends (master first, then the slave side); at t = 0
+both channels transmit and every controller computes its first torque.
 
-State layout ``S[k, :]`` of agent k (0 = master, 1..N = slaves)::
+Layout: structure of arrays with the agent axis last — ``S[c, k]`` is quantity ``c`` of
+agent ``k`` (0 = master, 1..N = slaves) — and a branch-free per-agent right-hand side
+(:func:`_agent_rates`, using a polynomial sin/cos). For many agents (A ≥ :data:`PAR_MIN`) the
+right-hand side runs as a Numba parallel loop, which LLVM vectorizes (its arrays are marked
+non-aliasing) and spreads over the threads Numba is allowed (``numba.set_num_threads``); for a
+few agents a plain loop avoids the thread-pool call overhead (~2 µs)::
 
-    q0 q1 dq0 dq1 x0 x1 dx0 dx1 θ̂0 … θ̂4
+    c:  0 q0   1 q1   2 dq0   3 dq1   4 x0   5 x1   6 dx0   7 dx1   8..12 θ̂0..θ̂4
+
+The master's received mean of the slaves' held values is kept incrementally (O(1) per
+arrival); TOD and Round-Robin change one held value per instant.
 """
 
 from __future__ import annotations
@@ -21,9 +29,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
-from smms.control import adaptation_rate_t, control_terms_1, control_terms_t
 from smms.network import (
     P_ALL,
     P_RANDOM,
@@ -36,23 +43,28 @@ from smms.network import (
     xorshift_uniform,
 )
 from smms.observers import observer_accel
-from smms.robots.planar2 import forward_dynamics_t, trig_1
-from smms.triggers import comm_trigger, control_trigger, heartbeat_due, periodic_due
+from smms.robots.planar2 import (
+    forward_dynamics_s,
+    regressor_theta_s,
+    regressor_transpose_s,
+    trig_s,
+)
+from smms.triggers import comm_trigger, heartbeat_due, periodic_due
 
-# state columns
+PAR_MIN = 64
 NQ = 2
 NP = 5
 NS = 8 + NP
-# gains columns (per agent)
+# gains rows (per agent)
 G_KAPPA, G_LAM, G_GAMMA, G_ALPHA, G_BETA, G_SIGMA, G_EPS, G_NU, G_C, G_TAUMAX = range(10)
 NGAINS = 10
 # float config
-F_DT, F_G, F_EPSC, F_NUC, F_PM, F_PS, F_BETAM, F_DIVLIM = range(8)
-NFCFG = 8
+F_DT, F_G, F_EPSC, F_NUC, F_PM, F_PS, F_BETAM, F_DIVLIM, F_DFREQ, F_DDECAY, F_DPHASE = range(11)
+NFCFG = 11
 # int config
 (I_SCHEME, I_PROTOCOL, I_HSTEPS, I_LOGEVERY, I_HEARTBEAT, I_MAXEV, I_OPKIND, I_NWALLS,
- I_DKF, I_DKB, I_SATURATE, I_NLOG) = range(12)
-NICFG = 12
+ I_DKF, I_DKB, I_SATURATE, I_NLOG, I_NAGENTS, I_FORCES, I_NU_UNIFORM) = range(15)
+NICFG = 15
 SCHEME_ETC, SCHEME_ETCOM, SCHEME_PERIODIC = 0, 1, 2
 SCHEMES = ("etc", "etcom", "periodic")
 # int state
@@ -64,7 +76,7 @@ QUANTITIES = ("q", "q", "dq", "dq", "x", "x", "dx", "dx",
               "theta_hat", "theta_hat", "theta_hat", "theta_hat", "theta_hat")
 # event kinds
 EV_CONTROL, EV_FORWARD, EV_BACKWARD = 0, 1, 2
-# channel statistics rows: [count, last_t, min, max, sum]
+# channel statistics columns: [count, last_t, min, max, sum]
 ST_COUNT, ST_LAST, ST_MIN, ST_MAX, ST_SUM = range(5)
 # operator columns
 (OP_K0, OP_K1, OP_B0, OP_B1, OP_A0, OP_A1, OP_FREQ, OP_PH0, OP_PH1, OP_C0, OP_C1,
@@ -74,11 +86,9 @@ OPK_NONE, OPK_SPRING, OPK_PULSE = 0, 1, 2
 # wall columns
 W_AGENT, W_JOINT, W_POS, W_SIDE, W_K, W_B = range(6)
 NWALL = 6
-# disturbance columns (per agent)
-DI_A0, DI_A1, DI_FREQ, DI_DECAY, DI_PHASE = range(5)
-NDIST = 5
 
 
+# --------------------------------------------------------------------------- forces
 @njit(cache=True, inline="always")
 def _operator_force(op, kind, t, q0, q1, dq0, dq1):
     """f_m: none, a spring–damper human pulling along a sinusoidal reference, or a pulse."""
@@ -93,104 +103,172 @@ def _operator_force(op, kind, t, q0, q1, dq0, dq1):
     return op[OP_A0] * s * s, op[OP_A1] * s * s
 
 
-@njit(cache=True)
-def _deriv(t, S, out, theta, gains, g, tau, target, op, opkind, walls, nwalls, dist,
-           continuous, saturate, ydot):
-    """dS/dt for every agent; ``tau`` is the held torque unless ``continuous`` (etcom)."""
-    A = S.shape[0]
-    for k in range(A):
-        q0 = S[k, 0]
-        q1 = S[k, 1]
-        dq0 = S[k, 2]
-        dq1 = S[k, 3]
-        x0 = S[k, 4]
-        x1 = S[k, 5]
-        dx0 = S[k, 6]
-        dx1 = S[k, 7]
-        lam = gains[k, G_LAM]
-        kappa = gains[k, G_KAPPA]
-        c1, c2, s2, c12 = trig_1(q0, q1)
-        if continuous:
-            _, _, _, _, u0, u1 = control_terms_t(S[k, 8:], c1, c2, s2, c12, q0, q1, dq0, dq1,
-                                                 x0, x1, dx0, dx1, lam, kappa, g)
-        else:
-            u0 = tau[k, 0]
-            u1 = tau[k, 1]
-        if saturate:
-            lim = gains[k, G_TAUMAX]
-            u0 = min(max(u0, -lim), lim)
-            u1 = min(max(u1, -lim), lim)
-        # external forces: operator (master), walls (slaves), disturbance (all)
-        if k == 0 and opkind != OPK_NONE:
-            f0, f1 = _operator_force(op, opkind, t, q0, q1, dq0, dq1)
-            u0 += f0
-            u1 += f1
-        da0 = dist[k, DI_A0]
-        da1 = dist[k, DI_A1]
-        if da0 != 0.0 or da1 != 0.0:
-            env = math.exp(-dist[k, DI_DECAY] * t) * math.sin(
-                2.0 * math.pi * dist[k, DI_FREQ] * t + dist[k, DI_PHASE])
-            u0 += da0 * env
-            u1 += da1 * env
-        if nwalls > 0:
-            u0, u1 = _walls(k, walls, nwalls, q0, q1, dq0, dq1, u0, u1)
-        dd0, dd1 = forward_dynamics_t(theta[k], c1, c2, s2, c12, dq0, dq1, u0, u1, g)
-        alpha = gains[k, G_ALPHA]
-        beta = gains[k, G_BETA]
-        out[k, 0] = dq0
-        out[k, 1] = dq1
-        out[k, 2] = dd0
-        out[k, 3] = dd1
-        out[k, 4] = dx0
-        out[k, 5] = dx1
-        out[k, 6] = observer_accel(x0, dx0, q0, target[k, 0], alpha, kappa, beta)
-        out[k, 7] = observer_accel(x1, dx1, q1, target[k, 1], alpha, kappa, beta)
-        adaptation_rate_t(c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam,
-                          gains[k, G_GAMMA], g, ydot)
-        for j in range(NP):
-            out[k, 8 + j] = ydot[j]
-
-
 @njit(cache=True, inline="always")
-def _walls(k, walls, nwalls, q0, q1, dq0, dq1, u0, u1):
-    """Add the stiff joint-space walls acting on agent k (environment force f_si) to u."""
-    for w in range(nwalls):
-        if int(walls[w, W_AGENT]) != k:
-            continue
-        j = int(walls[w, W_JOINT])
-        qj = q0 if j == 0 else q1
-        dqj = dq0 if j == 0 else dq1
-        pen = (qj - walls[w, W_POS]) * walls[w, W_SIDE]
-        if pen > 0.0:
-            # push back only (no sticky wall): the force never pulls into the wall
-            f = -walls[w, W_K] * pen - walls[w, W_B] * dqj * walls[w, W_SIDE]
-            if f > 0.0:
-                f = 0.0
-            f *= walls[w, W_SIDE]
-            if j == 0:
-                u0 += f
-            else:
-                u1 += f
-    return u0, u1
+def _wall_force(walls, w, qj, dqj):
+    """Force of wall ``w`` on its joint: a stiff spring–damper that only pushes back."""
+    side = walls[w, W_SIDE]
+    pen = (qj - walls[w, W_POS]) * side
+    if pen <= 0.0:
+        return 0.0
+    f = -walls[w, W_K] * pen - walls[w, W_B] * dqj * side
+    if f > 0.0:  # never pull into the wall (no sticky wall)
+        f = 0.0
+    return f * side
 
 
 @njit(cache=True)
-def wall_forces(S, walls, nwalls):
-    """Environment force on every agent at state S (for logging): → (A, 2)."""
-    A = S.shape[0]
-    out = np.zeros((A, 2))
+def _forces(t, S, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A):
+    """External torques f + d of every agent at stage state S: operator force on the master,
+    environment walls on slaves, disturbance d(t) = a e^{−decay t} sin(2π f t + φ) on all."""
+    env = math.exp(-fcfg[F_DDECAY] * t) * math.sin(2.0 * math.pi * fcfg[F_DFREQ] * t
+                                                    + fcfg[F_DPHASE])
+    for k in range(A):
+        uext[0, k] = dist_amp[0, k] * env
+        uext[1, k] = dist_amp[1, k] * env
+    if opkind != OPK_NONE:
+        f0, f1 = _operator_force(op, opkind, t, S[0, 0], S[1, 0], S[2, 0], S[3, 0])
+        uext[0, 0] += f0
+        uext[1, 0] += f1
     for w in range(nwalls):
         k = int(walls[w, W_AGENT])
         j = int(walls[w, W_JOINT])
-        pen = (S[k, j] - walls[w, W_POS]) * walls[w, W_SIDE]
-        if pen > 0.0:
-            f = -walls[w, W_K] * pen - walls[w, W_B] * S[k, 2 + j] * walls[w, W_SIDE]
-            if f > 0.0:
-                f = 0.0
-            out[k, j] += f * walls[w, W_SIDE]
+        uext[j, k] += _wall_force(walls, w, S[j, k], S[2 + j, k])
+
+
+@njit(cache=True)
+def wall_forces(S, walls, nwalls, A):
+    """Environment force on every agent at state S (for analysis): → (2, A)."""
+    out = np.zeros((2, A))
+    for w in range(nwalls):
+        k = int(walls[w, W_AGENT])
+        j = int(walls[w, W_JOINT])
+        out[j, k] += _wall_force(walls, w, S[j, k], S[2 + j, k])
     return out
 
 
+# --------------------------------------------------------------------------- right-hand side
+@njit(cache=True, inline="always")
+def _agent_rates(k, S, out, theta, gains, g, tau, target, uext, continuous):
+    """dS/dt of agent k: plant (eq. (1)-(2)), virtual system (eqs. (virtual_m_c),
+    (virtual_si_c)), controller (eq. (tol_c) held or (tol_event) continuous) and adaptation."""
+    q0 = S[0, k]
+    q1 = S[1, k]
+    dq0 = S[2, k]
+    dq1 = S[3, k]
+    x0 = S[4, k]
+    x1 = S[5, k]
+    dx0 = S[6, k]
+    dx1 = S[7, k]
+    lam = gains[G_LAM, k]
+    kappa = gains[G_KAPPA, k]
+    c1, c2, s2, c12 = trig_s(q0, q1)
+    e0 = q0 - x0
+    e1 = q1 - x1
+    a0 = lam * (dq0 - dx0)
+    a1 = lam * (dq1 - dx1)
+    b0 = lam * e0
+    b1 = lam * e1
+    r0 = dq0 + b0
+    r1 = dq1 + b1
+    if continuous:
+        y0, y1 = regressor_theta_s(S[8, k], S[9, k], S[10, k], S[11, k], S[12, k], c1, c2, s2,
+                                   c12, dq0, dq1, a0, a1, b0, b1, g)
+        u0 = -kappa * r0 - y0
+        u1 = -kappa * r1 - y1
+    else:
+        u0 = tau[0, k]
+        u1 = tau[1, k]
+    lim = gains[G_TAUMAX, k]
+    u0 = min(max(u0, -lim), lim) + uext[0, k]
+    u1 = min(max(u1, -lim), lim) + uext[1, k]
+    dd0, dd1 = forward_dynamics_s(theta[0, k], theta[1, k], theta[2, k], theta[3, k],
+                                  theta[4, k], c1, c2, s2, c12, dq0, dq1, u0, u1, g)
+    alpha = gains[G_ALPHA, k]
+    beta = gains[G_BETA, k]
+    gam = gains[G_GAMMA, k]
+    w0, w1, w2, w3, w4 = regressor_transpose_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g,
+                                               r0, r1)
+    out[0, k] = dq0
+    out[1, k] = dq1
+    out[2, k] = dd0
+    out[3, k] = dd1
+    out[4, k] = dx0
+    out[5, k] = dx1
+    out[6, k] = observer_accel(x0, dx0, q0, target[0, k], alpha, kappa, beta)
+    out[7, k] = observer_accel(x1, dx1, q1, target[1, k], alpha, kappa, beta)
+    out[8, k] = gam * w0
+    out[9, k] = gam * w1
+    out[10, k] = gam * w2
+    out[11, k] = gam * w3
+    out[12, k] = gam * w4
+
+
+@njit(cache=True)
+def _rates(S, out, theta, gains, g, tau, target, uext, continuous):
+    """dS/dt for every agent, one plain loop (few agents)."""
+    A = S.shape[1]
+    if continuous:
+        for k in range(A):
+            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, True)
+    else:
+        for k in range(A):
+            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, False)
+
+
+@njit(cache=True, parallel=True)
+def _rates_par(S, out, theta, gains, g, tau, target, uext, continuous):
+    """dS/dt for every agent as a parallel, vectorized loop (many agents)."""
+    A = S.shape[1]
+    if continuous:
+        for k in prange(A):
+            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, True)
+    else:
+        for k in prange(A):
+            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, False)
+
+
+@njit(cache=True)
+def _stage(S, out, theta, gains, g, tau, target, uext, continuous, par):
+    if par:
+        _rates_par(S, out, theta, gains, g, tau, target, uext, continuous)
+    else:
+        _rates(S, out, theta, gains, g, tau, target, uext, continuous)
+
+
+@njit(cache=True, inline="always")
+def _control_terms(S, k, gains, g):
+    """(r, Yθ̂, τ) of agent k at state S: eqs. (errors_v), (s_variable), (Y_z1), (tol_c)."""
+    q0 = S[0, k]
+    q1 = S[1, k]
+    dq0 = S[2, k]
+    dq1 = S[3, k]
+    lam = gains[G_LAM, k]
+    kappa = gains[G_KAPPA, k]
+    c1, c2, s2, c12 = trig_s(q0, q1)
+    e0 = q0 - S[4, k]
+    e1 = q1 - S[5, k]
+    r0 = dq0 + lam * e0
+    r1 = dq1 + lam * e1
+    y0, y1 = regressor_theta_s(S[8, k], S[9, k], S[10, k], S[11, k], S[12, k], c1, c2, s2, c12,
+                               dq0, dq1, lam * (dq0 - S[6, k]), lam * (dq1 - S[7, k]),
+                               lam * e0, lam * e1, g)
+    return r0, r1, y0, y1, -kappa * r0 - y0, -kappa * r1 - y1
+
+
+@njit(cache=True, inline="always")
+def _controller_update(S, k, gains, g, tau, yk, rk):
+    """Recompute agent k's torque from its current state (an event of eq. (event1)); store the
+    values at t_k that ρ_z and ε_z are measured from."""
+    r0, r1, y0, y1, t0, t1 = _control_terms(S, k, gains, g)
+    tau[0, k] = t0
+    tau[1, k] = t1
+    yk[0, k] = y0
+    yk[1, k] = y1
+    rk[0, k] = r0
+    rk[1, k] = r1
+
+
+# --------------------------------------------------------------------------- bookkeeping
 @njit(cache=True, inline="always")
 def _stat_add(st, row, t):
     """Update inter-event statistics [count, last, min, max, sum] of one agent / channel."""
@@ -217,36 +295,22 @@ def _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, agent, kind, slave):
 
 
 @njit(cache=True)
-def _controller_update(S, k, gains, g, tau, yk, rk):
-    """Recompute agent k's torque from its current state (event of eq. (event1)); store the
-    values at t_k that ρ_z and ε_z are measured from."""
-    r0, r1, y0, y1, t0, t1 = control_terms_1(S[k, 8:], S[k, 0], S[k, 1], S[k, 2], S[k, 3],
-                                             S[k, 4], S[k, 5], S[k, 6], S[k, 7],
-                                             gains[k, G_LAM], gains[k, G_KAPPA], g)
-    tau[k, 0] = t0
-    tau[k, 1] = t1
-    yk[k, 0] = y0
-    yk[k, 1] = y1
-    rk[k, 0] = r0
-    rk[k, 1] = r1
-
-
-@njit(cache=True)
-def _slave_instant(S, t, step, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step, bbuf_slave,
+def _slave_instant(S, A, t, step, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step, bbuf_slave,
                    bbuf_val, bptr, picks, st_b, ev_t, ev_agent, ev_kind, ev_slave):
-    """A slave-side instant s_k: sample every slave, let the protocol pick, send (eqs. (3)-(5))."""
-    N = S.shape[0] - 1
+    """A slave-side instant s_k: sample every slave, let the protocol pick, send
+    (eqs. (updating_x_sk), (weighting_matrices), (greatest_error))."""
+    N = A - 1
     protocol = icfg[I_PROTOCOL]
     for i in range(N):
-        eta[i, 0] = xhat[i, 0] - S[i + 1, 4]
-        eta[i, 1] = xhat[i, 1] - S[i + 1, 5]
-        xbar_s[i, 0] = S[i + 1, 4]
-        xbar_s[i, 1] = S[i + 1, 5]
+        eta[i, 0] = xhat[i, 0] - S[4, i + 1]
+        eta[i, 1] = xhat[i, 1] - S[5, i + 1]
+        xbar_s[i, 0] = S[4, i + 1]
+        xbar_s[i, 1] = S[5, i + 1]
     kk = ist[S_KSLAVE]
     if protocol == P_ALL:
         for i in range(N):
-            xhat[i, 0] = S[i + 1, 4]
-            xhat[i, 1] = S[i + 1, 5]
+            xhat[i, 0] = S[4, i + 1]
+            xhat[i, 1] = S[5, i + 1]
             if not ring_push(bbuf_step, bbuf_slave, bbuf_val, bptr, step, i,
                              xhat[i, 0], xhat[i, 1]):
                 return False
@@ -259,8 +323,8 @@ def _slave_instant(S, t, step, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step, bbuf_
             i = min(int(xorshift_uniform(ist, S_RNG) * N), N - 1)
         else:
             i = tod_pick(eta, Q)
-        xhat[i, 0] = S[i + 1, 4]
-        xhat[i, 1] = S[i + 1, 5]
+        xhat[i, 0] = S[4, i + 1]
+        xhat[i, 1] = S[5, i + 1]
         if not ring_push(bbuf_step, bbuf_slave, bbuf_val, bptr, step, i, xhat[i, 0], xhat[i, 1]):
             return False
         picks[i] += 1
@@ -276,8 +340,8 @@ def _slave_instant(S, t, step, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step, bbuf_
 @njit(cache=True)
 def _master_send(S, t, step, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val, fptr, st_f,
                  ev_t, ev_agent, ev_kind, ev_slave):
-    xbar_m[0] = S[0, 4]
-    xbar_m[1] = S[0, 5]
+    xbar_m[0] = S[4, 0]
+    xbar_m[1] = S[5, 0]
     if not ring_push(fbuf_step, fbuf_slave, fbuf_val, fptr, step, 0, xbar_m[0], xbar_m[1]):
         return False
     _stat_add(st_f, 0, t)
@@ -286,30 +350,30 @@ def _master_send(S, t, step, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val, fptr,
 
 
 @njit(cache=True)
-def _log_row(row, t, S, tau, gains, saturate, offsets, log_idx, log_t, log_q, log_dq, log_x,
-             log_dx, log_th, log_tau, log_sync, log_sync_stats):
+def _log_row(row, t, S, A, tau, gains, saturate, offsets, log_idx, log_t, log_q, log_dq,
+             log_x, log_dx, log_th, log_tau, log_sync, log_sync_stats):
     """Write one decimated log row: full states of the logged agents, sync errors of all.
     The logged torque is the applied one (after saturation, before external forces)."""
     log_t[row] = t
     for a in range(log_idx.shape[0]):
         k = log_idx[a]
         for j in range(NQ):
-            log_q[row, a, j] = S[k, j]
-            log_dq[row, a, j] = S[k, 2 + j]
-            log_x[row, a, j] = S[k, 4 + j]
-            log_dx[row, a, j] = S[k, 6 + j]
-            u = tau[k, j]
+            log_q[row, a, j] = S[j, k]
+            log_dq[row, a, j] = S[2 + j, k]
+            log_x[row, a, j] = S[4 + j, k]
+            log_dx[row, a, j] = S[6 + j, k]
+            u = tau[j, k]
             if saturate:
-                u = min(max(u, -gains[k, G_TAUMAX]), gains[k, G_TAUMAX])
+                u = min(max(u, -gains[G_TAUMAX, k]), gains[G_TAUMAX, k])
             log_tau[row, a, j] = u
         for j in range(NP):
-            log_th[row, a, j] = S[k, 8 + j]
-    N = S.shape[0] - 1
+            log_th[row, a, j] = S[8 + j, k]
+    N = A - 1
     mx = 0.0
     ms = 0.0
     for i in range(N):
-        e0 = S[0, 0] - (S[i + 1, 0] - offsets[i + 1, 0])
-        e1 = S[0, 1] - (S[i + 1, 1] - offsets[i + 1, 1])
+        e0 = S[0, 0] - (S[0, i + 1] - offsets[0, i + 1])
+        e1 = S[1, 0] - (S[1, i + 1] - offsets[1, i + 1])
         e2 = e0 * e0 + e1 * e1
         ms += e2
         if e2 > mx:
@@ -321,37 +385,35 @@ def _log_row(row, t, S, tau, gains, saturate, offsets, log_idx, log_t, log_q, lo
 
 
 @njit(cache=True)
-def _check(S, divlim, ist, step):
-    """Stop on a non-finite or exploding state; record step, agent and quantity."""
-    A = S.shape[0]
+def _check(S, A, divlim, ist, step):
+    """Stop on a non-finite or exploding state; record step, agent and quantity.
+
+    The per-agent sum of |S| flags candidates (NaN and inf propagate); the offending quantity
+    is then located exactly (|value| ≥ divlim or non-finite).
+    """
     for k in range(A):
         s = 0.0
         for c in range(NS):
-            s += abs(S[k, c])
+            s += abs(S[c, k])
         if not (s < divlim):
             for c in range(NS):
-                v = S[k, c]
-                if not (abs(v) < divlim):
+                if not (abs(S[c, k]) < divlim):
                     ist[S_STATUS] = STATUS_DIVERGED
                     ist[S_BADSTEP] = step
                     ist[S_BADAGENT] = k
                     ist[S_BADQTY] = c
                     return False
-            ist[S_STATUS] = STATUS_DIVERGED
-            ist[S_BADSTEP] = step
-            ist[S_BADAGENT] = k
-            ist[S_BADQTY] = 0
-            return False
     return True
 
 
+# --------------------------------------------------------------------------- the loop
 @njit(cache=True)
 def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dkn,
-              op, walls, dist, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
+              op, walls, dist_amp, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
               recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr, bbuf_step, bbuf_slave, bbuf_val,
               bptr, picks, st_ctrl, st_f, st_b, ev_t, ev_agent, ev_kind, ev_slave,
               log_idx, log_t, log_q, log_dq, log_x, log_dx, log_th, log_tau, log_sync,
-              log_sync_stats, k1, k2, k3, k4, tmp, target, eta, ydot):
+              log_sync_stats, k1, k2, k3, k4, tmp, target, uext, eta, cur):
     """Advance the closed loop from step ``ist[S_STEP]`` to step ``n_end``.
 
     Step 0 must have been prepared by :func:`initialize` (t = 0 events). Returns the status
@@ -362,8 +424,9 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
     Paper Algorithm 1 (scheme etc), Algorithm 2 (scheme etcom), closed loops (closed-loop_v_c)
     and (closed-loop_v); DESIGN §1 discrete-time semantics.
     """
-    A = S.shape[0]
+    A = icfg[I_NAGENTS]
     N = A - 1
+    par = A >= PAR_MIN
     dt = fcfg[F_DT]
     g = fcfg[F_G]
     scheme = icfg[I_SCHEME]
@@ -373,9 +436,13 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
     saturate = icfg[I_SATURATE] != 0
     opkind = icfg[I_OPKIND]
     nwalls = icfg[I_NWALLS]
+    forces = icfg[I_FORCES] != 0
+    nu_uniform = icfg[I_NU_UNIFORM] != 0
     dkf = icfg[I_DKF]
     dkb = icfg[I_DKB]
     tol = 1e-9
+    half = 0.5 * dt
+    sixth = dt / 6.0
     n = ist[S_STEP]
     while n < n_end:
         t = n * dt
@@ -401,42 +468,46 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
                 recv_hat[i, j] = bbuf_val[kb, j]
             bptr[1] += 1
         target[0, 0] = recv_sum[0] / N
-        target[0, 1] = recv_sum[1] / N
-        for i in range(N):
-            target[i + 1, 0] = recv_m[0] + offsets[i + 1, 0]
-            target[i + 1, 1] = recv_m[1] + offsets[i + 1, 1]
+        target[1, 0] = recv_sum[1] / N
+        for k in range(1, A):
+            target[0, k] = recv_m[0] + offsets[0, k]
+            target[1, k] = recv_m[1] + offsets[1, k]
         # ---- RK4 over the continuous state
-        _deriv(t, S, k1, theta, gains, g, tau, target, op, opkind, walls, nwalls, dist,
-               continuous, saturate, ydot)
-        for k in range(A):
-            for c in range(NS):
-                tmp[k, c] = S[k, c] + 0.5 * dt * k1[k, c]
-        _deriv(t + 0.5 * dt, tmp, k2, theta, gains, g, tau, target, op, opkind, walls, nwalls,
-               dist, continuous, saturate, ydot)
-        for k in range(A):
-            for c in range(NS):
-                tmp[k, c] = S[k, c] + 0.5 * dt * k2[k, c]
-        _deriv(t + 0.5 * dt, tmp, k3, theta, gains, g, tau, target, op, opkind, walls, nwalls,
-               dist, continuous, saturate, ydot)
-        for k in range(A):
-            for c in range(NS):
-                tmp[k, c] = S[k, c] + dt * k3[k, c]
-        _deriv(t + dt, tmp, k4, theta, gains, g, tau, target, op, opkind, walls, nwalls, dist,
-               continuous, saturate, ydot)
-        for k in range(A):
-            for c in range(NS):
-                S[k, c] += dt / 6.0 * (k1[k, c] + 2.0 * k2[k, c] + 2.0 * k3[k, c] + k4[k, c])
+        if forces:
+            _forces(t, S, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
+        _stage(S, k1, theta, gains, g, tau, target, uext, continuous, par)
+        for c in range(NS):
+            for k in range(A):
+                tmp[c, k] = S[c, k] + half * k1[c, k]
+        if forces:
+            _forces(t + half, tmp, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
+        _stage(tmp, k2, theta, gains, g, tau, target, uext, continuous, par)
+        for c in range(NS):
+            for k in range(A):
+                tmp[c, k] = S[c, k] + half * k2[c, k]
+        if forces:
+            _forces(t + half, tmp, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
+        _stage(tmp, k3, theta, gains, g, tau, target, uext, continuous, par)
+        for c in range(NS):
+            for k in range(A):
+                tmp[c, k] = S[c, k] + dt * k3[c, k]
+        if forces:
+            _forces(t + dt, tmp, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
+        _stage(tmp, k4, theta, gains, g, tau, target, uext, continuous, par)
+        for c in range(NS):
+            for k in range(A):
+                S[c, k] += sixth * (k1[c, k] + 2.0 * k2[c, k] + 2.0 * k3[c, k] + k4[c, k])
         n += 1
         t = n * dt
         ist[S_STEP] = n
-        if not _check(S, fcfg[F_DIVLIM], ist, n):
+        if not _check(S, A, fcfg[F_DIVLIM], ist, n):
             break
         # ---- step end: transmissions (master first), then controller updates
         if scheme == SCHEME_ETCOM:
-            dxs = S[0, 6] * S[0, 6] + S[0, 7] * S[0, 7]
-            d0 = S[0, 4] - xbar_m[0]
-            d1 = S[0, 5] - xbar_m[1]
-            if comm_trigger(d0 * d0 + d1 * d1, gains[0, G_C], fcfg[F_PM], fcfg[F_BETAM],
+            dxs = S[6, 0] * S[6, 0] + S[7, 0] * S[7, 0]
+            d0 = S[4, 0] - xbar_m[0]
+            d1 = S[5, 0] - xbar_m[1]
+            if comm_trigger(d0 * d0 + d1 * d1, gains[G_C, 0], fcfg[F_PM], fcfg[F_BETAM],
                             fcfg[F_EPSC], fcfg[F_NUC], dxs, t) >= 0.0:
                 if not _master_send(S, t, n, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val,
                                     fptr, st_f, ev_t, ev_agent, ev_kind, ev_slave):
@@ -445,15 +516,15 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
             fire = icfg[I_HEARTBEAT] != 0 and heartbeat_due(n, ist[S_LASTSLAVE], h_steps)
             if not fire:
                 for i in range(1, A):
-                    dxs = S[i, 6] * S[i, 6] + S[i, 7] * S[i, 7]
-                    d0 = S[i, 4] - xbar_s[i - 1, 0]
-                    d1 = S[i, 5] - xbar_s[i - 1, 1]
-                    if comm_trigger(d0 * d0 + d1 * d1, gains[i, G_C], fcfg[F_PS], fcfg[F_BETAM],
-                                    fcfg[F_EPSC], fcfg[F_NUC], dxs, t) >= 0.0:
+                    dxs = S[6, i] * S[6, i] + S[7, i] * S[7, i]
+                    d0 = S[4, i] - xbar_s[i - 1, 0]
+                    d1 = S[5, i] - xbar_s[i - 1, 1]
+                    if comm_trigger(d0 * d0 + d1 * d1, gains[G_C, i], fcfg[F_PS],
+                                    fcfg[F_BETAM], fcfg[F_EPSC], fcfg[F_NUC], dxs, t) >= 0.0:
                         fire = True
                         break
             if fire:
-                if not _slave_instant(S, t, n, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step,
+                if not _slave_instant(S, A, t, n, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step,
                                       bbuf_slave, bbuf_val, bptr, picks, st_b, ev_t, ev_agent,
                                       ev_kind, ev_slave):
                     ist[S_STATUS] = STATUS_OVERFLOW
@@ -463,30 +534,46 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
                                 st_f, ev_t, ev_agent, ev_kind, ev_slave):
                 ist[S_STATUS] = STATUS_OVERFLOW
                 break
-            if not _slave_instant(S, t, n, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step,
+            if not _slave_instant(S, A, t, n, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step,
                                   bbuf_slave, bbuf_val, bptr, picks, st_b, ev_t, ev_agent,
                                   ev_kind, ev_slave):
                 ist[S_STATUS] = STATUS_OVERFLOW
                 break
         if scheme == SCHEME_ETC:
+            # ι_z of every agent in one vectorizable pass, then the (rare) updates
+            dec = math.exp(-gains[G_NU, 0] * t)
             for k in range(A):
-                r0, r1, y0, y1, _, _ = control_terms_1(
-                    S[k, 8:], S[k, 0], S[k, 1], S[k, 2], S[k, 3], S[k, 4], S[k, 5], S[k, 6],
-                    S[k, 7], gains[k, G_LAM], gains[k, G_KAPPA], g)
-                p0 = y0 - yk[k, 0]
-                p1 = y1 - yk[k, 1]
-                e0 = r0 - rk[k, 0]
-                e1 = r1 - rk[k, 1]
-                iota = control_trigger(math.sqrt(p0 * p0 + p1 * p1), math.sqrt(e0 * e0 + e1 * e1),
-                                       math.sqrt(r0 * r0 + r1 * r1), gains[k, G_KAPPA],
-                                       gains[k, G_SIGMA], gains[k, G_EPS], gains[k, G_NU], t)
+                r0, r1, y0, y1, t0, t1 = _control_terms(S, k, gains, g)
+                p0 = y0 - yk[0, k]
+                p1 = y1 - yk[1, k]
+                e0 = r0 - rk[0, k]
+                e1 = r1 - rk[1, k]
+                cur[0, k] = r0
+                cur[1, k] = r1
+                cur[2, k] = y0
+                cur[3, k] = y1
+                cur[4, k] = t0
+                cur[5, k] = t1
+                cur[6, k] = (math.sqrt(p0 * p0 + p1 * p1)
+                             + gains[G_KAPPA, k] * math.sqrt(e0 * e0 + e1 * e1)
+                             - 0.5 * gains[G_SIGMA, k] * math.sqrt(r0 * r0 + r1 * r1))
+            for k in range(A):
+                if not nu_uniform:
+                    dec = math.exp(-gains[G_NU, k] * t)
+                iota = cur[6, k] - gains[G_EPS, k] * dec  # ι_z, eq. (eq:event_iota1)
                 if iota >= 0.0:
-                    _controller_update(S, k, gains, g, tau, yk, rk)
+                    rk[0, k] = cur[0, k]
+                    rk[1, k] = cur[1, k]
+                    yk[0, k] = cur[2, k]
+                    yk[1, k] = cur[3, k]
+                    tau[0, k] = cur[4, k]
+                    tau[1, k] = cur[5, k]
                     _stat_add(st_ctrl, k, t)
                     _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, k, EV_CONTROL, -1)
         elif scheme == SCHEME_PERIODIC:
             for k in range(A):
                 _controller_update(S, k, gains, g, tau, yk, rk)
+            for k in range(A):
                 _stat_add(st_ctrl, k, t)
         else:
             # etcom: the continuous controller runs at every loop tick
@@ -498,7 +585,7 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
                     _controller_update(S, k, gains, g, tau, yk, rk)  # τ(t) for the log
             row = ist[S_LOGROW]
             if row < log_t.shape[0]:
-                _log_row(row, t, S, tau, gains, saturate, offsets, log_idx, log_t, log_q,
+                _log_row(row, t, S, A, tau, gains, saturate, offsets, log_idx, log_t, log_q,
                          log_dq, log_x, log_dx, log_th, log_tau, log_sync, log_sync_stats)
                 ist[S_LOGROW] = row + 1
     return ist[S_STATUS]
@@ -511,20 +598,21 @@ def initialize(S, gains, offsets, fcfg, icfg, ist, tau, yk, rk, xbar_m, xhat, xb
                log_q, log_dq, log_x, log_dx, log_th, log_tau, log_sync, log_sync_stats, eta):
     """The t = 0 events: both channels transmit (s_0 = 0), every controller computes τ(0)
     (t_0 = 0), and the first log row is written. ``xhat`` holds the initial hold already."""
-    A = S.shape[0]
+    A = icfg[I_NAGENTS]
     g = fcfg[F_G]
-    for k in range(A):
+    for k in range(S.shape[1]):
         _controller_update(S, k, gains, g, tau, yk, rk)
+    for k in range(A):
         _stat_add(st_ctrl, k, 0.0)
         if icfg[I_SCHEME] == SCHEME_ETC:
             _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, 0.0, k, EV_CONTROL, -1)
     if not _master_send(S, 0.0, 0, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val, fptr, st_f,
                         ev_t, ev_agent, ev_kind, ev_slave):
         ist[S_STATUS] = STATUS_OVERFLOW
-    if not _slave_instant(S, 0.0, 0, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step, bbuf_slave,
+    if not _slave_instant(S, A, 0.0, 0, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step, bbuf_slave,
                           bbuf_val, bptr, picks, st_b, ev_t, ev_agent, ev_kind, ev_slave):
         ist[S_STATUS] = STATUS_OVERFLOW
-    _log_row(0, 0.0, S, tau, gains, icfg[I_SATURATE] != 0, offsets, log_idx, log_t, log_q,
+    _log_row(0, 0.0, S, A, tau, gains, icfg[I_SATURATE] != 0, offsets, log_idx, log_t, log_q,
              log_dq, log_x, log_dx, log_th, log_tau, log_sync, log_sync_stats)
     ist[S_LOGROW] = 1
     return ist[S_STATUS]

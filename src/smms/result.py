@@ -68,11 +68,12 @@ class Result:
         kept = min(nev, st.ev_t.size)
         steps = int(st.ist[E.S_STEP])
         status = int(st.ist[E.S_STATUS])
-        A = st.S.shape[0]
+        S = st.agent_state()
+        A = S.shape[0]
         N = A - 1
         events = {"t": st.ev_t[:kept].copy(), "agent": st.ev_agent[:kept].copy(),
                   "kind": st.ev_kind[:kept].copy(), "slave": st.ev_slave[:kept].copy()}
-        err = final_sync_errors(st.S, sc.offsets)
+        err = final_sync_errors(S, sc.offsets)
         ok_rows = slice(0, rows)
         sync_ms = st.log_sync_stats[ok_rows, 1].copy()
         sync_max = st.log_sync_stats[ok_rows, 0].copy()
@@ -115,7 +116,7 @@ class Result:
                 "forward": ie(st.st_f[0])["min"], "backward": ie(st.st_b[0])["min"]},
             "inter_event": {"control": ctrl_ie, "forward": ie(st.st_f[0]),
                             "backward": ie(st.st_b[0])},
-            "theta_error_final": np.linalg.norm(st.S[:, 8:] - sc.theta, axis=1).tolist(),
+            "theta_error_final": np.linalg.norm(S[:, 8:] - sc.theta, axis=1).tolist(),
             "Q": None if Q_used is None else np.asarray(Q_used).tolist(),
             "events_logged": kept, "events_total": nev, "events_truncated": nev > kept,
             "wall_time_s": wall_time,
@@ -142,7 +143,7 @@ class Result:
             theta_hat=st.log_th[ok_rows].copy(), tau=st.log_tau[ok_rows].copy(),
             log_agents=st.log_idx.copy(), sync=st.log_sync[ok_rows].copy(), sync_max=sync_max,
             sync_ms=sync_ms, events=events, summary=summary, theta=sc.theta.copy(),
-            offsets=sc.offsets.copy(), final_state=st.S.copy(),
+            offsets=sc.offsets.copy(), final_state=S,
         )
 
     # ------------------------------------------------------------------ views

@@ -38,7 +38,7 @@ class EngineState:
     dkn: np.ndarray
     op: np.ndarray
     walls: np.ndarray
-    dist: np.ndarray
+    dist_amp: np.ndarray
     ist: np.ndarray
     tau: np.ndarray
     yk: np.ndarray
@@ -81,8 +81,17 @@ class EngineState:
     k4: np.ndarray
     tmp: np.ndarray
     target: np.ndarray
+    uext: np.ndarray
     eta: np.ndarray
-    ydot: np.ndarray
+    cur: np.ndarray
+
+    @property
+    def n_agents(self) -> int:
+        return int(self.icfg[E.I_NAGENTS])
+
+    def agent_state(self) -> np.ndarray:
+        """The state of the real agents as an (A, 13) array (a copy; padding dropped)."""
+        return np.ascontiguousarray(self.S[:, : self.n_agents].T)
 
     def chunk_args(self) -> tuple:
         """Arguments of :func:`smms.engine.run_chunk` after ``n_end``, in order."""
@@ -104,34 +113,40 @@ def _stats(A: int) -> np.ndarray:
     return st
 
 
+def _lanes(rows: np.ndarray) -> np.ndarray:
+    """(A, m) per-agent rows → (m, A), the engine's agent-last layout."""
+    return np.ascontiguousarray(np.asarray(rows, dtype=float).T)
+
+
 def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     """Allocate and fill every engine array for scenario ``sc``.
 
     ``Q`` overrides the TOD weights (used when ``network.Q = "certificate"``).
     """
     N, n, A = sc.N, sc.n, sc.N + 1
-    S = np.zeros((A, E.NS))
-    S[:, 0:2] = sc.q0
-    S[:, 2:4] = sc.dq0
-    S[:, 4:6] = sc.q0  # x(0) = q(0), ẋ(0) = 0
-    S[:, 8:] = sc.theta0
-    gains = np.zeros((A, E.NGAINS))
-    gains[:, E.G_KAPPA] = sc.kappa
-    gains[:, E.G_LAM] = sc.lam
-    gains[:, E.G_GAMMA] = sc.Gamma
-    gains[:, E.G_ALPHA] = sc.alpha
-    gains[:, E.G_BETA] = sc.beta
-    gains[:, E.G_SIGMA] = sc.sigma
-    gains[:, E.G_EPS] = sc.epsilon
-    gains[:, E.G_NU] = sc.nu
-    gains[:, E.G_C] = sc.c
-    gains[:, E.G_TAUMAX] = sc.tau_max if sc.tau_max is not None else np.inf
+    S0 = np.zeros((A, E.NS))
+    S0[:, 0:2] = sc.q0
+    S0[:, 2:4] = sc.dq0
+    S0[:, 4:6] = sc.q0  # x(0) = q(0), ẋ(0) = 0
+    S0[:, 8:] = sc.theta0
+    G = np.zeros((A, E.NGAINS))
+    G[:, E.G_KAPPA] = sc.kappa
+    G[:, E.G_LAM] = sc.lam
+    G[:, E.G_GAMMA] = sc.Gamma
+    G[:, E.G_ALPHA] = sc.alpha
+    G[:, E.G_BETA] = sc.beta
+    G[:, E.G_SIGMA] = sc.sigma
+    G[:, E.G_EPS] = sc.epsilon
+    G[:, E.G_NU] = sc.nu
+    G[:, E.G_C] = sc.c
+    G[:, E.G_TAUMAX] = sc.tau_max if sc.tau_max is not None else np.inf
     if Q is None:
         if isinstance(sc.Q, str):
             raise ValueError("network.Q = 'certificate': pass the certificate's weights "
                              "(smms.simulate.simulate does this)")
         Q = sc.Q
     data = sc.data
+    dist = data["disturbance"]
     fcfg = np.zeros(E.NFCFG)
     fcfg[E.F_DT] = sc.dt
     fcfg[E.F_G] = sc.gravity
@@ -141,9 +156,13 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     fcfg[E.F_PS] = sc.backward.rate
     fcfg[E.F_BETAM] = sc.beta[0]
     fcfg[E.F_DIVLIM] = data["limits"]["divergence"]
+    fcfg[E.F_DFREQ] = dist["frequency"]
+    fcfg[E.F_DDECAY] = dist["decay"]
+    fcfg[E.F_DPHASE] = dist["phase"]
     protocol = PROTOCOLS.index(sc.protocol)
     op, opkind = _operator_array(data["operator"])
     walls = _walls_array(data["environment"].get("walls", []))
+    dist_amp = _disturbance_array(dist, A)
     icfg = np.zeros(E.NICFG, dtype=np.int64)
     icfg[E.I_SCHEME] = E.SCHEMES.index(sc.scheme)
     icfg[E.I_PROTOCOL] = protocol
@@ -157,6 +176,10 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     icfg[E.I_DKB] = sc.backward.code
     icfg[E.I_SATURATE] = int(sc.tau_max is not None)
     icfg[E.I_NLOG] = len(sc.log_agents)
+    icfg[E.I_NAGENTS] = A
+    icfg[E.I_FORCES] = int(opkind != E.OPK_NONE or walls.shape[0] > 0
+                           or bool(np.any(dist_amp != 0)))
+    icfg[E.I_NU_UNIFORM] = int(np.all(sc.nu == sc.nu[0]))
     # delays
     dpar = np.vstack([sc.forward.params(), sc.backward.params()])
     K = max(sc.forward.knots_t.size, sc.backward.knots_t.size)
@@ -167,7 +190,6 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
         dkn[ch] = dm.knots_t.size
         dkt[ch, : dm.knots_t.size] = dm.knots_t
         dkv[ch, : dm.knots_v.size] = dm.knots_v
-    dist = _disturbance_array(data["disturbance"], A)
     ist = np.zeros(E.NISTATE, dtype=np.int64)
     ist[E.S_RNG] = (sc.seed * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) % (2**63 - 1) or 1
     # initial hold (Definition 1: zero; or the initial state)
@@ -183,11 +205,12 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     la = len(sc.log_agents)
     n_sync = min(N, 64)
     max_ev = data["log"]["max_events"]
+    offsets = _lanes(sc.offsets)
     return EngineState(
-        S=S, theta=np.ascontiguousarray(sc.theta), gains=gains,
-        offsets=np.ascontiguousarray(sc.offsets), Q=np.ascontiguousarray(Q, dtype=float),
-        fcfg=fcfg, icfg=icfg, dpar=dpar, dkt=dkt, dkv=dkv, dkn=dkn, op=op, walls=walls,
-        dist=dist, ist=ist, tau=np.zeros((A, n)), yk=np.zeros((A, n)), rk=np.zeros((A, n)),
+        S=_lanes(S0), theta=_lanes(sc.theta), gains=_lanes(G), offsets=offsets,
+        Q=np.ascontiguousarray(Q, dtype=float), fcfg=fcfg, icfg=icfg, dpar=dpar, dkt=dkt,
+        dkv=dkv, dkn=dkn, op=op, walls=walls, dist_amp=dist_amp, ist=ist,
+        tau=np.zeros((n, A)), yk=np.zeros((n, A)), rk=np.zeros((n, A)),
         xbar_m=np.zeros(n), xhat=xhat, xbar_s=np.zeros((N, n)), recv_m=recv_m,
         recv_hat=xhat.copy(), recv_sum=xhat.sum(axis=0),
         fbuf_step=np.zeros(cap_f, dtype=np.int64), fbuf_slave=np.zeros(cap_f, dtype=np.int64),
@@ -202,9 +225,9 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
         log_dx=np.full((L, la, n), np.nan), log_th=np.full((L, la, sc.p), np.nan),
         log_tau=np.full((L, la, n), np.nan), log_sync=np.full((L, n_sync), np.nan),
         log_sync_stats=np.full((L, 2), np.nan),
-        k1=np.zeros((A, E.NS)), k2=np.zeros((A, E.NS)), k3=np.zeros((A, E.NS)),
-        k4=np.zeros((A, E.NS)), tmp=np.zeros((A, E.NS)), target=np.zeros((A, n)),
-        eta=np.zeros((N, n)), ydot=np.zeros(sc.p),
+        k1=np.zeros((E.NS, A)), k2=np.zeros((E.NS, A)), k3=np.zeros((E.NS, A)),
+        k4=np.zeros((E.NS, A)), tmp=np.zeros((E.NS, A)), target=np.zeros((n, A)),
+        uext=np.zeros((n, A)), eta=np.zeros((N, n)), cur=np.zeros((7, A)),
     )
 
 
@@ -241,7 +264,8 @@ def _walls_array(walls: list[dict]) -> np.ndarray:
 
 
 def _disturbance_array(d: dict, A: int) -> np.ndarray:
-    arr = np.zeros((A, E.NDIST))
+    """Per-agent disturbance amplitudes (2, A); frequency, decay and phase are shared."""
+    arr = np.zeros((2, A))
     agents = d["agents"]
     if agents == "all":
         idx = np.arange(A)
@@ -251,11 +275,7 @@ def _disturbance_array(d: dict, A: int) -> np.ndarray:
         idx = np.arange(1, A)
     else:
         idx = np.array(agents, dtype=int)
-    amp = np.broadcast_to(d["amplitude"], (2,))
-    arr[idx, E.DI_A0], arr[idx, E.DI_A1] = amp
-    arr[:, E.DI_FREQ] = d["frequency"]
-    arr[:, E.DI_DECAY] = d["decay"]
-    arr[:, E.DI_PHASE] = d["phase"]
+    arr[:, idx] = np.broadcast_to(d["amplitude"], (2,))[:, None]
     return arr
 
 
@@ -264,7 +284,7 @@ def run_state(st: EngineState, n_steps: int, *, progress: bool | None = None,
     """Run the t = 0 events and then ``n_steps`` steps on ``st``; returns wall time (s)."""
     t0 = time.perf_counter()
     E.initialize(*st.init_args())
-    A = st.S.shape[0]
+    A = st.n_agents
     if chunk is None:
         chunk = max(1000, int(2e7 // max(A, 1)))
     done = 0
@@ -309,6 +329,24 @@ def simulate(scenario: Scenario, *, progress: bool | None = None,
         from smms.certificates import certificate_weights
 
         Q, cert_info = certificate_weights(scenario)
+    startup = warm_up(scenario, Q)
     st = build_state(scenario, Q=Q)
     wall = run_state(st, scenario.n_steps, progress=progress)
-    return Result.from_state(scenario, st, wall, Q_used=st.Q.copy(), certificate=cert_info)
+    res = Result.from_state(scenario, st, wall, Q_used=st.Q.copy(), certificate=cert_info)
+    res.summary["startup_s"] = startup
+    return res
+
+
+_WARM = False
+
+
+def warm_up(scenario: Scenario, Q: np.ndarray | None = None) -> float:
+    """Load (or compile) the engine once per process with a one-step run of ``scenario``, so
+    that ``wall_time_s`` measures the run itself. Returns the seconds it took (0 if warm)."""
+    global _WARM
+    if _WARM:
+        return 0.0
+    t0 = time.perf_counter()
+    run_state(build_state(scenario, Q=Q), 1, progress=False)
+    _WARM = True
+    return time.perf_counter() - t0

@@ -36,6 +36,8 @@ import math
 import numpy as np
 from numba import njit
 
+from smms.numerics import sincos
+
 N_JOINTS = 2
 N_PARAMS = 5
 PHYSICAL_KEYS = ("m1", "m2", "l1", "lc1", "lc2", "I1", "I2")
@@ -256,3 +258,46 @@ class Planar2:
     def forward_dynamics(self, theta, q, dq, u, g: float) -> np.ndarray:
         return forward_dynamics(self._2d(theta, 5), self._2d(q, 2), self._2d(dq, 2),
                                 self._2d(u, 2), float(g))
+
+
+# --------------------------------------------------------------------------- scalar-argument
+# kernels for the engine's vectorized agent loop: parameters and trigonometric terms as plain
+# scalars, results as tuples (registers, no arrays), so LLVM can vectorize over agents.
+@njit(cache=True, inline="always")
+def trig_s(q0, q1):
+    """(cos q1, cos q2, sin q2, cos(q1 + q2)) from the branch-free :func:`~smms.numerics.sincos`."""
+    s1, c1 = sincos(q0)
+    s2, c2 = sincos(q1)
+    return c1, c2, s2, c1 * c2 - s1 * s2
+
+
+@njit(cache=True, inline="always")
+def forward_dynamics_s(t0, t1, t2, t3, t4, c1, c2, s2, c12, dq0, dq1, u0, u1, g):
+    """q̈ = M⁻¹ (u − C q̇ − G) with θ = (t0 … t4) and the trigonometric terms as scalars."""
+    m12 = t2 + t1 * c2
+    m11 = t0 + 2.0 * t1 * c2
+    hs = t1 * s2
+    r0 = u0 + hs * (dq1 * dq0 + (dq0 + dq1) * dq1) - g * (t3 * c1 + t4 * c12)
+    r1 = u1 - hs * dq0 * dq0 - g * t4 * c12
+    inv = 1.0 / (m11 * t2 - m12 * m12)
+    return (t2 * r0 - m12 * r1) * inv, (m11 * r1 - m12 * r0) * inv
+
+
+@njit(cache=True, inline="always")
+def regressor_theta_s(t0, t1, t2, t3, t4, c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g):
+    """Y(q, q̇, a, b) θ with θ = (t0 … t4) as scalars."""
+    y0 = (t0 * a0 + t1 * (c2 * (2.0 * a0 + a1) - s2 * (dq1 * b0 + (dq0 + dq1) * b1))
+          + t2 * a1 - g * (t3 * c1 + t4 * c12))
+    y1 = t1 * (c2 * a0 + s2 * dq0 * b0) + t2 * (a0 + a1) - g * t4 * c12
+    return y0, y1
+
+
+@njit(cache=True, inline="always")
+def regressor_transpose_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g, r0, r1):
+    """Yᵀ r as a 5-tuple."""
+    return (a0 * r0,
+            (c2 * (2.0 * a0 + a1) - s2 * (dq1 * b0 + (dq0 + dq1) * b1)) * r0
+            + (c2 * a0 + s2 * dq0 * b0) * r1,
+            a1 * r0 + (a0 + a1) * r1,
+            -g * c1 * r0,
+            -g * c12 * (r0 + r1))

@@ -1,0 +1,351 @@
+"""Tests of the LMI certificates (Lemma 1, Theorems 1-2) in ``smms.stability``.
+
+Reference values: ``/work/shared/reference/certify-golden.json`` (independent full-matrix cvxpy
+implementation, margin 1e-6, bisection on [1e-4, 2]) and closed forms derived by hand in
+``docs/certificates.md`` (section "Hand-derived cases").
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import cvxpy as cp
+import numpy as np
+import pytest
+from scipy.optimize import brentq, minimize
+
+from smms import stability as st
+from smms.stability import Design, certify, lemma1_theta, lmi_margin, max_c, max_delay, max_h
+
+GOLDEN = Path("/work/shared/reference/certify-golden.json")
+CASE1 = dict(N=2, alpha_m=6.0, alpha_s=6.0, beta_m=3.0, beta_s=3.0, d_m=0.05, d_s=0.05,
+             p_m=0.0, p_s=0.1, h=0.5)
+
+
+def case1(**kw) -> Design:
+    args = {**CASE1, **kw}
+    return Design.identical(**args)
+
+
+def hetero3(**kw) -> Design:
+    base = dict(N=3, alpha_m=15.0, beta_m=2.0, alpha_s=[10.0, 12.0, 14.0], beta_s=[2.0, 3.0, 2.5],
+                d_m=0.02, d_s=0.04, p_m=0.0, p_s=0.2, h=1.0)
+    return Design(**{**base, **kw})
+
+
+# ---------------------------------------------------------------- hand-derived references
+
+
+@pytest.mark.parametrize("N", [2, 3, 7, 50])
+def test_lemma1_theta_is_exact(N):
+    """Omega_i < 0 for some q > 0 iff u < theta_N p (p = 1): check just inside and outside."""
+    th = lemma1_theta(N)
+    if N == 2:
+        assert th == pytest.approx(3 - 2 * math.sqrt(2), rel=1e-14)
+    a = 1.0 / (N - 1)
+    qs = np.linspace(1e-9, 1.0, 200_001)
+
+    def best(u):  # max over q of lambda_max(Omega), Omega = [[-a q + u, q], [q, -1 + q]]
+        return float(st._eig2max(-a * qs + u, qs, -1 + qs).min())
+
+    assert best(th * (1 - 1e-3)) < 0
+    assert best(th * (1 + 1e-3)) > 0
+
+
+def _hand_max_h(alpha_m, A_s, beta_m, d_m, d_s, p_s, N, theorem=1, c=0.0):
+    """Margin-free max h for identical slaves (docs/certificates.md): the LMIs reduce to
+    X(r) Y(r) > K h^2 with K = beta_m^2 (N-1) / (4 (1-p_s) theta_N)."""
+    K = beta_m**2 * (N - 1) / (4 * (1 - p_s) * lemma1_theta(N))
+
+    def g(h):
+        tm, ts = (h + d_m, h + d_s) if theorem == 1 else (d_m, d_s)
+        off = 0.0 if theorem == 1 else beta_m / 2 + c
+
+        def negxy(lr):
+            rm, rs = np.exp(lr)
+            X = A_s - off - ts * rs - beta_m**2 * tm / (4 * rm)
+            Y = alpha_m - off - tm * rm - beta_m**2 * ts / (4 * rs)
+            return -min(X, 0) * 1e6 - X * Y if X > 0 and Y > 0 else 1e6 - min(X, Y)
+
+        res = minimize(negxy, np.log([beta_m / 2, beta_m / 2]), method="Nelder-Mead",
+                       options={"xatol": 1e-12, "fatol": 1e-14, "maxiter": 4000})
+        return -res.fun - K * h * h
+
+    return brentq(g, 1e-6, 5.0, xtol=1e-14)
+
+
+def test_golden_case1_closed_form():
+    """Golden case 1 by hand: h* = (alpha - 3 beta d/... ) -> 5.85 / (3 + sqrt(K))."""
+    K = 9 / (4 * 0.9 * (3 - 2 * math.sqrt(2)))
+    h_hand = 5.85 / (3 + math.sqrt(K))
+    assert h_hand == pytest.approx(0.8581210330367088, rel=1e-5)
+    assert _hand_max_h(6, 6, 3, 0.05, 0.05, 0.1, 2) == pytest.approx(h_hand, rel=1e-8)
+
+
+@pytest.mark.parametrize("N,theorem", [(2, 1), (3, 1), (5, 2), (10, 1)])
+def test_max_h_matches_hand_derivation(N, theorem):
+    d = Design.identical(N, 8.0, 7.0, 2.5, 2.0, 0.03, 0.06, 0.0, 0.3, 0.1, c_m=0.4, c_s=0.4)
+    A_s = 2.5 * 7.0 / 2.0
+    ref = _hand_max_h(8.0, A_s, 2.5, 0.03, 0.06, 0.3, N, theorem, 0.4)
+    res = max_h(d, theorem, rtol=1e-7)
+    assert res.value == pytest.approx(ref, rel=2e-4)  # margin 1e-6 shifts the maximum slightly
+
+
+def test_n1_no_tod():
+    """N = 1: no TOD (eta terms and Lemma 1 vanish); conditions 6 - 3(h + d) > 0 by hand."""
+    d = Design.identical(1, 6.0, 6.0, 3.0, 3.0, 0.05, 0.05, 0.0, 0.1, 1.0)
+    c = certify(d)
+    assert c.feasible and c.lemma1 == "not needed"
+    assert np.array_equal(c.Q, [1.0]) and set(c.unknowns) == {"R_m", "R_s"}
+    res = max_h(d)
+    assert res.value == pytest.approx(1.95, rel=1e-5)
+    for m in ("reduced", "scalar", "full"):
+        assert certify(d.replace(h=1.949), method=m).feasible
+        assert certify(d.replace(h=1.951), method=m).status == "infeasible"
+
+
+def test_max_c_hand():
+    """Theorem 2, golden case 1 gains, h = 0.5: c* = 4.35 - h sqrt(K) by hand."""
+    K = 9 / (4 * 0.9 * (3 - 2 * math.sqrt(2)))
+    res = max_c(case1(h=0.5))
+    assert res.value == pytest.approx(4.35 - 0.5 * math.sqrt(K), rel=1e-5)
+    assert res.certificate.feasible
+    assert not certify(case1(h=0.5, c_m=res.bracket[1], c_s=res.bracket[1]), 2).feasible
+    assert res.bracket[1] - res.bracket[0] == pytest.approx(res.tol)
+    res_r = max_c(hetero3(h=0.5), method="reduced")
+    res_s = max_c(hetero3(h=0.5), method="scalar")
+    assert res_r.value == pytest.approx(res_s.value, rel=1e-5)
+
+
+# ---------------------------------------------------------------- golden reference
+
+
+def _golden():
+    return json.loads(GOLDEN.read_text())["cases"]
+
+
+@pytest.mark.parametrize("k", [0, 1, 2])
+def test_golden_max_h(k):
+    """Reproduce certify-golden.json (provenance: /work/shared/reference/README.md)."""
+    case = _golden()[k]
+    d = Design(N=case["N"], alpha_m=case["alpha_m"], beta_m=case["beta_m"],
+               alpha_s=case["alpha_s"], beta_s=case["beta_s"], d_m=case["d_m"], d_s=case["d_s"],
+               p_m=0.0, p_s=case["p_s"], h=0.1, c_m=case.get("c_m", 0.0),
+               c_s=case.get("c_s", 0.0))
+    res = max_h(d, case["theorem"], lo=1e-4, hi=2.0, margin=1e-6)
+    assert res.value == pytest.approx(case["max_h"], rel=1e-5)
+    # the full-matrix form agrees on both sides of the reference value
+    hstar = case["max_h"]
+    assert certify(d.replace(h=hstar * (1 - 1e-4)), case["theorem"], "full").feasible
+    assert not certify(d.replace(h=hstar * (1 + 1e-4)), case["theorem"], "full").feasible
+
+
+# ---------------------------------------------------------------- must-fail cases
+
+
+def test_infeasible_alpha_too_small_for_delay():
+    d = case1(alpha_m=0.5, alpha_s=0.5, d_m=1.0, d_s=1.0, h=1e-3)
+    for th in (1, 2):
+        c = certify(d, th)
+        assert c.status == "infeasible" and not c.feasible and c.Q is None
+        assert ("Xi_i" if th == 1 else "Pi_i") in c.reason
+
+
+def test_infeasible_h_too_large():
+    c = certify(case1(h=1.0))
+    assert c.status == "infeasible"
+    assert "Lemma 1 (Omega_i)" in c.reason and c.lemma1 == "feasible"
+
+
+def test_theorem2_zero_delay_is_infeasible():
+    c = certify(case1(d_m=0.0, h=0.1), 2)
+    assert c.status == "infeasible" and "d_m = 0" in c.reason
+
+
+def test_kappa_sigma():
+    d = case1(h=0.3)
+    ok = certify(d.replace(kappa=[5, 5, 5], sigma=[1, 2, 3]))
+    assert ok.feasible and not any("not checked" in n for n in ok.notes)
+    bad = certify(d.replace(kappa=[5, 5, 5], sigma=[1, 6, 1]))
+    assert bad.status == "infeasible" and bad.reason == "kappa <= sigma for agent s1"
+    bad_m = certify(d.replace(kappa=[2, 5, 5], sigma=[2, 1, 1]))
+    assert bad_m.reason == "kappa <= sigma for agent m"
+    assert any("not checked" in n for n in certify(d).notes)
+    assert certify(d.replace(kappa=[5, 5, 5], sigma=[9, 9, 9]), 2).feasible  # Theorem 2: no
+
+
+def test_design_validation():
+    with pytest.raises(ValueError, match="p_s"):
+        case1(p_s=1.0)
+    with pytest.raises(ValueError, match="alpha_s"):
+        Design(N=2, alpha_m=1, beta_m=1, alpha_s=[1, 2, 3], beta_s=1, d_m=0, d_s=0, p_m=0,
+               p_s=0, h=0.1)
+    with pytest.raises(ValueError, match="h"):
+        case1(h=0.0)
+    with pytest.raises(ValueError, match="method"):
+        certify(case1(), method="bogus")
+    with pytest.raises(ValueError, match="symmetric"):
+        certify(hetero3(), method="symmetric")
+
+
+# ---------------------------------------------------------------- agreement of the forms
+
+
+def _random_design(rng, N, identical):
+    k = 1 if identical else N
+    beta_m = rng.uniform(1, 4)
+    return Design(N=N, alpha_m=rng.uniform(4, 15), beta_m=beta_m,
+                  alpha_s=np.repeat(rng.uniform(4, 15, k), N // k),
+                  beta_s=np.repeat(rng.uniform(1, 4, k), N // k),
+                  d_m=rng.uniform(0.01, 0.1), d_s=rng.uniform(0.01, 0.1), p_m=0.0,
+                  p_s=rng.uniform(0, 0.5), h=0.1, c_m=rng.uniform(0, 0.5),
+                  c_s=np.repeat(rng.uniform(0, 0.5, k), N // k))
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_methods_agree_near_boundary(seed):
+    rng = np.random.default_rng(seed)
+    N = int(rng.integers(2, 4))
+    d = _random_design(rng, N, identical=seed % 2 == 0)
+    theorem = 1 + seed % 2
+    hstar = max_h(d, theorem, rtol=1e-5).value
+    assert np.isfinite(hstar)
+    methods = ["reduced", "scalar", "full"] + (["symmetric"] if d.homogeneous else [])
+    for factor, expect in ((0.5, True), (1 - 2e-3, True), (1 + 2e-3, False), (1.5, False)):
+        dd = d.replace(h=hstar * factor)
+        got = {m: certify(dd, theorem, m, diagnose=False).status for m in methods}
+        assert set(got.values()) == {"feasible" if expect else "infeasible"}, got
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_clarabel_and_scs_agree(seed):
+    rng = np.random.default_rng(100 + seed)
+    d = _random_design(rng, int(rng.integers(2, 6)), identical=seed % 3 == 0)
+    hstar = max_h(d, rtol=1e-4).value
+    for factor in (0.8, 1.2):
+        dd = d.replace(h=hstar * factor)
+        a = certify(dd, solver="clarabel", fallback=None, diagnose=False)
+        b = certify(dd, solver="scs", fallback=None, diagnose=False)
+        assert a.status == ("feasible" if factor < 1 else "infeasible")
+        assert b.status == a.status, (b.status, b.reason)
+
+
+def test_structured_margin_equals_dense():
+    rng = np.random.default_rng(7)
+    d = hetero3(N=4, alpha_s=rng.uniform(5, 9, 4), beta_s=rng.uniform(1, 3, 4), c_s=0.1)
+    for theorem in (1, 2):
+        unk = {"R_m": 1.3, "R_s": rng.uniform(0.5, 2, 4), "P": rng.uniform(1, 3, 4),
+               "U": rng.uniform(0.01, 0.1, 4), "Z": rng.uniform(0.001, 0.05, 4),
+               "Q": rng.uniform(0.1, 0.5, 4)}
+        a, b = lmi_margin(d, unk, theorem), lmi_margin(d, unk, theorem, dense=True)
+        assert a.keys() == b.keys()
+        for k in a:
+            assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-12)
+    ds = case1(N=5)
+    unk = {"R_m": 1.3, "R_s": 1.1, "P": 2.0, "U": 0.03, "Z": 0.01, "Q": 0.2}
+    a, b = lmi_margin(ds, unk), lmi_margin(ds, unk, dense=True)
+    for k in a:
+        assert a[k] == pytest.approx(b[k], rel=1e-9, abs=1e-12)
+
+
+def test_certificate_content_and_json():
+    c = certify(hetero3(h=0.8))
+    assert c.feasible and c.method == "reduced" and c.solver == "clarabel"
+    assert c.Q.shape == (3,) and c.Q.max() == 1.0 and c.margin < 0
+    mats = st.assemble_lmis(hetero3(h=0.8), c.unknowns, 1)
+    assert max(np.linalg.eigvalsh(M)[-1] for M in mats["Xi"] + mats["Omega"]) < 0
+    json.dumps(c.to_dict())
+    json.dumps(max_h(case1(), rtol=1e-3).to_dict())
+    full = certify(hetero3(h=0.8), method="full")
+    assert full.feasible and full.unknowns["R_s"].shape == (3, 2, 2) and full.Q.shape == (3,)
+
+
+# ---------------------------------------------------------------- solver failures
+
+
+def test_solver_error_gives_unknown(monkeypatch):
+    def boom(self, *a, **k):
+        raise cp.SolverError("injected failure")
+
+    monkeypatch.setattr(cp.Problem, "solve", boom)
+    c = certify(case1(h=0.3))
+    assert c.status == "unknown" and not c.feasible and "injected failure" in c.reason
+    assert c.solver == "clarabel+scs"
+
+
+def test_inaccurate_status_gives_unknown(monkeypatch):
+    real = cp.Problem.solve
+
+    def inaccurate(self, *a, **k):
+        out = real(self, *a, **k)
+        self._status = cp.OPTIMAL_INACCURATE
+        return out
+
+    monkeypatch.setattr(cp.Problem, "solve", inaccurate)
+    c = certify(case1(h=0.3))
+    assert c.status == "unknown" and "optimal_inaccurate" in c.reason
+
+
+def test_fallback_used_when_primary_fails(monkeypatch):
+    real = cp.Problem.solve
+
+    def clarabel_fails(self, *a, solver=None, **k):
+        if solver == cp.CLARABEL:
+            raise cp.SolverError("clarabel down")
+        return real(self, *a, solver=solver, **k)
+
+    monkeypatch.setattr(cp.Problem, "solve", clarabel_fails)
+    c = certify(case1(h=0.3))
+    assert c.status == "feasible" and c.solver == "clarabel+scs" and c.margin < 0
+
+
+def test_disagreement_gives_unknown(monkeypatch):
+    """Primary near-feasible (inaccurate) but fallback claims infeasible -> unknown."""
+    real = cp.Problem.solve
+
+    def fake(self, *a, solver=None, **k):
+        out = real(self, *a, solver=cp.CLARABEL, **{})
+        self._status = cp.OPTIMAL_INACCURATE if solver == cp.CLARABEL else cp.INFEASIBLE
+        return out
+
+    monkeypatch.setattr(cp.Problem, "solve", fake)
+    c = certify(case1(h=0.3))
+    assert c.status == "unknown" and "disagree" in c.reason
+
+
+# ---------------------------------------------------------------- searches and monotonicity
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_monotone_in_h_and_d(seed):
+    rng = np.random.default_rng(200 + seed)
+    d = _random_design(rng, int(rng.integers(2, 5)), identical=False)
+    theorem = 1 + seed % 2
+    hs = np.geomspace(1e-3, 2.0, 25)
+    fe = [certify(d.replace(h=h), theorem, diagnose=False).feasible for h in hs]
+    assert fe == sorted(fe, reverse=True) and fe[0], fe
+    ds = np.geomspace(1e-3, 3.0, 25)
+    dh = d.replace(h=0.3 * max_h(d, theorem, rtol=1e-3).value)
+    fe = [certify(dh.replace(d_m=x, d_s=x), theorem, diagnose=False).feasible for x in ds]
+    assert fe == sorted(fe, reverse=True) and fe[0], fe
+
+
+@pytest.mark.parametrize("search", ["h", "delay"])
+def test_maximum_certified_below_not_above(search):
+    d = hetero3(h=0.5)
+    res = max_h(d) if search == "h" else max_delay(d, hi=5.0)
+    assert res.certificate.feasible and res.tol <= 1e-7 * res.bracket[1] * 1.0001
+    key = {"h": ("h",), "delay": ("d_m", "d_s")}[search]
+    lo, hi = res.bracket
+    assert certify(d.replace(**{k: lo for k in key})).feasible
+    assert not certify(d.replace(**{k: hi for k in key})).feasible
+    assert res.value == lo
+
+
+def test_search_edges():
+    low = max_h(case1(alpha_m=0.1, alpha_s=0.1))
+    assert math.isnan(low.value) and not low.certificate.feasible
+    high = max_h(case1(N=1), hi=1.0)
+    assert high.value == 1.0 and high.bracket == (1.0, 1.0)
