@@ -1,33 +1,205 @@
 """Many runs at once: scenarios that share a shape run in one compiled call over the cores.
 
-:func:`run_many` is the entry point the sweep engine uses: it takes validated scenarios and
-returns their summaries in order.
+Scenarios with the same number of agents, steps, logging shape and event-log width are
+*batched*: their engine arrays are stacked along a leading run axis (ring buffers, delay knots
+and event logs padded to the largest), and :func:`run_batch_kernel` runs every run's
+:func:`smms.engine.initialize` and :func:`smms.engine.run_chunk` in a Numba ``prange`` over the
+runs. Each run goes through exactly the code of a single run, so a batched result equals the
+one-by-one result bit for bit (tested). Scenarios of different shapes fall into different
+batches; :func:`run_many` handles the grouping and keeps the input order.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import fields
 
+import numpy as np
+from numba import njit, prange
+
+from smms import engine as E
+from smms.result import Result
 from smms.scenario import Scenario
+from smms.simulate import EngineState, build_state, warm_up
+
+# arrays whose first axis may differ between runs of one batch (padded to the largest)
+_PAD_AXIS0 = {"fbuf_step", "fbuf_slave", "fbuf_val", "bbuf_step", "bbuf_slave", "bbuf_val",
+              "ev_t", "ev_agent", "ev_kind", "ev_slave"}
+_PAD_AXIS1 = {"dkt", "dkv"}
+_NAMES = [f.name for f in fields(EngineState)]
 
 
-def run_many(scenarios: Sequence[Scenario], certify: bool = False) -> list[dict]:
+@njit(cache=True, parallel=True)
+def run_batch_kernel(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op,
+                     walls, dist_amp, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
+                     recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr, bbuf_step, bbuf_slave,
+                     bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t, ev_agent, ev_kind,
+                     ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx, log_th, log_tau,
+                     log_sync, log_sync_stats, k1, k2, k3, k4, tmp, target, uext, eta, cur):
+    """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel)."""
+    B = S.shape[0]
+    for b in prange(B):
+        if ist[b, E.S_STEP] == 0 and ist[b, E.S_LOGROW] == 0:
+            E.initialize(S[b], gains[b], offsets[b], fcfg[b], icfg[b], ist[b], tau[b], yk[b],
+                         rk[b], xbar_m[b], xhat[b], xbar_s[b], fbuf_step[b], fbuf_slave[b],
+                         fbuf_val[b], fptr[b], bbuf_step[b], bbuf_slave[b], bbuf_val[b],
+                         bptr[b], picks[b], Q[b], st_ctrl[b], st_f[b], st_b[b], ev_t[b],
+                         ev_agent[b], ev_kind[b], ev_slave[b], log_idx[b], log_t[b], log_q[b],
+                         log_dq[b], log_x[b], log_dx[b], log_th[b], log_tau[b], log_sync[b],
+                         log_sync_stats[b], eta[b])
+        if ist[b, E.S_STATUS] == E.STATUS_OK:
+            E.run_chunk(n_end[b], S[b], theta[b], gains[b], offsets[b], Q[b], fcfg[b], icfg[b],
+                        dpar[b], dkt[b], dkv[b], dkn[b], op[b], walls[b], dist_amp[b], ist[b],
+                        tau[b], yk[b], rk[b], xbar_m[b], xhat[b], xbar_s[b], recv_m[b],
+                        recv_hat[b], recv_sum[b], fbuf_step[b], fbuf_slave[b], fbuf_val[b],
+                        fptr[b], bbuf_step[b], bbuf_slave[b], bbuf_val[b], bptr[b], picks[b],
+                        st_ctrl[b], st_f[b], st_b[b], ev_t[b], ev_agent[b], ev_kind[b],
+                        ev_slave[b], log_idx[b], log_t[b], log_q[b], log_dq[b], log_x[b],
+                        log_dx[b], log_th[b], log_tau[b], log_sync[b], log_sync_stats[b], k1[b],
+                        k2[b], k3[b], k4[b], tmp[b], target[b], uext[b], eta[b], cur[b])
+
+
+def shape_key(st: EngineState) -> tuple:
+    """Runs with equal keys can share a batch."""
+    key = []
+    for name in _NAMES:
+        shape = getattr(st, name).shape
+        if name in _PAD_AXIS0:
+            shape = shape[1:]
+        elif name in _PAD_AXIS1:
+            shape = shape[:1] + shape[2:]
+        key.append((name, shape))
+    return tuple(key)
+
+
+def _stack(states: list[EngineState]) -> dict[str, np.ndarray]:
+    out = {}
+    for name in _NAMES:
+        arrs = [getattr(s, name) for s in states]
+        if name in _PAD_AXIS0 or name in _PAD_AXIS1:
+            ax = 0 if name in _PAD_AXIS0 else 1
+            size = max(a.shape[ax] for a in arrs)
+            padded = []
+            for a in arrs:
+                width = [(0, 0)] * a.ndim
+                width[ax] = (0, size - a.shape[ax])
+                padded.append(np.pad(a, width))
+            arrs = padded
+        out[name] = np.ascontiguousarray(np.stack(arrs))
+    return out
+
+
+def _unstack(stacked: dict[str, np.ndarray], states: list[EngineState]) -> None:
+    """Copy the batch's arrays back into each run's own state (original sizes)."""
+    for b, st in enumerate(states):
+        for name in _NAMES:
+            own = getattr(st, name)
+            big = stacked[name][b]
+            if name in _PAD_AXIS1:
+                own[...] = big[:, : own.shape[1]]
+            elif name in _PAD_AXIS0:
+                # ring buffers are consumed already; events beyond the run's own capacity are
+                # dropped exactly as a single run would not have logged them
+                own[...] = big[: own.shape[0]]
+            else:
+                own[...] = big
+
+
+def run_batch(scenarios: Sequence[Scenario], Q: Sequence[np.ndarray | None] | None = None
+              ) -> list[Result]:
+    """Run scenarios of one shape in one parallel compiled call; results in input order.
+
+    Raises
+    ------
+    ValueError
+        If the scenarios do not share a shape (use :func:`run_many`, which groups them).
+    """
+    import time
+
+    if not scenarios:
+        return []
+    Q = list(Q) if Q is not None else [None] * len(scenarios)
+    states = [build_state(sc, Q=q) for sc, q in zip(scenarios, Q, strict=True)]
+    keys = {shape_key(s) for s in states}
+    if len(keys) != 1:
+        raise ValueError("run_batch: scenarios differ in shape (N, steps, logging); use "
+                         "run_many")
+    warm_up(scenarios[0], states[0].Q)
+    _warm_kernel()
+    stacked = _stack(states)
+    n_end = np.array([sc.n_steps for sc in scenarios], dtype=np.int64)
+    t0 = time.perf_counter()
+    run_batch_kernel(n_end, *(stacked[name] for name in _NAMES))
+    wall = time.perf_counter() - t0
+    _unstack(stacked, states)
+    results = []
+    for sc, st in zip(scenarios, states, strict=True):
+        res = Result.from_state(sc, st, wall / len(scenarios), Q_used=st.Q.copy())
+        res.summary["batch_size"] = len(scenarios)
+        results.append(res)
+    return results
+
+
+_KERNEL_WARM = False
+
+
+def _warm_kernel() -> None:
+    """Load the batch kernel once (so a batch's wall time measures the runs)."""
+    global _KERNEL_WARM
+    if _KERNEL_WARM:
+        return
+    from smms.scenario import load_scenario
+
+    sc = load_scenario("paper-etc", {"duration": 0.002})
+    st = build_state(sc)
+    s = _stack([st])
+    run_batch_kernel(np.array([1], dtype=np.int64), *(s[name] for name in _NAMES))
+    _KERNEL_WARM = True
+
+
+def run_many(scenarios: Sequence[Scenario], certify: bool = False,
+             batch_size: int = 64) -> list[dict]:
     """Simulate every scenario and return its summary dict, in input order.
+
+    Scenarios that share a shape run together in batches of up to ``batch_size`` (one
+    parallel compiled call each, see :func:`run_batch`); TOD weights ``"certificate"`` are
+    resolved per scenario first.
 
     Parameters
     ----------
     scenarios : sequence of Scenario
     certify : bool
         Add the ``certified`` block (:func:`smms.certificates.certified_status`).
+    batch_size : int
+        Most runs per compiled call.
     """
-    from smms.simulate import simulate
-
-    out = []
+    Qs: list[np.ndarray | None] = []
     for sc in scenarios:
-        s = simulate(sc, progress=False).summary
-        if certify:
-            from smms.certificates import certified_status
+        if isinstance(sc.Q, str):
+            from smms.certificates import certificate_weights
 
+            Qs.append(certificate_weights(sc)[0])
+        else:
+            Qs.append(None)
+    groups: dict[tuple, list[int]] = {}
+    for i, sc in enumerate(scenarios):
+        key = (sc.N, sc.n_steps, sc.log_every, len(sc.log_agents))
+        groups.setdefault(key, []).append(i)
+    summaries: list[dict | None] = [None] * len(scenarios)
+    for idx in groups.values():
+        for start in range(0, len(idx), batch_size):
+            part = idx[start:start + batch_size]
+            if len(part) == 1:
+                from smms.simulate import simulate
+
+                results = [simulate(scenarios[part[0]], progress=False, Q=Qs[part[0]])]
+            else:
+                results = run_batch([scenarios[i] for i in part], [Qs[i] for i in part])
+            for i, res in zip(part, results, strict=True):
+                summaries[i] = res.summary
+    if certify:
+        from smms.certificates import certified_status
+
+        for sc, s in zip(scenarios, summaries, strict=True):
             s["certified"] = certified_status(sc)
-        out.append(s)
-    return out
+    return summaries  # type: ignore[return-value]
