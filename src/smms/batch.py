@@ -31,11 +31,11 @@ _NAMES = [f.name for f in fields(EngineState)]
 
 @njit(cache=True, parallel=True)
 def run_batch_kernel(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op,
-                     walls, dist_amp, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
+                     wallp, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
                      recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr, bbuf_step, bbuf_slave,
                      bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t, ev_agent, ev_kind,
                      ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx, log_th, log_tau,
-                     log_sync, log_sync_stats, k1, k2, k3, k4, tmp, target, uext, eta, cur):
+                     log_sync, log_sync_stats, target, stage, eta, cur):
     """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel)."""
     B = S.shape[0]
     for b in prange(B):
@@ -49,14 +49,14 @@ def run_batch_kernel(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, 
                          log_sync_stats[b], eta[b])
         if ist[b, E.S_STATUS] == E.STATUS_OK:
             E.run_chunk(n_end[b], S[b], theta[b], gains[b], offsets[b], Q[b], fcfg[b], icfg[b],
-                        dpar[b], dkt[b], dkv[b], dkn[b], op[b], walls[b], dist_amp[b], ist[b],
+                        dpar[b], dkt[b], dkv[b], dkn[b], op[b], wallp[b], ist[b],
                         tau[b], yk[b], rk[b], xbar_m[b], xhat[b], xbar_s[b], recv_m[b],
                         recv_hat[b], recv_sum[b], fbuf_step[b], fbuf_slave[b], fbuf_val[b],
                         fptr[b], bbuf_step[b], bbuf_slave[b], bbuf_val[b], bptr[b], picks[b],
                         st_ctrl[b], st_f[b], st_b[b], ev_t[b], ev_agent[b], ev_kind[b],
                         ev_slave[b], log_idx[b], log_t[b], log_q[b], log_dq[b], log_x[b],
-                        log_dx[b], log_th[b], log_tau[b], log_sync[b], log_sync_stats[b], k1[b],
-                        k2[b], k3[b], k4[b], tmp[b], target[b], uext[b], eta[b], cur[b])
+                        log_dx[b], log_th[b], log_tau[b], log_sync[b], log_sync_stats[b],
+                        target[b], stage[b], eta[b], cur[b])
 
 
 def shape_key(st: EngineState) -> tuple:

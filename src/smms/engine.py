@@ -51,7 +51,7 @@ from smms.robots.planar2 import (
 )
 from smms.triggers import comm_trigger, heartbeat_due, periodic_due
 
-PAR_MIN = 64
+PAR_MIN = 12
 NQ = 2
 NP = 5
 NS = 8 + NP
@@ -83,84 +83,72 @@ ST_COUNT, ST_LAST, ST_MIN, ST_MAX, ST_SUM = range(5)
  OP_TON, OP_TOFF) = range(13)
 NOP = 13
 OPK_NONE, OPK_SPRING, OPK_PULSE = 0, 1, 2
-# wall columns
-W_AGENT, W_JOINT, W_POS, W_SIDE, W_K, W_B = range(6)
-NWALL = 6
+# rows of the per-agent wall / disturbance array ``wallp``: per joint j, rows 4j..4j+3 are
+# the wall's position, side (+1 upper, −1 lower), stiffness K (0: no wall), damping B;
+# rows 8, 9 the disturbance amplitudes of joints 1, 2
+NWALLP = 10
+NSTAGE = 6
+NCUR = 8
 
 
 # --------------------------------------------------------------------------- forces
-@njit(cache=True, inline="always")
-def _operator_force(op, kind, t, q0, q1, dq0, dq1):
-    """f_m: none, a spring–damper human pulling along a sinusoidal reference, or a pulse."""
+@njit(cache=True)
+def _operator_terms(op, kind, t):
+    """Time-only part of the operator force f_m at time t: (F0, F1, ref0, ref1, on).
+
+    The force is ``on · (F + K (ref − q) − B q̇)``: a spring–damper human pulling the master
+    along ``ref(t) = center + amplitude sin(2π f (t − t_on) + phase)`` for t_on ≤ t ≤ t_off
+    (finite energy), or a smooth pulse ``F = amplitude sin²(π (t − t_on)/width)`` (K = B = 0).
+    """
     if kind == OPK_NONE or t < op[OP_TON] or t > op[OP_TOFF]:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0
     if kind == OPK_SPRING:
         w = 2.0 * math.pi * op[OP_FREQ] * (t - op[OP_TON])
-        r0 = op[OP_C0] + op[OP_A0] * math.sin(w + op[OP_PH0])
-        r1 = op[OP_C1] + op[OP_A1] * math.sin(w + op[OP_PH1])
-        return op[OP_K0] * (r0 - q0) - op[OP_B0] * dq0, op[OP_K1] * (r1 - q1) - op[OP_B1] * dq1
-    s = math.sin(math.pi * (t - op[OP_TON]) / (op[OP_TOFF] - op[OP_TON]))
-    return op[OP_A0] * s * s, op[OP_A1] * s * s
+        return (0.0, 0.0, op[OP_C0] + op[OP_A0] * math.sin(w + op[OP_PH0]),
+                op[OP_C1] + op[OP_A1] * math.sin(w + op[OP_PH1]), 1.0)
+    sn = math.sin(math.pi * (t - op[OP_TON]) / (op[OP_TOFF] - op[OP_TON]))
+    return op[OP_A0] * sn * sn, op[OP_A1] * sn * sn, 0.0, 0.0, 1.0
+
+
+@njit(cache=True)
+def _stage_inputs(t, dt, op, opkind, fcfg, stage):
+    """Per-stage, time-only inputs for the stage times t, t + dt/2, t + dt: the disturbance
+    envelope e^{−decay τ} sin(2π f τ + φ) and the operator terms (:func:`_operator_terms`)."""
+    for j in range(3):
+        tj = t + 0.5 * dt * j
+        stage[j, 0] = math.exp(-fcfg[F_DDECAY] * tj) * math.sin(
+            2.0 * math.pi * fcfg[F_DFREQ] * tj + fcfg[F_DPHASE])
+        f0, f1, r0, r1, on = _operator_terms(op, opkind, tj)
+        stage[j, 1] = f0
+        stage[j, 2] = f1
+        stage[j, 3] = r0
+        stage[j, 4] = r1
+        stage[j, 5] = on
 
 
 @njit(cache=True, inline="always")
-def _wall_force(walls, w, qj, dqj):
-    """Force of wall ``w`` on its joint: a stiff spring–damper that only pushes back."""
-    side = walls[w, W_SIDE]
-    pen = (qj - walls[w, W_POS]) * side
-    if pen <= 0.0:
-        return 0.0
-    f = -walls[w, W_K] * pen - walls[w, W_B] * dqj * side
-    if f > 0.0:  # never pull into the wall (no sticky wall)
-        f = 0.0
+def _wall_1(q, dq, pos, side, K, B):  # noqa: N803
+    """Joint-space wall force, branch-free: a stiff spring–damper that only pushes back
+    (K = 0: no wall)."""
+    pen = (q - pos) * side
+    inside = pen > 0.0
+    f = -K * pen - B * dq * side
+    f = min(f, 0.0) if inside else 0.0
     return f * side
 
 
-@njit(cache=True)
-def _forces(t, S, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A):
-    """External torques f + d of every agent at stage state S: operator force on the master,
-    environment walls on slaves, disturbance d(t) = a e^{−decay t} sin(2π f t + φ) on all."""
-    env = math.exp(-fcfg[F_DDECAY] * t) * math.sin(2.0 * math.pi * fcfg[F_DFREQ] * t
-                                                    + fcfg[F_DPHASE])
-    for k in range(A):
-        uext[0, k] = dist_amp[0, k] * env
-        uext[1, k] = dist_amp[1, k] * env
-    if opkind != OPK_NONE:
-        f0, f1 = _operator_force(op, opkind, t, S[0, 0], S[1, 0], S[2, 0], S[3, 0])
-        uext[0, 0] += f0
-        uext[1, 0] += f1
-    for w in range(nwalls):
-        k = int(walls[w, W_AGENT])
-        j = int(walls[w, W_JOINT])
-        uext[j, k] += _wall_force(walls, w, S[j, k], S[2 + j, k])
-
-
-@njit(cache=True)
-def wall_forces(S, walls, nwalls, A):
-    """Environment force on every agent at state S (for analysis): → (2, A)."""
-    out = np.zeros((2, A))
-    for w in range(nwalls):
-        k = int(walls[w, W_AGENT])
-        j = int(walls[w, W_JOINT])
-        out[j, k] += _wall_force(walls, w, S[j, k], S[2 + j, k])
-    return out
-
-
-# --------------------------------------------------------------------------- right-hand side
 @njit(cache=True, inline="always")
-def _agent_rates(k, S, out, theta, gains, g, tau, target, uext, continuous):
-    """dS/dt of agent k: plant (eq. (1)-(2)), virtual system (eqs. (virtual_m_c),
-    (virtual_si_c)), controller (eq. (tol_c) held or (tol_event) continuous) and adaptation."""
-    q0 = S[0, k]
-    q1 = S[1, k]
-    dq0 = S[2, k]
-    dq1 = S[3, k]
-    x0 = S[4, k]
-    x1 = S[5, k]
-    dx0 = S[6, k]
-    dx1 = S[7, k]
-    lam = gains[G_LAM, k]
-    kappa = gains[G_KAPPA, k]
+def _rhs(s, p, w, u, e, g, continuous):
+    """dS/dt of one agent as a 13-tuple: plant (eqs. (1)-(2) with τ + f + d), virtual system
+    (eqs. (virtual_m_c), (virtual_si_c)), controller ((tol_c) held or (tol_event) continuous)
+    and adaptation law θ̂̇ = Γ Yᵀ r.
+
+    ``s`` state (13), ``p`` parameters (θ (5), λ, κ, α, β, Γ, τ_max), ``w`` walls and
+    disturbance (pos, side, K, B per joint, amplitude (2)), ``u`` held inputs (τ (2), received
+    target (2), operator K (2), B (2), is-master), ``e`` stage inputs (env, F (2), ref (2), on).
+    """
+    q0, q1, dq0, dq1, x0, x1, dx0, dx1, h0, h1, h2, h3, h4 = s
+    t0, t1, t2, t3, t4, lam, kappa, alpha, beta, gam, lim = p
     c1, c2, s2, c12 = trig_s(q0, q1)
     e0 = q0 - x0
     e1 = q1 - x1
@@ -171,68 +159,127 @@ def _agent_rates(k, S, out, theta, gains, g, tau, target, uext, continuous):
     r0 = dq0 + b0
     r1 = dq1 + b1
     if continuous:
-        y0, y1 = regressor_theta_s(S[8, k], S[9, k], S[10, k], S[11, k], S[12, k], c1, c2, s2,
-                                   c12, dq0, dq1, a0, a1, b0, b1, g)
-        u0 = -kappa * r0 - y0
-        u1 = -kappa * r1 - y1
+        y0, y1 = regressor_theta_s(h0, h1, h2, h3, h4, c1, c2, s2, c12, dq0, dq1, a0, a1, b0,
+                                   b1, g)
+        v0 = -kappa * r0 - y0
+        v1 = -kappa * r1 - y1
     else:
-        u0 = tau[0, k]
-        u1 = tau[1, k]
-    lim = gains[G_TAUMAX, k]
-    u0 = min(max(u0, -lim), lim) + uext[0, k]
-    u1 = min(max(u1, -lim), lim) + uext[1, k]
-    dd0, dd1 = forward_dynamics_s(theta[0, k], theta[1, k], theta[2, k], theta[3, k],
-                                  theta[4, k], c1, c2, s2, c12, dq0, dq1, u0, u1, g)
-    alpha = gains[G_ALPHA, k]
-    beta = gains[G_BETA, k]
-    gam = gains[G_GAMMA, k]
+        v0 = u[0]
+        v1 = u[1]
+    on = u[8] * e[5]
+    f0 = w[8] * e[0] + _wall_1(q0, dq0, w[0], w[1], w[2], w[3]) + on * (
+        e[1] + u[4] * (e[3] - q0) - u[6] * dq0)
+    f1 = w[9] * e[0] + _wall_1(q1, dq1, w[4], w[5], w[6], w[7]) + on * (
+        e[2] + u[5] * (e[4] - q1) - u[7] * dq1)
+    v0 = min(max(v0, -lim), lim) + f0
+    v1 = min(max(v1, -lim), lim) + f1
+    dd0, dd1 = forward_dynamics_s(t0, t1, t2, t3, t4, c1, c2, s2, c12, dq0, dq1, v0, v1, g)
     w0, w1, w2, w3, w4 = regressor_transpose_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g,
                                                r0, r1)
-    out[0, k] = dq0
-    out[1, k] = dq1
-    out[2, k] = dd0
-    out[3, k] = dd1
-    out[4, k] = dx0
-    out[5, k] = dx1
-    out[6, k] = observer_accel(x0, dx0, q0, target[0, k], alpha, kappa, beta)
-    out[7, k] = observer_accel(x1, dx1, q1, target[1, k], alpha, kappa, beta)
-    out[8, k] = gam * w0
-    out[9, k] = gam * w1
-    out[10, k] = gam * w2
-    out[11, k] = gam * w3
-    out[12, k] = gam * w4
+    return (dq0, dq1, dd0, dd1, dx0, dx1,
+            observer_accel(x0, dx0, q0, u[2], alpha, kappa, beta),
+            observer_accel(x1, dx1, q1, u[3], alpha, kappa, beta),
+            gam * w0, gam * w1, gam * w2, gam * w3, gam * w4)
+
+
+@njit(cache=True, inline="always")
+def _axpy(s, a, k):
+    """s + a·k for 13-tuples."""
+    return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3],
+            s[4] + a * k[4], s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7],
+            s[8] + a * k[8], s[9] + a * k[9], s[10] + a * k[10], s[11] + a * k[11],
+            s[12] + a * k[12])
+
+
+@njit(cache=True, inline="always")
+def _agent_step(k, S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous):
+    """One classic RK4 step of agent k, in registers. Agents are independent within a step:
+    received values are held over it and external forces depend on the agent's own state."""
+    s = (S[0, k], S[1, k], S[2, k], S[3, k], S[4, k], S[5, k], S[6, k], S[7, k], S[8, k],
+         S[9, k], S[10, k], S[11, k], S[12, k])
+    p = (theta[0, k], theta[1, k], theta[2, k], theta[3, k], theta[4, k], gains[G_LAM, k],
+         gains[G_KAPPA, k], gains[G_ALPHA, k], gains[G_BETA, k], gains[G_GAMMA, k],
+         gains[G_TAUMAX, k])
+    w = (wallp[0, k], wallp[1, k], wallp[2, k], wallp[3, k], wallp[4, k], wallp[5, k],
+         wallp[6, k], wallp[7, k], wallp[8, k], wallp[9, k])
+    master = 1.0 if k == 0 else 0.0
+    u = (tau[0, k], tau[1, k], target[0, k], target[1, k], op[OP_K0], op[OP_K1], op[OP_B0],
+         op[OP_B1], master)
+    e0 = (stage[0, 0], stage[0, 1], stage[0, 2], stage[0, 3], stage[0, 4], stage[0, 5])
+    e1 = (stage[1, 0], stage[1, 1], stage[1, 2], stage[1, 3], stage[1, 4], stage[1, 5])
+    e2 = (stage[2, 0], stage[2, 1], stage[2, 2], stage[2, 3], stage[2, 4], stage[2, 5])
+    half = 0.5 * dt
+    k1 = _rhs(s, p, w, u, e0, g, continuous)
+    k2 = _rhs(_axpy(s, half, k1), p, w, u, e1, g, continuous)
+    k3 = _rhs(_axpy(s, half, k2), p, w, u, e1, g, continuous)
+    k4 = _rhs(_axpy(s, dt, k3), p, w, u, e2, g, continuous)
+    sixth = dt / 6.0
+    S[0, k] = s[0] + sixth * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0])
+    S[1, k] = s[1] + sixth * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1])
+    S[2, k] = s[2] + sixth * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2])
+    S[3, k] = s[3] + sixth * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3])
+    S[4, k] = s[4] + sixth * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4])
+    S[5, k] = s[5] + sixth * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5])
+    S[6, k] = s[6] + sixth * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6])
+    S[7, k] = s[7] + sixth * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7])
+    S[8, k] = s[8] + sixth * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8])
+    S[9, k] = s[9] + sixth * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9])
+    S[10, k] = s[10] + sixth * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10])
+    S[11, k] = s[11] + sixth * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11])
+    S[12, k] = s[12] + sixth * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12])
+
+
+@njit(cache=True, inline="always")
+def _agent_end(k, S, gains, g, yk, rk, cur):
+    """Step-end quantities of agent k: r, Yθ̂, the τ an update would apply, the state-
+    dependent part of ι_z (eq. (eq:event_iota1)) and Σ|S| for the divergence check."""
+    r0, r1, y0, y1, t0, t1 = _control_terms(S, k, gains, g)
+    p0 = y0 - yk[0, k]
+    p1 = y1 - yk[1, k]
+    e0 = r0 - rk[0, k]
+    e1 = r1 - rk[1, k]
+    cur[0, k] = r0
+    cur[1, k] = r1
+    cur[2, k] = y0
+    cur[3, k] = y1
+    cur[4, k] = t0
+    cur[5, k] = t1
+    cur[6, k] = (math.sqrt(p0 * p0 + p1 * p1) + gains[G_KAPPA, k] * math.sqrt(e0 * e0 + e1 * e1)
+                 - 0.5 * gains[G_SIGMA, k] * math.sqrt(r0 * r0 + r1 * r1))
+    acc = 0.0
+    for c in range(NS):
+        acc += abs(S[c, k])
+    cur[7, k] = acc
 
 
 @njit(cache=True)
-def _rates(S, out, theta, gains, g, tau, target, uext, continuous):
-    """dS/dt for every agent, one plain loop (few agents)."""
-    A = S.shape[1]
-    if continuous:
-        for k in range(A):
-            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, True)
-    else:
-        for k in range(A):
-            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, False)
+def _step_agents(S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous, yk, rk,
+                 cur):
+    """RK4 step and step-end quantities of every agent, one plain loop (few agents)."""
+    for k in range(S.shape[1]):
+        _agent_step(k, S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous)
+        _agent_end(k, S, gains, g, yk, rk, cur)
 
 
 @njit(cache=True, parallel=True)
-def _rates_par(S, out, theta, gains, g, tau, target, uext, continuous):
-    """dS/dt for every agent as a parallel, vectorized loop (many agents)."""
-    A = S.shape[1]
-    if continuous:
-        for k in prange(A):
-            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, True)
-    else:
-        for k in prange(A):
-            _agent_rates(k, S, out, theta, gains, g, tau, target, uext, False)
+def _step_agents_par(S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous, yk,
+                     rk, cur):
+    """As :func:`_step_agents`, as a parallel loop that LLVM vectorizes (many agents)."""
+    for k in prange(S.shape[1]):
+        _agent_step(k, S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous)
+        _agent_end(k, S, gains, g, yk, rk, cur)
 
 
 @njit(cache=True)
-def _stage(S, out, theta, gains, g, tau, target, uext, continuous, par):
-    if par:
-        _rates_par(S, out, theta, gains, g, tau, target, uext, continuous)
-    else:
-        _rates(S, out, theta, gains, g, tau, target, uext, continuous)
+def wall_forces(S, wallp):
+    """Environment force on every agent at state S (for analysis): → (2, A)."""
+    A = S.shape[1]
+    out = np.zeros((2, A))
+    for k in range(A):
+        for j in range(NQ):
+            out[j, k] = _wall_1(S[j, k], S[2 + j, k], wallp[4 * j, k], wallp[4 * j + 1, k],
+                                wallp[4 * j + 2, k], wallp[4 * j + 3, k])
+    return out
 
 
 @njit(cache=True, inline="always")
@@ -385,17 +432,14 @@ def _log_row(row, t, S, A, tau, gains, saturate, offsets, log_idx, log_t, log_q,
 
 
 @njit(cache=True)
-def _check(S, A, divlim, ist, step):
+def _check(S, A, divlim, ist, step, cur):
     """Stop on a non-finite or exploding state; record step, agent and quantity.
 
-    The per-agent sum of |S| flags candidates (NaN and inf propagate); the offending quantity
-    is then located exactly (|value| ≥ divlim or non-finite).
+    ``cur[7, k] = Σ_c |S[c, k]|`` flags candidates (NaN and inf propagate); the offending
+    quantity is then located exactly (|value| ≥ divlim or non-finite).
     """
     for k in range(A):
-        s = 0.0
-        for c in range(NS):
-            s += abs(S[c, k])
-        if not (s < divlim):
+        if not (cur[7, k] < divlim):
             for c in range(NS):
                 if not (abs(S[c, k]) < divlim):
                     ist[S_STATUS] = STATUS_DIVERGED
@@ -409,11 +453,11 @@ def _check(S, A, divlim, ist, step):
 # --------------------------------------------------------------------------- the loop
 @njit(cache=True)
 def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dkn,
-              op, walls, dist_amp, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
+              op, wallp, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
               recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr, bbuf_step, bbuf_slave, bbuf_val,
               bptr, picks, st_ctrl, st_f, st_b, ev_t, ev_agent, ev_kind, ev_slave,
               log_idx, log_t, log_q, log_dq, log_x, log_dx, log_th, log_tau, log_sync,
-              log_sync_stats, k1, k2, k3, k4, tmp, target, uext, eta, cur):
+              log_sync_stats, target, stage, eta, cur):
     """Advance the closed loop from step ``ist[S_STEP]`` to step ``n_end``.
 
     Step 0 must have been prepared by :func:`initialize` (t = 0 events). Returns the status
@@ -435,14 +479,11 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
     continuous = scheme == SCHEME_ETCOM
     saturate = icfg[I_SATURATE] != 0
     opkind = icfg[I_OPKIND]
-    nwalls = icfg[I_NWALLS]
     forces = icfg[I_FORCES] != 0
     nu_uniform = icfg[I_NU_UNIFORM] != 0
     dkf = icfg[I_DKF]
     dkb = icfg[I_DKB]
     tol = 1e-9
-    half = 0.5 * dt
-    sixth = dt / 6.0
     n = ist[S_STEP]
     while n < n_end:
         t = n * dt
@@ -472,35 +513,19 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
         for k in range(1, A):
             target[0, k] = recv_m[0] + offsets[0, k]
             target[1, k] = recv_m[1] + offsets[1, k]
-        # ---- RK4 over the continuous state
+        # ---- RK4 over the continuous state, agent by agent (decoupled within a step)
         if forces:
-            _forces(t, S, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
-        _stage(S, k1, theta, gains, g, tau, target, uext, continuous, par)
-        for c in range(NS):
-            for k in range(A):
-                tmp[c, k] = S[c, k] + half * k1[c, k]
-        if forces:
-            _forces(t + half, tmp, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
-        _stage(tmp, k2, theta, gains, g, tau, target, uext, continuous, par)
-        for c in range(NS):
-            for k in range(A):
-                tmp[c, k] = S[c, k] + half * k2[c, k]
-        if forces:
-            _forces(t + half, tmp, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
-        _stage(tmp, k3, theta, gains, g, tau, target, uext, continuous, par)
-        for c in range(NS):
-            for k in range(A):
-                tmp[c, k] = S[c, k] + dt * k3[c, k]
-        if forces:
-            _forces(t + dt, tmp, uext, op, opkind, walls, nwalls, dist_amp, fcfg, A)
-        _stage(tmp, k4, theta, gains, g, tau, target, uext, continuous, par)
-        for c in range(NS):
-            for k in range(A):
-                S[c, k] += sixth * (k1[c, k] + 2.0 * k2[c, k] + 2.0 * k3[c, k] + k4[c, k])
+            _stage_inputs(t, dt, op, opkind, fcfg, stage)
+        if par:
+            _step_agents_par(S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous,
+                             yk, rk, cur)
+        else:
+            _step_agents(S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous, yk,
+                         rk, cur)
         n += 1
         t = n * dt
         ist[S_STEP] = n
-        if not _check(S, A, fcfg[F_DIVLIM], ist, n):
+        if not _check(S, A, fcfg[F_DIVLIM], ist, n, cur):
             break
         # ---- step end: transmissions (master first), then controller updates
         if scheme == SCHEME_ETCOM:
@@ -540,23 +565,8 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
                 ist[S_STATUS] = STATUS_OVERFLOW
                 break
         if scheme == SCHEME_ETC:
-            # ι_z of every agent in one vectorizable pass, then the (rare) updates
+            # ι_z from the step-end quantities of _agent_end; updates are rare
             dec = math.exp(-gains[G_NU, 0] * t)
-            for k in range(A):
-                r0, r1, y0, y1, t0, t1 = _control_terms(S, k, gains, g)
-                p0 = y0 - yk[0, k]
-                p1 = y1 - yk[1, k]
-                e0 = r0 - rk[0, k]
-                e1 = r1 - rk[1, k]
-                cur[0, k] = r0
-                cur[1, k] = r1
-                cur[2, k] = y0
-                cur[3, k] = y1
-                cur[4, k] = t0
-                cur[5, k] = t1
-                cur[6, k] = (math.sqrt(p0 * p0 + p1 * p1)
-                             + gains[G_KAPPA, k] * math.sqrt(e0 * e0 + e1 * e1)
-                             - 0.5 * gains[G_SIGMA, k] * math.sqrt(r0 * r0 + r1 * r1))
             for k in range(A):
                 if not nu_uniform:
                     dec = math.exp(-gains[G_NU, k] * t)
@@ -572,8 +582,10 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
                     _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, k, EV_CONTROL, -1)
         elif scheme == SCHEME_PERIODIC:
             for k in range(A):
-                _controller_update(S, k, gains, g, tau, yk, rk)
-            for k in range(A):
+                for j in range(NQ):
+                    rk[j, k] = cur[j, k]
+                    yk[j, k] = cur[2 + j, k]
+                    tau[j, k] = cur[4 + j, k]
                 _stat_add(st_ctrl, k, t)
         else:
             # etcom: the continuous controller runs at every loop tick
@@ -581,8 +593,9 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
                 _stat_add(st_ctrl, k, t)
         if n % log_every == 0:
             if continuous:
-                for k in range(A):
-                    _controller_update(S, k, gains, g, tau, yk, rk)  # τ(t) for the log
+                for k in range(A):  # τ(t) of the continuous controller, for the log
+                    tau[0, k] = cur[4, k]
+                    tau[1, k] = cur[5, k]
             row = ist[S_LOGROW]
             if row < log_t.shape[0]:
                 _log_row(row, t, S, A, tau, gains, saturate, offsets, log_idx, log_t, log_q,

@@ -554,6 +554,12 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
             "stiffness": _num(f"{key}.stiffness", wt.get("stiffness", 500.0), positive=True),
             "damping": _num(f"{key}.damping", wt.get("damping", 5.0), nonneg=True),
         })
+    seen = set()
+    for w, wall in enumerate(walls):
+        if (wall["slave"], wall["joint"]) in seen:
+            _fail(f"environment.walls[{w}]", f"a second wall on slave {wall['slave']} joint "
+                  f"{wall['joint']}: at most one wall per joint")
+        seen.add((wall["slave"], wall["joint"]))
     env_out = {"walls": walls} if walls else {}
 
     # ---- disturbance

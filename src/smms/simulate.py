@@ -12,6 +12,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
@@ -37,8 +38,7 @@ class EngineState:
     dkv: np.ndarray
     dkn: np.ndarray
     op: np.ndarray
-    walls: np.ndarray
-    dist_amp: np.ndarray
+    wallp: np.ndarray
     ist: np.ndarray
     tau: np.ndarray
     yk: np.ndarray
@@ -75,13 +75,8 @@ class EngineState:
     log_tau: np.ndarray
     log_sync: np.ndarray
     log_sync_stats: np.ndarray
-    k1: np.ndarray
-    k2: np.ndarray
-    k3: np.ndarray
-    k4: np.ndarray
-    tmp: np.ndarray
     target: np.ndarray
-    uext: np.ndarray
+    stage: np.ndarray
     eta: np.ndarray
     cur: np.ndarray
 
@@ -161,8 +156,8 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     fcfg[E.F_DPHASE] = dist["phase"]
     protocol = PROTOCOLS.index(sc.protocol)
     op, opkind = _operator_array(data["operator"])
-    walls = _walls_array(data["environment"].get("walls", []))
-    dist_amp = _disturbance_array(dist, A)
+    walls = data["environment"].get("walls", [])
+    wallp = _wall_disturbance_array(walls, dist, A)
     icfg = np.zeros(E.NICFG, dtype=np.int64)
     icfg[E.I_SCHEME] = E.SCHEMES.index(sc.scheme)
     icfg[E.I_PROTOCOL] = protocol
@@ -171,14 +166,13 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     icfg[E.I_HEARTBEAT] = int(data["network"]["heartbeat"])
     icfg[E.I_MAXEV] = data["log"]["max_events"]
     icfg[E.I_OPKIND] = opkind
-    icfg[E.I_NWALLS] = walls.shape[0]
+    icfg[E.I_NWALLS] = len(walls)
     icfg[E.I_DKF] = sc.forward.code
     icfg[E.I_DKB] = sc.backward.code
     icfg[E.I_SATURATE] = int(sc.tau_max is not None)
     icfg[E.I_NLOG] = len(sc.log_agents)
     icfg[E.I_NAGENTS] = A
-    icfg[E.I_FORCES] = int(opkind != E.OPK_NONE or walls.shape[0] > 0
-                           or bool(np.any(dist_amp != 0)))
+    icfg[E.I_FORCES] = int(opkind != E.OPK_NONE or bool(np.any(wallp[8:] != 0)))
     icfg[E.I_NU_UNIFORM] = int(np.all(sc.nu == sc.nu[0]))
     # delays
     dpar = np.vstack([sc.forward.params(), sc.backward.params()])
@@ -209,7 +203,7 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     return EngineState(
         S=_lanes(S0), theta=_lanes(sc.theta), gains=_lanes(G), offsets=offsets,
         Q=np.ascontiguousarray(Q, dtype=float), fcfg=fcfg, icfg=icfg, dpar=dpar, dkt=dkt,
-        dkv=dkv, dkn=dkn, op=op, walls=walls, dist_amp=dist_amp, ist=ist,
+        dkv=dkv, dkn=dkn, op=op, wallp=wallp, ist=ist,
         tau=np.zeros((n, A)), yk=np.zeros((n, A)), rk=np.zeros((n, A)),
         xbar_m=np.zeros(n), xhat=xhat, xbar_s=np.zeros((N, n)), recv_m=recv_m,
         recv_hat=xhat.copy(), recv_sum=xhat.sum(axis=0),
@@ -225,9 +219,8 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
         log_dx=np.full((L, la, n), np.nan), log_th=np.full((L, la, sc.p), np.nan),
         log_tau=np.full((L, la, n), np.nan), log_sync=np.full((L, n_sync), np.nan),
         log_sync_stats=np.full((L, 2), np.nan),
-        k1=np.zeros((E.NS, A)), k2=np.zeros((E.NS, A)), k3=np.zeros((E.NS, A)),
-        k4=np.zeros((E.NS, A)), tmp=np.zeros((E.NS, A)), target=np.zeros((n, A)),
-        uext=np.zeros((n, A)), eta=np.zeros((N, n)), cur=np.zeros((7, A)),
+        target=np.zeros((n, A)), stage=np.zeros((3, E.NSTAGE)), eta=np.zeros((N, n)),
+        cur=np.zeros((E.NCUR, A)),
     )
 
 
@@ -251,21 +244,15 @@ def _operator_array(op: dict) -> tuple[np.ndarray, int]:
     return arr, E.OPK_SPRING
 
 
-def _walls_array(walls: list[dict]) -> np.ndarray:
-    arr = np.zeros((max(len(walls), 1), E.NWALL))
-    for w, wall in enumerate(walls):
-        arr[w, E.W_AGENT] = wall["slave"]
-        arr[w, E.W_JOINT] = wall["joint"] - 1
-        arr[w, E.W_POS] = wall["position"]
-        arr[w, E.W_SIDE] = 1.0 if wall["side"] == "upper" else -1.0
-        arr[w, E.W_K] = wall["stiffness"]
-        arr[w, E.W_B] = wall["damping"]
-    return arr if walls else arr[:0]
-
-
-def _disturbance_array(d: dict, A: int) -> np.ndarray:
-    """Per-agent disturbance amplitudes (2, A); frequency, decay and phase are shared."""
-    arr = np.zeros((2, A))
+def _wall_disturbance_array(walls: list[dict], d: dict, A: int) -> np.ndarray:
+    """Per-agent walls (position, side, K, B per joint; K = 0: none) and disturbance
+    amplitudes, shape (10, A); the disturbance's frequency, decay and phase are shared."""
+    arr = np.zeros((E.NWALLP, A))
+    arr[1] = arr[5] = 1.0
+    for wall in walls:
+        k, j = wall["slave"], wall["joint"] - 1
+        arr[4 * j: 4 * j + 4, k] = (wall["position"], 1.0 if wall["side"] == "upper" else -1.0,
+                                   wall["stiffness"], wall["damping"])
     agents = d["agents"]
     if agents == "all":
         idx = np.arange(A)
@@ -275,7 +262,7 @@ def _disturbance_array(d: dict, A: int) -> np.ndarray:
         idx = np.arange(1, A)
     else:
         idx = np.array(agents, dtype=int)
-    arr[:, idx] = np.broadcast_to(d["amplitude"], (2,))[:, None]
+    arr[8:10, idx] = np.broadcast_to(d["amplitude"], (2,))[:, None]
     return arr
 
 
@@ -346,6 +333,10 @@ def warm_up(scenario: Scenario, Q: np.ndarray | None = None) -> float:
     global _WARM
     if _WARM:
         return 0.0
+    cache = Path(E.__file__).parent / "__pycache__"
+    if not any(cache.glob("engine.run_chunk-*.nbi")):
+        sys.stderr.write("smms: compiling the simulation engine (first run only; about a "
+                         "minute, then cached)...\n")
     t0 = time.perf_counter()
     run_state(build_state(scenario, Q=Q), 1, progress=False)
     _WARM = True
