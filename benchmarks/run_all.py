@@ -111,11 +111,61 @@ def machine() -> str:
             f"{numba.__version__}")
 
 
+def _subprocess_json(code: str, threads: int) -> dict:
+    """Run ``code`` (which prints one JSON line) in a fresh process with ``threads`` threads."""
+    import json
+
+    env = {**os.environ, "NUMBA_NUM_THREADS": str(threads)}
+    cp = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                        check=True, cwd=ROOT)
+    return json.loads(cp.stdout.strip().splitlines()[-1])
+
+
+_BIG_RUN = """
+import json, sys
+sys.path.insert(0, "benchmarks")
+from run_all import scenario, bench_engine
+sc = scenario("{scheme}", {N}, {dur})
+print(json.dumps(bench_engine(sc, repeats=1)))
+"""
+
+_BATCH = """
+import json, time, sys
+sys.path.insert(0, "benchmarks")
+from run_all import scenario
+from smms.batch import run_many
+runs = [scenario("etc", 3, 2.0).with_overrides({{"seed": s, "network.protocol": "random"}})
+        for s in range({n})]
+run_many(runs[:4])
+t0 = time.perf_counter()
+run_many(runs)
+dt = time.perf_counter() - t0
+print(json.dumps({{"runs": len(runs), "wall_s": dt, "steps": runs[0].n_steps}}))
+"""
+
+_SWEEP = """
+import json, time, shutil, tempfile
+from pathlib import Path
+from smms.sweep import run_sweep
+out = Path(tempfile.mkdtemp())
+t0 = time.perf_counter()
+df = run_sweep(Path("examples/sweeps/large.toml"), out=out, workers=2, progress=False,
+               plots=False)
+dt = time.perf_counter() - t0
+shutil.rmtree(out)
+print(json.dumps({"runs": len(df), "wall_s": dt}))
+"""
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--write", type=Path, default=None, help="write the Markdown report here")
     ap.add_argument("--quick", action="store_true", help="smaller sizes (a smoke run)")
     args = ap.parse_args(argv)
+    if os.environ.get("NUMBA_NUM_THREADS") != "1":
+        # the single-run tables are one-core numbers: rerun this script with one thread
+        env = {**os.environ, "NUMBA_NUM_THREADS": "1"}
+        return subprocess.call([sys.executable, *sys.argv], env=env)
     quick = args.quick
     lines: list[str] = []
 
@@ -130,63 +180,75 @@ def main(argv: list[str] | None = None) -> int:
     out()
     out("A robot-step is one agent (master or slave) advanced by one base step dt = 1 ms: RK4 on")
     out("plant, observer and adaptation, triggers, protocol and delayed channels. Scenario: the")
-    out("default preset (planar2 arms, gravity on, sine delays, TOD) with N slaves. Times are the")
-    out("best of 3 runs on one core (wall clock), after a warm-up run that loads the compile "
-        "cache.")
+    out("default preset (planar2 arms, gravity on, sine delays, TOD) with N slaves. Single-run")
+    out("numbers are on one core (`NUMBA_NUM_THREADS=1`), best of 3 runs (1 for N = 10 000),")
+    out("wall clock, after a warm-up run that loads the compile cache. The NumPy loop is")
+    out("`benchmarks/numpy_loop.py` (one Python iteration per step, vectorised over agents) on")
+    out("the first steps of the same scenario.")
     out()
     sizes = [(3, 10.0), (100, 2.0)] + ([] if quick else [(10_000, 10.0)])
     if quick:
         sizes = [(3, 2.0), (100, 0.5)]
-    out("## One run: engine vs the plain-NumPy loop")
+    out("## One run, one core: engine vs the plain-NumPy loop")
     out()
     out("| scheme | N | steps | engine robot-steps/s | ns / robot-step | NumPy loop robot-steps/s"
         " | ratio |")
     out("|---|---|---|---|---|---|---|")
-    results = {}
     for scheme in ("etc", "etcom", "periodic"):
         for N, dur in sizes:
             sc = scenario(scheme, N, dur)
             e = bench_engine(sc, repeats=1 if N >= 10_000 else 3)
-            np_steps = 300 if N >= 10_000 else (1000 if quick else 3000)
+            np_steps = 200 if N >= 10_000 else (1000 if quick else 3000)
             nres = bench_numpy(sc, np_steps)
-            results[(scheme, N)] = (e, nres)
             out(f"| {scheme} | {N} | {sc.n_steps} | {e['rsps']:.3g} | "
                 f"{e['ns_per_robot_step']:.0f} | {nres['rsps']:.3g} | "
                 f"{e['rsps'] / nres['rsps']:.0f}× |")
     out()
+    if not quick:
+        out("## N = 10 000 slaves for 10 s (dt = 1 ms), both cores")
+        out()
+        out("| scheme | wall time | robot-steps/s |")
+        out("|---|---|---|")
+        for scheme in ("etc", "etcom", "periodic"):
+            r = _subprocess_json(_BIG_RUN.format(scheme=scheme, N=10_000, dur=10.0), threads=2)
+            out(f"| {scheme} | {r['wall_s']:.1f} s | {r['rsps']:.3g} |")
+        out()
     out("## Growth")
     out()
-    Ns = [10, 30, 100, 300, 1000] if not quick else [10, 30, 100]
-    out("| scheme | cost exponent in N (N = " + ", ".join(map(str, Ns)) + ", 1 s) "
-        "| exponent in duration (N = 10; 1, 2, 4, 8 s) |")
+    Ns = [10, 30, 100, 300, 1000, 3000] if not quick else [10, 30, 100]
+    Ts = [1.0, 2.0, 4.0, 8.0] if not quick else [0.5, 1.0, 2.0]
+    out("Least-squares exponents of wall time ∝ N^a (N = " + ", ".join(map(str, Ns))
+        + "; 1 s) and ∝ T^b (N = 100; T = " + ", ".join(f"{t:g}" for t in Ts) + " s).")
+    out("Below N ≈ 12 the engine runs a plain loop; above, a vectorized parallel loop whose")
+    out("fixed per-step cost (~1.5 µs) is amortised as N grows, so a < 1 there.")
+    out()
+    out("| scheme | a (in N) | b (in duration) |")
     out("|---|---|---|")
     for scheme in ("etc", "etcom", "periodic"):
         tN = [bench_engine(scenario(scheme, N, 1.0), repeats=2)["wall_s"] for N in Ns]
-        Ts = [1.0, 2.0, 4.0, 8.0] if not quick else [0.5, 1.0, 2.0]
-        tT = [bench_engine(scenario(scheme, 10, T), repeats=2)["wall_s"] for T in Ts]
+        tT = [bench_engine(scenario(scheme, 100, T), repeats=2)["wall_s"] for T in Ts]
         out(f"| {scheme} | {fit_exponent(Ns, tN):.2f} | {fit_exponent(Ts, tT):.2f} |")
     out()
-    try:
-        from smms.batch import run_many
-    except ImportError:
-        run_many = None
-    if run_many is not None:
-        out("## Many runs")
-        out()
-        runs = [scenario("etc", 3, 2.0).with_overrides({"seed": s, "network.protocol": "random"})
-                for s in range(16 if quick else 64)]
-        run_many(runs[:2])
-        t0 = time.perf_counter()
-        run_many(runs)
-        dt = time.perf_counter() - t0
-        out(f"`smms.batch.run_many`: {len(runs)} runs (etc, N = 3, 2 s each) in {dt:.2f} s → "
-            f"{len(runs) / dt:.1f} runs/s, "
-            f"{len(runs) * 4 * runs[0].n_steps / dt:.3g} robot-steps/s.")
+    out("## Many runs")
+    out()
+    nb = 32 if quick else 256
+    r = _subprocess_json(_BATCH.format(n=nb), threads=2)
+    out(f"`smms.batch.run_many` (batches of 64 runs in one parallel compiled call, 2 threads): "
+        f"{r['runs']} runs (etc, N = 3, 2 s each) in {r['wall_s']:.2f} s → "
+        f"{r['runs'] / r['wall_s']:.0f} runs/s, "
+        f"{r['runs'] * 4 * r['steps'] / r['wall_s']:.3g} robot-steps/s.")
+    out()
+    if not quick:
+        r = _subprocess_json(_SWEEP, threads=1)
+        out(f"`smms sweep examples/sweeps/large.toml` on a local Dask cluster (2 worker "
+            f"processes, 1 thread each; cluster start-up included): {r['runs']} runs (2 s each) "
+            f"in {r['wall_s']:.1f} s → {r['runs'] / r['wall_s']:.0f} runs/s.")
         out()
     out("## Start-up")
     out()
     out(f"A second `smms run` of the default scenario (30 s simulated, fresh process, compile "
-        f"cache warm, no figures): {cold_run_seconds():.2f} s wall.")
+        f"cache warm, no figures): {cold_run_seconds():.2f} s wall. The first run after "
+        "installation compiles the engine (about a minute on this machine) and caches it.")
     out()
     if args.write:
         args.write.parent.mkdir(parents=True, exist_ok=True)

@@ -118,3 +118,9 @@ def test_presets_certify_fast():
         cert = certify_scenario(sc.with_overrides({"seed": 123}))
         assert cert.status == "feasible", (name, cert.reason)
         assert time.perf_counter() - t0 < 5.0  # generous: cvxpy import on first use
+
+
+def test_periodic_scheme_is_not_held_to_kappa_above_sigma():
+    """σ belongs to Algorithm 1's trigger; the periodic baseline has none."""
+    st = certified_status(load_scenario("paper-periodic", {"trigger.sigma": 6.0}))
+    assert st["certified"] is True

@@ -64,8 +64,9 @@ def test_run_scenario_file(tmp_path):
 @pytest.mark.parametrize("args,key", [
     (["--set", "network.h=0.0125"], "network.h"),
     (["--set", "gains.kapa=1"], "gains.kapa"),
-    (["--set", "network.backward.rate=1.5", "--set", "network.backward.kind=random",
-      "--set", "network.backward.bound=0.1"], "network.backward.rate"),
+    (["--set", 'network.backward={kind="random", bound=0.1, rate=1.5}'],
+     "network.backward.rate"),
+    (["--set", "network.backward.kind=random"], "network.backward.period"),
     (["no-such-preset"], "scenario"),
 ])
 def test_bad_input_exits_2_naming_the_key(args, key):
@@ -90,3 +91,11 @@ def test_presets_lists_the_default():
     assert "paper-etc" in cp.stdout and "(default)" in cp.stdout
     names = {p["name"] for p in json.loads(smms("presets", "--json").stdout)}
     assert {"paper-etc", "paper-etcom", "paper-periodic", "paper-etc-rr"} <= names
+
+
+def test_json_stays_strict_when_a_run_goes_non_finite():
+    """A run whose state jumps to NaN still prints valid JSON (NaN → null)."""
+    cp = smms("run", "--set", "gains.Gamma=1e9", "--set", "duration=1", "--json",
+              "--no-certify", check=False)
+    s = json.loads(cp.stdout, parse_constant=lambda c: pytest.fail(f"non-strict JSON: {c}"))
+    assert s["status"] == "diverged"

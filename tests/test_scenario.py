@@ -173,3 +173,46 @@ def test_presets_load_and_roundtrip(tmp_path):
 def test_unknown_preset_names_the_presets():
     with pytest.raises(ScenarioError, match="paper-etc"):
         load_scenario("no-such-preset")
+
+
+def test_delay_keys_a_kind_does_not_use_are_errors(raw):
+    """A key the kind ignores (e.g. a rate on a constant delay) is an error, never dropped."""
+    _err(raw, "network.forward", {"kind": "constant", "value": 0.05, "rate": 0.5},
+         expect_key="network.forward.rate", match="not used by kind = 'constant'")
+    _err(raw, "network.forward", {"kind": "sine", "bound": 0.05, "value": 0.01},
+         expect_key="network.forward.value", match="not used")
+    _err(raw, "network.backward", {"kind": "random", "bound": 0.05, "rate": 0.1, "file": "x"},
+         expect_key="network.backward.file", match="not used")
+
+
+def test_bad_types_name_the_key(raw):
+    _err(raw, "network.forward", {"kind": "trace", "file": 3},
+         expect_key="network.forward.file", match="path string")
+    _err(raw, "plant.model", "scara", match="one of")
+    _err(raw, "plant.model", ["x"], match="one of")
+    _err(raw, "limits.divergence", 1e300, match="≤ 1e6")
+
+
+def test_seed_streams_are_independent(raw):
+    """Initial-state spread and the two delay walks use separate random streams."""
+    base = copy.deepcopy(raw)
+    slave = base["plant"].pop("slaves")[0]
+    base["plant"]["slave"] = {**slave, "count": 4, "q0_spread": 0.1}
+    base["network"]["Q"] = 1.0
+    base["formation"] = {"radius": 0.1}
+    rnd = {"kind": "random", "bound": 0.1, "rate": 0.5}
+    base["network"]["forward"] = dict(rnd)
+    base["network"]["backward"] = dict(rnd)
+    sc = from_dict(base)
+    assert not np.array_equal(sc.forward.knots_v, sc.backward.knots_v)
+    other = from_dict({**base, "seed": 1})
+    assert not np.array_equal(sc.q0, other.q0)
+
+
+def test_long_runs_keep_the_log_bounded(raw):
+    """At most log.max_rows rows: a long run logs less often and says so."""
+    sc = from_dict(apply_overrides(raw, {"duration": 3600.0, "log.max_rows": 1000}))
+    assert sc.n_steps // sc.log_every + 1 <= 1000
+    assert sc.log_every * sc.dt > sc.data["log_dt"]
+    short = from_dict(raw)
+    assert short.log_every * short.dt == pytest.approx(short.data["log_dt"])

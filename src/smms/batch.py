@@ -78,14 +78,17 @@ def _stack(states: list[EngineState]) -> dict[str, np.ndarray]:
         arrs = [getattr(s, name) for s in states]
         if name in _PAD_AXIS0 or name in _PAD_AXIS1:
             ax = 0 if name in _PAD_AXIS0 else 1
-            size = max(a.shape[ax] for a in arrs)
-            padded = []
-            for a in arrs:
-                width = [(0, 0)] * a.ndim
-                width[ax] = (0, size - a.shape[ax])
-                padded.append(np.pad(a, width))
-            arrs = padded
-        out[name] = np.ascontiguousarray(np.stack(arrs))
+            shape = list(arrs[0].shape)
+            shape[ax] = max(a.shape[ax] for a in arrs)
+            big = np.zeros((len(arrs), *shape), dtype=arrs[0].dtype)
+            for b, a in enumerate(arrs):
+                if ax == 0:
+                    big[b, : a.shape[0]] = a
+                else:
+                    big[b, :, : a.shape[1]] = a
+            out[name] = big
+        else:
+            out[name] = np.ascontiguousarray(np.stack(arrs))
     return out
 
 

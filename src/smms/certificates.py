@@ -32,7 +32,9 @@ def design_from_scenario(sc: Scenario):
         d_m=float(sc.forward.bound), d_s=float(sc.backward.bound),
         p_m=float(sc.forward.rate), p_s=float(sc.backward.rate), h=sc.h,
         c_m=float(sc.c[0]), c_s=np.asarray(sc.c[1:], dtype=float),
-        kappa=np.asarray(sc.kappa, dtype=float), sigma=np.asarray(sc.sigma, dtype=float),
+        kappa=np.asarray(sc.kappa, dtype=float),
+        # κ > σ belongs to the control trigger of Algorithm 1; periodic and etcom have none
+        sigma=np.asarray(sc.sigma, dtype=float) if sc.scheme == "etc" else None,
         n=sc.n,
     )
 

@@ -13,22 +13,14 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
 
 
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serialisable: {type(o)}")
-
-
 def _print_json(obj: Any) -> None:
-    sys.stdout.write(json.dumps(obj, default=_json_default) + "\n")
+    from smms.result import json_safe
+
+    sys.stdout.write(json.dumps(json_safe(obj), allow_nan=False) + "\n")
 
 
 def _fmt(v, spec=".4g"):

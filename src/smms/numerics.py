@@ -3,8 +3,10 @@
 ``math.sin``/``math.cos`` compile to calls into the C library, which stop LLVM from
 vectorizing a loop over agents. :func:`sincos` computes both from one Cody–Waite reduction
 modulo π/2 (three-part constant, exact for |x| < 2²⁰) and the fdlibm minimax kernels on
-[−π/4, π/4] (errors below 1 ulp there), selecting the quadrant without branches. Over
-|x| ≤ 10⁵ rad it agrees with the C library to a few ulp (tested in ``tests/test_numerics.py``).
+[−π/4, π/4] (errors below 1 ulp there), selecting the quadrant without branches. For
+|x| < 2²⁰ rad it agrees with the C library to within an ulp or so (``tests/test_numerics.py``);
+beyond that the reduction loses accuracy, which is why ``limits.divergence`` is capped at 1e6.
+Non-finite input gives non-finite output (the engine's divergence check catches the state).
 
 References
 ----------
@@ -38,7 +40,7 @@ _C6 = -1.13596475577881948265e-11
 @njit(cache=True, inline="always")
 def sincos(x):
     """(sin x, cos x), branch-free and vectorizable (see module docstring)."""
-    q = math.floor(x * _TWO_OVER_PI + 0.5)
+    q = float(math.floor(x * _TWO_OVER_PI + 0.5))
     r = ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3
     z = r * r
     s = r + r * z * (_S1 + z * (_S2 + z * (_S3 + z * (_S4 + z * (_S5 + z * _S6)))))
@@ -46,7 +48,7 @@ def sincos(x):
     w = 1.0 - hz
     c = w + (((1.0 - w) - hz) + z * z * (_C1 + z * (_C2 + z * (_C3 + z * (_C4 + z * (
         _C5 + z * _C6))))))
-    n = q - 4.0 * math.floor(q * 0.25)  # quadrant 0..3
+    n = q - 4.0 * float(math.floor(q * 0.25))  # quadrant 0..3
     swap = (n == 1.0) | (n == 3.0)
     sn = c if swap else s
     cn = s if swap else c

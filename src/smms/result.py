@@ -95,6 +95,7 @@ class Result:
         summary: dict[str, Any] = {
             "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
             "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
+            "log_dt_effective": sc.log_every * sc.dt,
             "status": ("ok", "diverged", "overflow")[status],
             "t_end": steps * sc.dt, "steps": steps,
             "final_sync_error": float(err.max()) if N else 0.0,
@@ -177,7 +178,8 @@ class Result:
         (unless ``plots=False``) the figures into directory ``out``."""
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(self.summary, indent=1, default=_json))
+        (out / "summary.json").write_text(json.dumps(json_safe(self.summary), indent=1,
+                                                    allow_nan=False))
         np.savez_compressed(
             out / "result.npz", t=self.t, q=self.q, dq=self.dq, x=self.x, dx=self.dx,
             theta_hat=self.theta_hat, tau=self.tau, log_agents=self.log_agents, sync=self.sync,
@@ -224,9 +226,17 @@ def settling_time(t: np.ndarray, err: np.ndarray, frac: float = 0.02) -> float |
     return float(t[last + 1]) if last + 1 < t.size else None
 
 
-def _json(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o))
+def json_safe(obj):
+    """A copy of ``obj`` that strict JSON accepts: numpy types to Python, non-finite floats
+    (a diverged run's NaN or inf) to ``None``."""
+    if isinstance(obj, dict):
+        return {k: json_safe(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_safe(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return json_safe(obj.tolist())
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj

@@ -18,7 +18,7 @@ Keys (SI units; ``N`` slaves, ``n`` joints, ``p`` parameters)::
     [environment]  [[environment.walls]] slave joint position side stiffness damping
     [disturbance]  amplitude frequency decay phase agents
     [limits]       tau_max divergence
-    [log]          agents max_events
+    [log]          agents max_events max_rows
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from smms.network import DELAY_KINDS, PROTOCOLS, DelayModel, load_trace, random_
 from smms.robots import get_model
 
 SCHEMES = ("etc", "etcom", "periodic")
+MODELS = ("planar2",)
 DEFAULT_PRESET = "paper-etc"
 
 
@@ -70,9 +71,17 @@ _SECTIONS = {
     "disturbance": {"amplitude": 0.0, "frequency": 1.0, "decay": 0.5, "phase": 0.0,
                     "agents": "all"},
     "limits": {"tau_max": None, "divergence": 1e6},
-    "log": {"agents": None, "max_events": 1_000_000},
+    "log": {"agents": None, "max_events": 1_000_000, "max_rows": 100_000},
 }
 _DELAY_KEYS = {"kind", "bound", "rate", "value", "period", "phase", "interval", "start", "file"}
+# the keys each delay kind uses (any other key is an error, never silently dropped)
+_DELAY_KIND_KEYS = {
+    "none": {"kind"},
+    "constant": {"kind", "value", "bound"},
+    "sine": {"kind", "bound", "period", "phase", "rate"},
+    "random": {"kind", "bound", "rate", "interval", "start"},
+    "trace": {"kind", "file", "bound", "rate"},
+}
 _WALL_KEYS = {"slave", "joint", "position", "side", "stiffness", "damping"}
 _ARM_KEYS_EXTRA = {"q0", "dq0"}
 _SLAVE_TABLE_EXTRA = {"count", "q0_spread"}
@@ -257,24 +266,27 @@ def _parse_arm(key: str, table: Any, model, extra: set[str] = frozenset()) -> di
     return out
 
 
-def _parse_delay(key: str, table: Any, duration: float, rng_seed: int,
+def _parse_delay(key: str, table: Any, duration: float, rng_seed: np.random.SeedSequence,
                  base_dir: Path | None) -> tuple[dict, DelayModel]:
     if table is None:
         table = {"kind": "none"}
     table = _check_keys(key, table, _DELAY_KEYS)
     kind = _choice(f"{key}.kind", table.get("kind", "none"), DELAY_KINDS)
     out: dict[str, Any] = {"kind": kind}
+    for k in table:
+        if k not in _DELAY_KIND_KEYS[kind]:
+            _fail(f"{key}.{k}", f"not used by kind = '{kind}' (it uses: "
+                  f"{', '.join(sorted(_DELAY_KIND_KEYS[kind] - {'kind'})) or 'nothing'}); "
+                  f"to change the kind, set the whole table, e.g. --set "
+                  f"'{key}={{kind=\"{kind}\", ...}}'")
     if kind == "none":
-        for k in table:
-            if k != "kind":
-                _fail(f"{key}.{k}", "not used by kind = 'none'")
         return out, DelayModel()
     if kind == "constant":
         value = _num(f"{key}.value", table.get("value", table.get("bound")), nonneg=True)
         bound = _num(f"{key}.bound", table.get("bound", value), nonneg=True)
         if value > bound:
             _fail(f"{key}.value", f"must be ≤ bound = {bound:g} (got {value:g})")
-        out.update(value=value, bound=bound, rate=0.0)
+        out.update(value=value, bound=bound)
         return out, DelayModel("constant", bound, 0.0, value=value)
     if kind == "sine":
         if "bound" not in table:
@@ -314,6 +326,8 @@ def _parse_delay(key: str, table: Any, duration: float, rng_seed: int,
     # trace
     if "file" not in table:
         _fail(f"{key}.file", "required for kind = 'trace'")
+    if not isinstance(table["file"], str):
+        _fail(f"{key}.file", f"must be a path string (got {table['file']!r})")
     path = Path(table["file"])
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
@@ -374,7 +388,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
 
     # ---- plant
     plant = sec["plant"]
-    model = get_model(plant.get("model", "planar2"))
+    model = get_model(_choice("plant.model", plant.get("model", "planar2"), MODELS))
     gravity = _num("plant.gravity", plant.get("gravity", 9.81))
     if "master" not in plant:
         _fail("plant.master", "missing (the master arm's parameters)")
@@ -382,7 +396,9 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     if ("slaves" in plant) == ("slave" in plant):
         _fail("plant.slaves", "give either [[plant.slaves]] (a list) or [plant.slave] with "
               "count, not both and not neither")
-    rng = np.random.default_rng(seed)
+    # independent random streams per use (initial spread, forward delay, backward delay)
+    ss_spread, ss_fwd, ss_bwd = np.random.SeedSequence(seed).spawn(3)
+    rng = np.random.default_rng(ss_spread)
     if "slaves" in plant:
         if not isinstance(plant["slaves"], list) or not plant["slaves"]:
             _fail("plant.slaves", "must be a non-empty list of tables")
@@ -491,9 +507,9 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         _fail("network.heartbeat", f"must be true or false (got {nsec['heartbeat']!r})")
     hold_init = _choice("network.hold_init", nsec["hold_init"], ("zero", "initial"))
     fwd_out, forward = _parse_delay("network.forward", nsec["forward"], duration,
-                                    seed * 2 + 1, base_dir)
+                                    ss_fwd, base_dir)
     bwd_out, backward = _parse_delay("network.backward", nsec["backward"], duration,
-                                     seed * 2 + 2, base_dir)
+                                     ss_bwd, base_dir)
     net_out = {"protocol": protocol, "h": h, "Q": q_out, "heartbeat": nsec["heartbeat"],
                "hold_init": hold_init, "forward": fwd_out, "backward": bwd_out}
 
@@ -587,6 +603,9 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     if lsec.get("tau_max") is not None:
         tau_max = _vec("limits.tau_max", lsec["tau_max"], A, positive=True)
     divergence = _num("limits.divergence", lsec.get("divergence", 1e6), positive=True)
+    if divergence > 1e6:
+        _fail("limits.divergence", f"must be ≤ 1e6 (got {divergence:g}): beyond it the "
+              "engine's sin/cos range reduction loses accuracy (|q| < 2^20 rad)")
     lim_out = {"divergence": divergence}
     if tau_max is not None:
         lim_out["tau_max"] = _compact(tau_max)
@@ -610,7 +629,11 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     else:
         _fail("log.agents", "must be 'all', 'default' or a non-empty list of agent indices")
     max_events = _int("log.max_events", gsec_log.get("max_events", 1_000_000), minimum=0)
-    log_out = {"agents": agents_out, "max_events": max_events}
+    max_rows = _int("log.max_rows", gsec_log.get("max_rows", 100_000), minimum=2)
+    log_out = {"agents": agents_out, "max_events": max_events, "max_rows": max_rows}
+    # memory stays bounded on long runs: at most max_rows log rows; a longer run logs every
+    # log_every_eff steps instead (reported as log_dt_effective in the summary)
+    log_every = max(log_every, -(-n_steps // (max_rows - 1)))
 
     d.update(plant=plant_out, formation=form_out, gains=gains_out, trigger=trig_out,
              network=net_out, operator=op_out, environment=env_out, disturbance=dist_out,

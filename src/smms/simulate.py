@@ -198,7 +198,10 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     L = sc.n_steps // sc.log_every + 1
     la = len(sc.log_agents)
     n_sync = min(N, 64)
-    max_ev = data["log"]["max_events"]
+    # the event log never needs more room than the events a run can have: controller updates
+    # (etc only) of every agent and one event per channel instant, at most one per step each
+    max_ev = min(data["log"]["max_events"],
+                 ((A if sc.scheme == "etc" else 0) + 2) * (sc.n_steps + 1))
     offsets = _lanes(sc.offsets)
     return EngineState(
         S=_lanes(S0), theta=_lanes(sc.theta), gains=_lanes(G), offsets=offsets,
