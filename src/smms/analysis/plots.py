@@ -63,30 +63,48 @@ def plot_sync_errors(res):
     return fig
 
 
-def plot_events(res):
-    """Event raster per agent and channel, with inter-event intervals below."""
+def plot_events(res, window: float = 1.0):
+    """Event raster over the first ``window`` seconds, event rates over the whole run, and
+    inter-event intervals per agent (controller updates) and channel (transmissions)."""
     plt = _mpl()
     ev = res.events
     A = res.summary["N"] + 1
     shown = list(range(min(A, 12)))
-    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.2),
-                                   gridspec_kw={"height_ratios": [1.3, 1]})
+    fig, (ax1, ax2, ax3) = plt.subplots(3, 1, figsize=(7, 7.2),
+                                        gridspec_kw={"height_ratios": [1.2, 1, 1]})
     rows = []
     for k in shown:
         t = ev["t"][(ev["kind"] == 0) & (ev["agent"] == k)]
         rows.append((f"ctrl {agent_name(k)}", t))
     rows.append(("fwd m→s", ev["t"][ev["kind"] == 1]))
     rows.append(("bwd s→m", ev["t"][ev["kind"] == 2]))
+    T = float(res.t[-1]) if res.t.size else 0.0
+    win = min(window, T) if T > 0 else window
+    h = res.summary["h"]
+    bw = h * max(1, int(np.ceil(T / (100 * h)))) if T > 0 else 1.0  # whole multiples of h
+    edges = np.arange(0.0, T + 0.5 * bw, bw) if T > 0 else np.array([0.0, 1.0])
+    if edges.size < 2:
+        edges = np.array([0.0, max(T, bw)])
     for y, (label, t) in enumerate(rows):
-        ax1.plot(t, np.full(t.size, y), "|", ms=6, mew=0.6)
+        early = t[t <= win]
+        (line,) = ax1.plot(early, np.full(early.size, y), "|", ms=7, mew=0.7)
+        if t.size:
+            counts, _ = np.histogram(t, bins=edges)
+            ax2.semilogy(0.5 * (edges[1:] + edges[:-1]), counts / np.diff(edges), lw=1.0,
+                         color=line.get_color(), label=label)
         if t.size > 1:
-            ax2.semilogy(t[1:], np.diff(t), ".", ms=2, label=label)
+            ax3.semilogy(t[1:], np.diff(t), ".", ms=2, color=line.get_color(), label=label)
     ax1.set_yticks(range(len(rows)), [r[0] for r in rows], fontsize=7)
-    ax1.set_title("events (controller updates and transmissions)")
-    ax2.set_ylabel("inter-event time [s]")
-    ax2.set_xlabel("time [s]")
+    ax1.set_xlim(0, win)
+    ax1.set_xlabel("time [s]")
+    ax1.set_title(f"events in the first {win:g} s (controller updates and transmissions)")
+    ax2.set_ylabel("events per second")
     ax2.grid(alpha=0.3, which="both")
-    ax2.legend(fontsize=6, ncol=4, markerscale=4)
+    ax2.legend(fontsize=6, ncol=4)
+    ax2.set_title("event rates over the run")
+    ax3.set_ylabel("inter-event time [s]")
+    ax3.set_xlabel("time [s]")
+    ax3.grid(alpha=0.3, which="both")
     if res.summary.get("events_truncated"):
         ax1.text(0.01, 0.98, "event log truncated (log.max_events)", transform=ax1.transAxes,
                  va="top", fontsize=7, color="red")
