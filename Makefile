@@ -4,7 +4,7 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 OUT    ?= out/default
 
-.PHONY: run test bench lint reproduce reproduce-quick clean
+.PHONY: run test bench bench-certify lint reproduce reproduce-quick clean
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -27,6 +27,9 @@ test: $(VENV)/.stamp-test
 
 bench: $(VENV)/.stamp-test
 	$(PY) benchmarks/run_all.py --write docs/performance.md
+
+bench-certify: $(VENV)/.stamp-test
+	$(PY) benchmarks/bench_certify.py
 
 lint: $(VENV)/.stamp-test
 	$(PY) -m ruff check src tests benchmarks examples
