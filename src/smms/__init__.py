@@ -13,6 +13,41 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
+
+def _configure_numba_cache() -> None:
+    """Point Numba's on-disk cache at a directory keyed by a hash of the compiled kernels.
+
+    Numba invalidates a cached function only when its *own* source file changes, not when a
+    kernel it calls (in another module) does; a stale cache then runs old code against new
+    array layouts. Keying the cache directory by the kernels' source makes any change start a
+    fresh cache. Base directory: ``$SMMS_CACHE_DIR``, else ``$NUMBA_CACHE_DIR``, else
+    ``$XDG_CACHE_HOME/smms`` (``~/.cache/smms``).
+    """
+    import hashlib
+    import os
+    import sys
+    from pathlib import Path
+
+    here = Path(__file__).parent
+    digest = hashlib.sha256()
+    for path in sorted(here.rglob("*.py")):
+        text = path.read_bytes()
+        if b"njit" in text:
+            digest.update(str(path.relative_to(here)).encode() + b"\0" + text)
+    base = (os.environ.get("SMMS_CACHE_DIR") or os.environ.get("NUMBA_CACHE_DIR")
+            or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
+                            "smms"))
+    cache = os.path.join(base, f"numba-{__version__}-{digest.hexdigest()[:16]}")
+    os.environ["SMMS_NUMBA_CACHE"] = cache
+    os.environ["NUMBA_CACHE_DIR"] = cache
+    if "numba" in sys.modules:  # numba read its configuration already
+        import numba
+
+        numba.config.CACHE_DIR = cache
+
+
+_configure_numba_cache()
+
 __all__ = ["Scenario", "load_scenario", "simulate", "Result", "certify", "__version__"]
 
 

@@ -31,6 +31,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from smms.control import adaptation_law_s, control_law_s
 from smms.network import (
     P_ALL,
     P_RANDOM,
@@ -43,12 +44,7 @@ from smms.network import (
     xorshift_uniform,
 )
 from smms.observers import observer_accel
-from smms.robots.planar2 import (
-    forward_dynamics_s,
-    regressor_theta_s,
-    regressor_transpose_s,
-    trig_s,
-)
+from smms.robots.planar2 import forward_dynamics_s, trig_s
 from smms.triggers import comm_trigger, heartbeat_due, periodic_due
 
 PAR_MIN = 12
@@ -62,9 +58,9 @@ NGAINS = 10
 F_DT, F_G, F_EPSC, F_NUC, F_PM, F_PS, F_BETAM, F_DIVLIM, F_DFREQ, F_DDECAY, F_DPHASE = range(11)
 NFCFG = 11
 # int config
-(I_SCHEME, I_PROTOCOL, I_HSTEPS, I_LOGEVERY, I_HEARTBEAT, I_MAXEV, I_OPKIND, I_NWALLS,
- I_DKF, I_DKB, I_SATURATE, I_NLOG, I_NAGENTS, I_FORCES, I_NU_UNIFORM) = range(15)
-NICFG = 15
+(I_SCHEME, I_PROTOCOL, I_HSTEPS, I_LOGEVERY, I_HEARTBEAT, I_OPKIND, I_DKF, I_DKB,
+ I_SATURATE, I_NAGENTS, I_FORCES, I_NU_UNIFORM) = range(12)
+NICFG = 12
 SCHEME_ETC, SCHEME_ETCOM, SCHEME_PERIODIC = 0, 1, 2
 SCHEMES = ("etc", "etcom", "periodic")
 # int state
@@ -150,19 +146,13 @@ def _rhs(s, p, w, u, e, g, continuous):
     q0, q1, dq0, dq1, x0, x1, dx0, dx1, h0, h1, h2, h3, h4 = s
     t0, t1, t2, t3, t4, lam, kappa, alpha, beta, gam, lim = p
     c1, c2, s2, c12 = trig_s(q0, q1)
-    e0 = q0 - x0
-    e1 = q1 - x1
-    a0 = lam * (dq0 - dx0)
-    a1 = lam * (dq1 - dx1)
-    b0 = lam * e0
-    b1 = lam * e1
-    r0 = dq0 + b0
-    r1 = dq1 + b1
+    # the controller's τ (continuous, eq. (tol_event)) or the held τ(t_k) (eq. (tol_c)); the
+    # regressor product is dead code for held torques and compiled away
+    tc0, tc1, r0, r1, _, _, a0, a1, b0, b1 = control_law_s(
+        h0, h1, h2, h3, h4, c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, kappa, g)
     if continuous:
-        y0, y1 = regressor_theta_s(h0, h1, h2, h3, h4, c1, c2, s2, c12, dq0, dq1, a0, a1, b0,
-                                   b1, g)
-        v0 = -kappa * r0 - y0
-        v1 = -kappa * r1 - y1
+        v0 = tc0
+        v1 = tc1
     else:
         v0 = u[0]
         v1 = u[1]
@@ -174,12 +164,12 @@ def _rhs(s, p, w, u, e, g, continuous):
     v0 = min(max(v0, -lim), lim) + f0
     v1 = min(max(v1, -lim), lim) + f1
     dd0, dd1 = forward_dynamics_s(t0, t1, t2, t3, t4, c1, c2, s2, c12, dq0, dq1, v0, v1, g)
-    w0, w1, w2, w3, w4 = regressor_transpose_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g,
-                                               r0, r1)
+    w0, w1, w2, w3, w4 = adaptation_law_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, r0, r1,
+                                          gam, g)
     return (dq0, dq1, dd0, dd1, dx0, dx1,
             observer_accel(x0, dx0, q0, u[2], alpha, kappa, beta),
             observer_accel(x1, dx1, q1, u[3], alpha, kappa, beta),
-            gam * w0, gam * w1, gam * w2, gam * w3, gam * w4)
+            w0, w1, w2, w3, w4)
 
 
 @njit(cache=True, inline="always")
@@ -287,19 +277,11 @@ def _control_terms(S, k, gains, g):
     """(r, Yθ̂, τ) of agent k at state S: eqs. (errors_v), (s_variable), (Y_z1), (tol_c)."""
     q0 = S[0, k]
     q1 = S[1, k]
-    dq0 = S[2, k]
-    dq1 = S[3, k]
-    lam = gains[G_LAM, k]
-    kappa = gains[G_KAPPA, k]
     c1, c2, s2, c12 = trig_s(q0, q1)
-    e0 = q0 - S[4, k]
-    e1 = q1 - S[5, k]
-    r0 = dq0 + lam * e0
-    r1 = dq1 + lam * e1
-    y0, y1 = regressor_theta_s(S[8, k], S[9, k], S[10, k], S[11, k], S[12, k], c1, c2, s2, c12,
-                               dq0, dq1, lam * (dq0 - S[6, k]), lam * (dq1 - S[7, k]),
-                               lam * e0, lam * e1, g)
-    return r0, r1, y0, y1, -kappa * r0 - y0, -kappa * r1 - y1
+    t0, t1, r0, r1, y0, y1, _, _, _, _ = control_law_s(
+        S[8, k], S[9, k], S[10, k], S[11, k], S[12, k], c1, c2, s2, c12, q0, q1, S[2, k],
+        S[3, k], S[4, k], S[5, k], S[6, k], S[7, k], gains[G_LAM, k], gains[G_KAPPA, k], g)
+    return r0, r1, y0, y1, t0, t1
 
 
 @njit(cache=True, inline="always")

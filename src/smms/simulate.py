@@ -9,6 +9,7 @@ what it computed.
 from __future__ import annotations
 
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass, fields
@@ -164,13 +165,10 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     icfg[E.I_HSTEPS] = sc.h_steps
     icfg[E.I_LOGEVERY] = sc.log_every
     icfg[E.I_HEARTBEAT] = int(data["network"]["heartbeat"])
-    icfg[E.I_MAXEV] = data["log"]["max_events"]
     icfg[E.I_OPKIND] = opkind
-    icfg[E.I_NWALLS] = len(walls)
     icfg[E.I_DKF] = sc.forward.code
     icfg[E.I_DKB] = sc.backward.code
     icfg[E.I_SATURATE] = int(sc.tau_max is not None)
-    icfg[E.I_NLOG] = len(sc.log_agents)
     icfg[E.I_NAGENTS] = A
     icfg[E.I_FORCES] = int(opkind != E.OPK_NONE or bool(np.any(wallp[8:] != 0)))
     icfg[E.I_NU_UNIFORM] = int(np.all(sc.nu == sc.nu[0]))
@@ -336,8 +334,8 @@ def warm_up(scenario: Scenario, Q: np.ndarray | None = None) -> float:
     global _WARM
     if _WARM:
         return 0.0
-    cache = Path(E.__file__).parent / "__pycache__"
-    if not any(cache.glob("engine.run_chunk-*.nbi")):
+    cache = Path(os.environ.get("SMMS_NUMBA_CACHE", Path(E.__file__).parent / "__pycache__"))
+    if not any(cache.rglob("engine.run_chunk-*.nbi")):
         sys.stderr.write("smms: compiling the simulation engine (first run only; about a "
                          "minute, then cached)...\n")
     t0 = time.perf_counter()
