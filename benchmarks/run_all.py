@@ -147,6 +147,9 @@ _SWEEP = """
 import json, time, shutil, tempfile
 from pathlib import Path
 from smms.sweep import run_sweep
+warm = Path(tempfile.mkdtemp())  # a first sweep so that the workers' compile cache is warm
+run_sweep(Path("examples/sweeps/demo.toml"), out=warm, workers=2, progress=False, plots=False)
+shutil.rmtree(warm)
 out = Path(tempfile.mkdtemp())
 t0 = time.perf_counter()
 df = run_sweep(Path("examples/sweeps/large.toml"), out=out, workers=2, progress=False,
@@ -241,8 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     if not quick:
         r = _subprocess_json(_SWEEP, threads=1)
         out(f"`smms sweep examples/sweeps/large.toml` on a local Dask cluster (2 worker "
-            f"processes, 1 thread each; cluster start-up included): {r['runs']} runs (2 s each) "
-            f"in {r['wall_s']:.1f} s → {r['runs'] / r['wall_s']:.0f} runs/s.")
+            f"processes, 1 thread each; cluster start-up included, compile cache warm): "
+            f"{r['runs']} runs (2 s each) in {r['wall_s']:.1f} s → "
+            f"{r['runs'] / r['wall_s']:.0f} runs/s.")
         out()
     out("## Start-up")
     out()
