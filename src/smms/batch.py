@@ -160,6 +160,16 @@ def _warm_kernel() -> None:
     _KERNEL_WARM = True
 
 
+def warm() -> None:
+    """Compile (or load) every engine entry point in this process. Call it before starting
+    worker processes on this machine, so that they find a complete on-disk cache instead of
+    compiling concurrently (forked workers inherit the loaded code)."""
+    from smms.scenario import load_scenario
+
+    warm_up(load_scenario("paper-etc", {"duration": 0.002}))
+    _warm_kernel()
+
+
 def run_many(scenarios: Sequence[Scenario], certify: bool = False,
              batch_size: int = 64) -> list[dict]:
     """Simulate every scenario and return its summary dict, in input order.

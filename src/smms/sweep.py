@@ -787,6 +787,9 @@ def _execute(sw: Sweep, out: Path, todo: list[tuple[int, int]], scheduler: str |
     distributed = _dask()
     cluster = None
     if scheduler is None:
+        from smms.batch import warm
+
+        warm()  # the local workers then load a complete compile cache
         cluster = distributed.LocalCluster(n_workers=workers or 2, threads_per_worker=1,
                                            processes=True, host="127.0.0.1",
                                            dashboard_address=None)

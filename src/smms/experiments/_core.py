@@ -172,6 +172,9 @@ def run_jobs(jobs: Sequence[Job], workers: int = 2, label: str = "jobs") -> dict
             if i % step == 0 or i == n:
                 _progress(f"{label}: {i}/{n} done ({time.perf_counter() - t0:.1f} s)")
     else:
+        from smms.batch import warm
+
+        warm()  # forked workers inherit the compiled engine
         try:
             ctx = mp.get_context("fork")
         except ValueError:  # pragma: no cover - platforms without fork
