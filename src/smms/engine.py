@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from numba import njit, prange
 
 from smms.control import adaptation_law_s, control_law_s
@@ -45,7 +44,13 @@ from smms.network import (
 )
 from smms.observers import observer_accel
 from smms.robots.planar2 import forward_dynamics_s, trig_s
-from smms.triggers import comm_trigger, heartbeat_due, periodic_due
+from smms.triggers import (
+    comm_trigger,
+    control_trigger,
+    control_trigger_part,
+    heartbeat_due,
+    periodic_due,
+)
 
 PAR_MIN = 12
 NQ = 2
@@ -234,8 +239,9 @@ def _agent_end(k, S, gains, g, yk, rk, cur):
     cur[3, k] = y1
     cur[4, k] = t0
     cur[5, k] = t1
-    cur[6, k] = (math.sqrt(p0 * p0 + p1 * p1) + gains[G_KAPPA, k] * math.sqrt(e0 * e0 + e1 * e1)
-                 - 0.5 * gains[G_SIGMA, k] * math.sqrt(r0 * r0 + r1 * r1))
+    cur[6, k] = control_trigger_part(math.sqrt(p0 * p0 + p1 * p1), math.sqrt(e0 * e0 + e1 * e1),
+                                     math.sqrt(r0 * r0 + r1 * r1), gains[G_KAPPA, k],
+                                     gains[G_SIGMA, k])
     acc = 0.0
     for c in range(NS):
         acc += abs(S[c, k])
@@ -258,18 +264,6 @@ def _step_agents_par(S, theta, gains, tau, target, wallp, op, stage, dt, g, cont
     for k in prange(S.shape[1]):
         _agent_step(k, S, theta, gains, tau, target, wallp, op, stage, dt, g, continuous)
         _agent_end(k, S, gains, g, yk, rk, cur)
-
-
-@njit(cache=True)
-def wall_forces(S, wallp):
-    """Environment force on every agent at state S (for analysis): → (2, A)."""
-    A = S.shape[1]
-    out = np.zeros((2, A))
-    for k in range(A):
-        for j in range(NQ):
-            out[j, k] = _wall_1(S[j, k], S[2 + j, k], wallp[4 * j, k], wallp[4 * j + 1, k],
-                                wallp[4 * j + 2, k], wallp[4 * j + 3, k])
-    return out
 
 
 @njit(cache=True, inline="always")
@@ -552,7 +546,7 @@ def run_chunk(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dk
             for k in range(A):
                 if not nu_uniform:
                     dec = math.exp(-gains[G_NU, k] * t)
-                iota = cur[6, k] - gains[G_EPS, k] * dec  # ι_z, eq. (eq:event_iota1)
+                iota = control_trigger(cur[6, k], gains[G_EPS, k], dec)  # eq. (event_iota1)
                 if iota >= 0.0:
                     rk[0, k] = cur[0, k]
                     rk[1, k] = cur[1, k]

@@ -23,14 +23,23 @@ from numba import njit
 
 
 @njit(cache=True, inline="always")
-def control_trigger(rho_norm, eps_norm, r_norm, kappa, sigma, epsilon, nu, t):
+def control_trigger_part(rho_norm, eps_norm, r_norm, kappa, sigma):
+    """The state-dependent part of ι_z: ``|ρ_z| + κ_z |ε_z| − (σ_z/2) |r_z|``."""
+    return rho_norm + kappa * eps_norm - 0.5 * sigma * r_norm
+
+
+@njit(cache=True, inline="always")
+def control_trigger(part, epsilon, decay):
     """ι_z = |ρ_z| + κ_z |ε_z| − (σ_z/2) |r_z| − ε_z e^{−ν_z t}; update τ when ι_z ≥ 0.
+
+    ``part`` is :func:`control_trigger_part` and ``decay`` is e^{−ν_z t} (the engine computes
+    the part for all agents in its vectorized pass and the decay once per step).
 
     References
     ----------
     Paper eqs. (eq:event_iota1) and (eq:event1). Theorem 1 needs κ_z > σ_z.
     """
-    return rho_norm + kappa * eps_norm - 0.5 * sigma * r_norm - epsilon * math.exp(-nu * t)
+    return part - epsilon * decay
 
 
 @njit(cache=True, inline="always")

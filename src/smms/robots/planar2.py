@@ -56,9 +56,9 @@ def theta_from_physical(m1: float, m2: float, l1: float, lc1: float, lc2: float,
 
 
 # --------------------------------------------------------------------------- scalar kernels
-# The ``*_t`` kernels take the trigonometric terms of one agent's configuration, computed once
-# by :func:`trig_1` and shared by the plant, the controller and the adaptation law within one
-# RK4 stage (the engine's hot path); the ``*_1`` kernels compute them themselves.
+# The ``*_1`` kernels take one agent's arrays and compute its trigonometric terms with the C
+# library (:func:`trig_1`); they evaluate the same formulas as the scalar-argument ``*_s``
+# kernels at the end of this module, which the engine's vectorized hot path uses.
 @njit(cache=True, inline="always")
 def trig_1(q0, q1):
     """(cos q1, cos q2, sin q2, cos(q1 + q2)) of one agent (joint angles q1 = q0, q2 = q1)."""
@@ -67,39 +67,6 @@ def trig_1(q0, q1):
     s2 = math.sin(q1)
     c2 = math.cos(q1)
     return c1, c2, s2, c1 * c2 - s1 * s2
-
-
-@njit(cache=True, inline="always")
-def forward_dynamics_t(th, c1, c2, s2, c12, dq0, dq1, u0, u1, g):
-    """q̈ = M⁻¹ (u − C q̇ − G) given the agent's trigonometric terms (see :func:`trig_1`)."""
-    m12 = th[2] + th[1] * c2
-    m11 = th[0] + 2.0 * th[1] * c2
-    m22 = th[2]
-    hs = th[1] * s2
-    r0 = u0 + hs * (dq1 * dq0 + (dq0 + dq1) * dq1) - g * (th[3] * c1 + th[4] * c12)
-    r1 = u1 - hs * dq0 * dq0 - g * th[4] * c12
-    det = m11 * m22 - m12 * m12
-    return (m22 * r0 - m12 * r1) / det, (m11 * r1 - m12 * r0) / det
-
-
-@njit(cache=True, inline="always")
-def regressor_theta_t(th, c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g):
-    """Y(q, q̇, a, b) θ given the agent's trigonometric terms (see :func:`trig_1`)."""
-    y0 = (th[0] * a0 + th[1] * (c2 * (2.0 * a0 + a1) - s2 * (dq1 * b0 + (dq0 + dq1) * b1))
-          + th[2] * a1 - g * (th[3] * c1 + th[4] * c12))
-    y1 = th[1] * (c2 * a0 + s2 * dq0 * b0) + th[2] * (a0 + a1) - g * th[4] * c12
-    return y0, y1
-
-
-@njit(cache=True, inline="always")
-def regressor_transpose_t(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g, r0, r1, out):
-    """Write Yᵀ r (5,) into ``out`` given the agent's trigonometric terms."""
-    out[0] = a0 * r0
-    out[1] = (c2 * (2.0 * a0 + a1) - s2 * (dq1 * b0 + (dq0 + dq1) * b1)) * r0 \
-        + (c2 * a0 + s2 * dq0 * b0) * r1
-    out[2] = a1 * r0 + (a0 + a1) * r1
-    out[3] = -g * c1 * r0
-    out[4] = -g * c12 * (r0 + r1)
 
 
 @njit(cache=True, inline="always")
@@ -128,7 +95,8 @@ def gravity_1(th, q0, q1, g):
 def forward_dynamics_1(th, q0, q1, dq0, dq1, u0, u1, g):
     """q̈ = M⁻¹ (u − C q̇ − G) for one agent; u is the total applied torque (τ + f + d)."""
     c1, c2, s2, c12 = trig_1(q0, q1)
-    return forward_dynamics_t(th, c1, c2, s2, c12, dq0, dq1, u0, u1, g)
+    return forward_dynamics_s(th[0], th[1], th[2], th[3], th[4], c1, c2, s2, c12, dq0, dq1, u0,
+                              u1, g)
 
 
 @njit(cache=True, inline="always")
@@ -151,14 +119,17 @@ def regressor_into_1(q0, q1, dq0, dq1, a0, a1, b0, b1, g, Y):  # noqa: N803
 def regressor_theta_1(th, q0, q1, dq0, dq1, a0, a1, b0, b1, g):
     """Y(q, q̇, a, b) θ for one agent without forming Y (same value as ``regressor_into_1``)."""
     c1, c2, s2, c12 = trig_1(q0, q1)
-    return regressor_theta_t(th, c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g)
+    return regressor_theta_s(th[0], th[1], th[2], th[3], th[4], c1, c2, s2, c12, dq0, dq1, a0,
+                             a1, b0, b1, g)
 
 
 @njit(cache=True, inline="always")
 def regressor_transpose_1(q0, q1, dq0, dq1, a0, a1, b0, b1, g, r0, r1, out):
     """Write Yᵀ r (5,) into ``out`` for one agent (the adaptation law's direction, eq. (12))."""
     c1, c2, s2, c12 = trig_1(q0, q1)
-    regressor_transpose_t(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g, r0, r1, out)
+    w = regressor_transpose_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, g, r0, r1)
+    for j in range(5):
+        out[j] = w[j]
 
 
 # --------------------------------------------------------------------------- batched kernels
