@@ -30,33 +30,31 @@ _NAMES = [f.name for f in fields(EngineState)]
 
 
 @njit(cache=True, parallel=True)
-def run_batch_kernel(n_end, S, theta, gains, offsets, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op,
-                     wallp, ist, tau, yk, rk, xbar_m, xhat, xbar_s, recv_m, recv_hat,
-                     recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr, bbuf_step, bbuf_slave,
-                     bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t, ev_agent, ev_kind,
-                     ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx, log_th, log_tau,
-                     log_sync, log_sync_stats, target, stage, eta, cur):
-    """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel)."""
-    B = S.shape[0]
+def run_batch_kernel(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xhat,
+                     xbar_s, recv_m, recv_hat, recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr,
+                     bbuf_step, bbuf_slave, bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t,
+                     ev_agent, ev_kind, ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx,
+                     log_th, log_tau, log_sync, log_sync_stats, stage, eta):
+    """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel;
+    each run's agent blocks on one thread, ``icfg[b, I_CHUNKS] = 1``)."""
+    B = ag.shape[0]
     for b in prange(B):
         if ist[b, E.S_STEP] == 0 and ist[b, E.S_LOGROW] == 0:
-            E.initialize(S[b], gains[b], offsets[b], fcfg[b], icfg[b], ist[b], tau[b], yk[b],
-                         rk[b], xbar_m[b], xhat[b], xbar_s[b], fbuf_step[b], fbuf_slave[b],
-                         fbuf_val[b], fptr[b], bbuf_step[b], bbuf_slave[b], bbuf_val[b],
-                         bptr[b], picks[b], Q[b], st_ctrl[b], st_f[b], st_b[b], ev_t[b],
-                         ev_agent[b], ev_kind[b], ev_slave[b], log_idx[b], log_t[b], log_q[b],
-                         log_dq[b], log_x[b], log_dx[b], log_th[b], log_tau[b], log_sync[b],
-                         log_sync_stats[b], eta[b])
+            E.initialize(ag[b], fcfg[b], icfg[b], ist[b], xbar_m[b], xhat[b], xbar_s[b],
+                         fbuf_step[b], fbuf_slave[b], fbuf_val[b], fptr[b], bbuf_step[b],
+                         bbuf_slave[b], bbuf_val[b], bptr[b], picks[b], Q[b], st_ctrl[b],
+                         st_f[b], st_b[b], ev_t[b], ev_agent[b], ev_kind[b], ev_slave[b],
+                         log_idx[b], log_t[b], log_q[b], log_dq[b], log_x[b], log_dx[b],
+                         log_th[b], log_tau[b], log_sync[b], log_sync_stats[b], eta[b])
         if ist[b, E.S_STATUS] == E.STATUS_OK:
-            E.run_chunk(n_end[b], S[b], theta[b], gains[b], offsets[b], Q[b], fcfg[b], icfg[b],
-                        dpar[b], dkt[b], dkv[b], dkn[b], op[b], wallp[b], ist[b],
-                        tau[b], yk[b], rk[b], xbar_m[b], xhat[b], xbar_s[b], recv_m[b],
+            E.run_chunk(n_end[b], ag[b], Q[b], fcfg[b], icfg[b], dpar[b], dkt[b], dkv[b],
+                        dkn[b], op[b], ist[b], xbar_m[b], xhat[b], xbar_s[b], recv_m[b],
                         recv_hat[b], recv_sum[b], fbuf_step[b], fbuf_slave[b], fbuf_val[b],
                         fptr[b], bbuf_step[b], bbuf_slave[b], bbuf_val[b], bptr[b], picks[b],
                         st_ctrl[b], st_f[b], st_b[b], ev_t[b], ev_agent[b], ev_kind[b],
                         ev_slave[b], log_idx[b], log_t[b], log_q[b], log_dq[b], log_x[b],
                         log_dx[b], log_th[b], log_tau[b], log_sync[b], log_sync_stats[b],
-                        target[b], stage[b], eta[b], cur[b])
+                        stage[b], eta[b])
 
 
 def shape_key(st: EngineState) -> tuple:

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from smms import engine as E
+from smms import lanes as La
 from smms.network import P_ALL, PROTOCOLS
 from smms.result import Result
 from smms.scenario import Scenario
@@ -27,10 +28,7 @@ from smms.scenario import Scenario
 class EngineState:
     """All arrays of one run (inputs, state, outputs, scratch); see :mod:`smms.engine`."""
 
-    S: np.ndarray
-    theta: np.ndarray
-    gains: np.ndarray
-    offsets: np.ndarray
+    ag: np.ndarray
     Q: np.ndarray
     fcfg: np.ndarray
     icfg: np.ndarray
@@ -39,11 +37,7 @@ class EngineState:
     dkv: np.ndarray
     dkn: np.ndarray
     op: np.ndarray
-    wallp: np.ndarray
     ist: np.ndarray
-    tau: np.ndarray
-    yk: np.ndarray
-    rk: np.ndarray
     xbar_m: np.ndarray
     xhat: np.ndarray
     xbar_s: np.ndarray
@@ -76,18 +70,35 @@ class EngineState:
     log_tau: np.ndarray
     log_sync: np.ndarray
     log_sync_stats: np.ndarray
-    target: np.ndarray
     stage: np.ndarray
     eta: np.ndarray
-    cur: np.ndarray
 
     @property
     def n_agents(self) -> int:
         return int(self.icfg[E.I_NAGENTS])
 
+    @property
+    def lanes(self) -> int:
+        """Agents per block of :attr:`ag` (:mod:`smms.lanes`)."""
+        return 1 << int(self.icfg[E.I_LANESLOG2])
+
+    def rows(self, rows: slice | int) -> np.ndarray:
+        """Rows of the blocked agent array as (rows, A), padding dropped (a copy)."""
+        return La.unpack(self.ag, self.n_agents, self.lanes, rows)
+
+    @property
+    def S(self) -> np.ndarray:  # noqa: N802
+        """State (13, A): q, q̇, x, ẋ, θ̂ (a copy)."""
+        return self.rows(slice(La.R_S, La.R_S + La.NS))
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Held torques τ(t_k), (2, A) (a copy)."""
+        return self.rows(slice(La.R_TAU, La.R_TAU + La.NQ))
+
     def agent_state(self) -> np.ndarray:
         """The state of the real agents as an (A, 13) array (a copy; padding dropped)."""
-        return np.ascontiguousarray(self.S[:, : self.n_agents].T)
+        return np.ascontiguousarray(self.S.T)
 
     def chunk_args(self) -> tuple:
         """Arguments of :func:`smms.engine.run_chunk` after ``n_end``, in order."""
@@ -95,12 +106,11 @@ class EngineState:
 
     def init_args(self) -> tuple:
         s = self
-        return (s.S, s.gains, s.offsets, s.fcfg, s.icfg, s.ist, s.tau, s.yk, s.rk, s.xbar_m,
-                s.xhat, s.xbar_s, s.fbuf_step, s.fbuf_slave, s.fbuf_val, s.fptr, s.bbuf_step,
-                s.bbuf_slave, s.bbuf_val, s.bptr, s.picks, s.Q, s.st_ctrl, s.st_f, s.st_b,
-                s.ev_t, s.ev_agent, s.ev_kind, s.ev_slave, s.log_idx, s.log_t, s.log_q,
-                s.log_dq, s.log_x, s.log_dx, s.log_th, s.log_tau, s.log_sync,
-                s.log_sync_stats, s.eta)
+        return (s.ag, s.fcfg, s.icfg, s.ist, s.xbar_m, s.xhat, s.xbar_s, s.fbuf_step,
+                s.fbuf_slave, s.fbuf_val, s.fptr, s.bbuf_step, s.bbuf_slave, s.bbuf_val, s.bptr,
+                s.picks, s.Q, s.st_ctrl, s.st_f, s.st_b, s.ev_t, s.ev_agent, s.ev_kind,
+                s.ev_slave, s.log_idx, s.log_t, s.log_q, s.log_dq, s.log_x, s.log_dx, s.log_th,
+                s.log_tau, s.log_sync, s.log_sync_stats, s.eta)
 
 
 def _stats(A: int) -> np.ndarray:
@@ -109,33 +119,28 @@ def _stats(A: int) -> np.ndarray:
     return st
 
 
-def _lanes(rows: np.ndarray) -> np.ndarray:
-    """(A, m) per-agent rows → (m, A), the engine's agent-last layout."""
-    return np.ascontiguousarray(np.asarray(rows, dtype=float).T)
-
-
 def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     """Allocate and fill every engine array for scenario ``sc``.
 
     ``Q`` overrides the TOD weights (used when ``network.Q = "certificate"``).
     """
     N, n, A = sc.N, sc.n, sc.N + 1
-    S0 = np.zeros((A, E.NS))
+    S0 = np.zeros((A, La.NS))
     S0[:, 0:2] = sc.q0
     S0[:, 2:4] = sc.dq0
     S0[:, 4:6] = sc.q0  # x(0) = q(0), ẋ(0) = 0
     S0[:, 8:] = sc.theta0
-    G = np.zeros((A, E.NGAINS))
-    G[:, E.G_KAPPA] = sc.kappa
-    G[:, E.G_LAM] = sc.lam
-    G[:, E.G_GAMMA] = sc.Gamma
-    G[:, E.G_ALPHA] = sc.alpha
-    G[:, E.G_BETA] = sc.beta
-    G[:, E.G_SIGMA] = sc.sigma
-    G[:, E.G_EPS] = sc.epsilon
-    G[:, E.G_NU] = sc.nu
-    G[:, E.G_C] = sc.c
-    G[:, E.G_TAUMAX] = sc.tau_max if sc.tau_max is not None else np.inf
+    G = np.zeros((A, La.NGAINS))
+    G[:, La.G_KAPPA] = sc.kappa
+    G[:, La.G_LAM] = sc.lam
+    G[:, La.G_GAMMA] = sc.Gamma
+    G[:, La.G_ALPHA] = sc.alpha
+    G[:, La.G_BETA] = sc.beta
+    G[:, La.G_SIGMA] = sc.sigma
+    G[:, La.G_EPS] = sc.epsilon
+    G[:, La.G_NU] = sc.nu
+    G[:, La.G_C] = sc.c
+    G[:, La.G_TAUMAX] = sc.tau_max if sc.tau_max is not None else np.inf
     if Q is None:
         if isinstance(sc.Q, str):
             raise ValueError("network.Q = 'certificate': pass the certificate's weights "
@@ -172,6 +177,10 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     icfg[E.I_NAGENTS] = A
     icfg[E.I_FORCES] = int(opkind != E.OPK_NONE or bool(np.any(wallp[8:] != 0)))
     icfg[E.I_NU_UNIFORM] = int(np.all(sc.nu == sc.nu[0]))
+    lanes = La.lanes_for(A)
+    icfg[E.I_LANESLOG2] = lanes.bit_length() - 1
+    icfg[E.I_NBLOCKS] = La.n_blocks(A, lanes)
+    icfg[E.I_CHUNKS] = 1  # simulate() shares many agents' blocks among threads
     # delays
     dpar = np.vstack([sc.forward.params(), sc.backward.params()])
     K = max(sc.forward.knots_t.size, sc.backward.knots_t.size)
@@ -200,12 +209,15 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     # (etc only) of every agent and one event per channel instant, at most one per step each
     max_ev = min(data["log"]["max_events"],
                  ((A if sc.scheme == "etc" else 0) + 2) * (sc.n_steps + 1))
-    offsets = _lanes(sc.offsets)
+    cols = {La.R_S + c: S0[:, c] for c in range(La.NS)}
+    cols.update({La.R_TH + c: sc.theta[:, c] for c in range(La.NP)})
+    cols.update({La.R_GAIN + c: G[:, c] for c in range(La.NGAINS)})
+    cols.update({La.R_WALL + c: wallp[c] for c in range(La.NWALLP)})
+    cols.update({La.R_OFF + j: sc.offsets[:, j] for j in range(n)})
+    cols[La.R_MASTER] = (np.arange(A) == 0).astype(float)
     return EngineState(
-        S=_lanes(S0), theta=_lanes(sc.theta), gains=_lanes(G), offsets=offsets,
-        Q=np.ascontiguousarray(Q, dtype=float), fcfg=fcfg, icfg=icfg, dpar=dpar, dkt=dkt,
-        dkv=dkv, dkn=dkn, op=op, wallp=wallp, ist=ist,
-        tau=np.zeros((n, A)), yk=np.zeros((n, A)), rk=np.zeros((n, A)),
+        ag=La.pack(cols, A, lanes), Q=np.ascontiguousarray(Q, dtype=float), fcfg=fcfg,
+        icfg=icfg, dpar=dpar, dkt=dkt, dkv=dkv, dkn=dkn, op=op, ist=ist,
         xbar_m=np.zeros(n), xhat=xhat, xbar_s=np.zeros((N, n)), recv_m=recv_m,
         recv_hat=xhat.copy(), recv_sum=xhat.sum(axis=0),
         fbuf_step=np.zeros(cap_f, dtype=np.int64), fbuf_slave=np.zeros(cap_f, dtype=np.int64),
@@ -219,9 +231,8 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
         log_dq=np.full((L, la, n), np.nan), log_x=np.full((L, la, n), np.nan),
         log_dx=np.full((L, la, n), np.nan), log_th=np.full((L, la, sc.p), np.nan),
         log_tau=np.full((L, la, n), np.nan), log_sync=np.full((L, n_sync), np.nan),
-        log_sync_stats=np.full((L, 2), np.nan),
-        target=np.zeros((n, A)), stage=np.zeros((3, E.NSTAGE)), eta=np.zeros((N, n)),
-        cur=np.zeros((E.NCUR, A)),
+        log_sync_stats=np.full((L, 2), np.nan), stage=np.zeros((3, La.NSTAGE)),
+        eta=np.zeros((N, n)),
     )
 
 
@@ -248,7 +259,7 @@ def _operator_array(op: dict) -> tuple[np.ndarray, int]:
 def _wall_disturbance_array(walls: list[dict], d: dict, A: int) -> np.ndarray:
     """Per-agent walls (position, side, K, B per joint; K = 0: none) and disturbance
     amplitudes, shape (10, A); the disturbance's frequency, decay and phase are shared."""
-    arr = np.zeros((E.NWALLP, A))
+    arr = np.zeros((La.NWALLP, A))
     arr[1] = arr[5] = 1.0
     for wall in walls:
         k, j = wall["slave"], wall["joint"] - 1
@@ -267,12 +278,26 @@ def _wall_disturbance_array(walls: list[dict], d: dict, A: int) -> np.ndarray:
     return arr
 
 
+PAR_MIN_AGENTS = 256
+
+
+def thread_chunks(A: int) -> int:
+    """How many threads share one run's agent blocks: all of Numba's threads
+    (``numba.set_num_threads``, ``NUMBA_NUM_THREADS``) from :data:`PAR_MIN_AGENTS` agents on,
+    where the work of a step outweighs the thread pool's start-up (a few µs); else 1."""
+    import numba
+
+    threads = numba.get_num_threads()
+    return threads if A >= PAR_MIN_AGENTS and threads > 1 else 1
+
+
 def run_state(st: EngineState, n_steps: int, *, progress: bool | None = None,
               chunk: int | None = None) -> float:
     """Run the t = 0 events and then ``n_steps`` steps on ``st``; returns wall time (s)."""
     t0 = time.perf_counter()
-    E.initialize(*st.init_args())
     A = st.n_agents
+    st.icfg[E.I_CHUNKS] = thread_chunks(A)
+    E.initialize(*st.init_args())
     if chunk is None:
         chunk = max(1000, int(2e7 // max(A, 1)))
     done = 0

@@ -1,0 +1,295 @@
+r"""The per-agent kernel: one classic RK4 step of every agent, vectorized over agent *lanes*.
+
+Agents are decoupled within a step (every received value is held over it, DESIGN §1), so the
+continuous part of a step is the same small program run once per agent. This module lays the
+per-agent data out so that LLVM turns that program into SIMD code, several agents per
+instruction:
+
+* **One flat array** ``ag`` holds everything a lane reads or writes (state, θ, gains, walls,
+  held torque, formation offset, the values at the last controller update, and the step-end
+  outputs). It is cut into blocks of ``L`` agents (``L`` = 4 or 8 lanes); inside a block,
+  quantity ``r`` of lane ``l`` sits at ``r·L + l``::
+
+      ag[b·NR·L + r·L + l]  =  row r of agent b·L + l
+
+  With a single array and compile-time constant distances between rows, LLVM proves that the
+  lanes do not overlap and vectorizes the whole RK4 step without runtime alias checks. (With
+  one array per quantity it gives up: too many pairwise checks.)
+* The kernels are compiled without reference counting (``_nrt=False``; they never allocate)
+  and with ``error_model="numpy"`` (a singular mass matrix gives inf/NaN, caught by the
+  divergence check, instead of a branch out of the vector loop).
+* The last block is padded with copies of the master; padded lanes are computed and ignored.
+
+Rows (``R_*``)::
+
+    0..12   S: q0 q1 q̇0 q̇1 x0 x1 ẋ0 ẋ1 θ̂0..θ̂4        (R_S + c, c < NS)
+    13..17  θ (true parameters, planar2)                (R_TH)
+    18..27  gains, columns G_*                            (R_GAIN + G_*)
+    28..37  walls and disturbance amplitudes, rows W_*    (R_WALL)
+    38..39  held torque τ(t_k)                            (R_TAU)
+    40..41  formation offset γ (0 for the master)         (R_OFF)
+    42      1 for the master, else 0                      (R_MASTER)
+    43..46  Yθ̂ and r at the last update (ρ, ε of ι)      (R_YK, R_RK)
+    47..54  step-end outputs, columns C_*                 (R_CUR)
+
+References
+----------
+Paper eqs. (1)-(2) (plants), (virtual_m_c), (virtual_si_c) (virtual systems), (tol_c) and
+(tol_event) (controllers, adaptation), (eq:event_iota1) (trigger state part).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from smms.control import adaptation_law_s, control_law_s
+from smms.observers import observer_accel
+from smms.robots.planar2 import forward_dynamics_s, trig_s
+from smms.triggers import control_trigger_part
+
+NQ = 2
+NP = 5
+NS = 8 + NP
+# gains columns (per agent)
+G_KAPPA, G_LAM, G_GAMMA, G_ALPHA, G_BETA, G_SIGMA, G_EPS, G_NU, G_C, G_TAUMAX = range(10)
+NGAINS = 10
+# walls / disturbance: per joint j, 4j..4j+3 = wall position, side (+1 upper, −1 lower),
+# stiffness K (0: no wall), damping B; 8, 9 = disturbance amplitudes of joints 1, 2
+NWALLP = 10
+# step-end outputs: r (2), Yθ̂ (2), the τ an update would apply (2), the state part of ι_z,
+# Σ_c |S_c| (divergence screen)
+C_R, C_Y, C_TAU, C_IOTA, C_ABS = 0, 2, 4, 6, 7
+NCUR = 8
+# rows of the blocked array
+R_S = 0
+R_TH = R_S + NS
+R_GAIN = R_TH + NP
+R_WALL = R_GAIN + NGAINS
+R_TAU = R_WALL + NWALLP
+R_OFF = R_TAU + NQ
+R_MASTER = R_OFF + NQ
+R_YK = R_MASTER + 1
+R_RK = R_YK + NQ
+R_CUR = R_RK + NQ
+NR = R_CUR + NCUR
+LANES_SMALL = 4
+LANES = 8
+# time-only stage inputs (per RK4 stage time t, t + dt/2, t + dt): disturbance envelope,
+# operator force F (2), operator reference (2), operator on (0/1)
+NSTAGE = 6
+
+
+def lanes_for(A: int) -> int:
+    """Lane count of a run with A agents: 4 up to four agents (no padding at N = 3), else 8."""
+    return LANES_SMALL if A <= LANES_SMALL else LANES
+
+
+def n_blocks(A: int, L: int) -> int:
+    return -(-A // L)
+
+
+def pack(cols: dict[int, np.ndarray], A: int, L: int) -> np.ndarray:
+    """The blocked array from per-row agent vectors ``{row: (A,)}``; other rows are 0 and the
+    padding lanes copy agent 0 (the master), so they stay finite."""
+    nb = n_blocks(A, L)
+    full = np.zeros((NR, nb * L))
+    for r, v in cols.items():
+        full[r, :A] = v
+    full[:, A:] = full[:, :1]
+    return np.ascontiguousarray(full.reshape(NR, nb, L).transpose(1, 0, 2)).reshape(-1)
+
+
+def unpack(ag: np.ndarray, A: int, L: int, rows: slice | int) -> np.ndarray:
+    """Rows of the blocked array as an (rows, A) array (a copy)."""
+    nb = ag.size // (NR * L)
+    full = ag.reshape(nb, NR, L).transpose(1, 0, 2).reshape(NR, nb * L)
+    return np.array(full[rows, :A])
+
+
+@njit(cache=True, inline="always")
+def index(lg, k, r):
+    """Flat index of row r of agent k, for 2**lg lanes."""
+    return ((((k >> lg) * NR) + r) << lg) + (k & ((1 << lg) - 1))
+
+
+# --------------------------------------------------------------------------- dynamics
+@njit(cache=True, inline="always")
+def _wall_1(q, dq, pos, side, K, B):  # noqa: N803
+    """Joint-space wall force, branch-free: a stiff spring–damper that only pushes back
+    (K = 0: no wall)."""
+    pen = (q - pos) * side
+    inside = pen > 0.0
+    f = -K * pen - B * dq * side
+    f = min(f, 0.0) if inside else 0.0
+    return f * side
+
+
+@njit(cache=True, inline="always")
+def _rhs(s, p, w, u, e, g, continuous):
+    """dS/dt of one agent as a 13-tuple: plant (eqs. (1)-(2) with τ + f + d), virtual system
+    (eqs. (virtual_m_c), (virtual_si_c)), controller ((tol_c) held or (tol_event) continuous)
+    and adaptation law θ̂̇ = Γ Yᵀ r.
+
+    ``s`` state (13), ``p`` parameters (θ (5), λ, κ, α, β, Γ, τ_max), ``w`` walls and
+    disturbance (pos, side, K, B per joint, amplitude (2)), ``u`` held inputs (τ (2), received
+    target (2), operator K (2), B (2), is-master), ``e`` stage inputs (env, F (2), ref (2), on).
+    """
+    q0, q1, dq0, dq1, x0, x1, dx0, dx1, h0, h1, h2, h3, h4 = s
+    t0, t1, t2, t3, t4, lam, kappa, alpha, beta, gam, lim = p
+    c1, c2, s2, c12 = trig_s(q0, q1)
+    # the controller's τ (continuous, eq. (tol_event)) or the held τ(t_k) (eq. (tol_c)); the
+    # regressor product is dead code for held torques and compiled away
+    tc0, tc1, r0, r1, _, _, a0, a1, b0, b1 = control_law_s(
+        h0, h1, h2, h3, h4, c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, kappa, g)
+    if continuous:
+        v0 = tc0
+        v1 = tc1
+    else:
+        v0 = u[0]
+        v1 = u[1]
+    on = u[8] * e[5]
+    f0 = w[8] * e[0] + _wall_1(q0, dq0, w[0], w[1], w[2], w[3]) + on * (
+        e[1] + u[4] * (e[3] - q0) - u[6] * dq0)
+    f1 = w[9] * e[0] + _wall_1(q1, dq1, w[4], w[5], w[6], w[7]) + on * (
+        e[2] + u[5] * (e[4] - q1) - u[7] * dq1)
+    v0 = min(max(v0, -lim), lim) + f0
+    v1 = min(max(v1, -lim), lim) + f1
+    dd0, dd1 = forward_dynamics_s(t0, t1, t2, t3, t4, c1, c2, s2, c12, dq0, dq1, v0, v1, g)
+    w0, w1, w2, w3, w4 = adaptation_law_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, r0, r1,
+                                          gam, g)
+    return (dq0, dq1, dd0, dd1, dx0, dx1,
+            observer_accel(x0, dx0, q0, u[2], alpha, kappa, beta),
+            observer_accel(x1, dx1, q1, u[3], alpha, kappa, beta),
+            w0, w1, w2, w3, w4)
+
+
+@njit(cache=True, inline="always")
+def _axpy(s, a, k):
+    """s + a·k for 13-tuples."""
+    return (s[0] + a * k[0], s[1] + a * k[1], s[2] + a * k[2], s[3] + a * k[3],
+            s[4] + a * k[4], s[5] + a * k[5], s[6] + a * k[6], s[7] + a * k[7],
+            s[8] + a * k[8], s[9] + a * k[9], s[10] + a * k[10], s[11] + a * k[11],
+            s[12] + a * k[12])
+
+
+@njit(cache=True, inline="always")
+def _rk4(s, k1, k2, k3, k4, dt):
+    """The classic RK4 combination s + dt/6 (k1 + 2 k2 + 2 k3 + k4) of 13-tuples."""
+    h = dt / 6.0
+    return (s[0] + h * (k1[0] + 2.0 * k2[0] + 2.0 * k3[0] + k4[0]),
+            s[1] + h * (k1[1] + 2.0 * k2[1] + 2.0 * k3[1] + k4[1]),
+            s[2] + h * (k1[2] + 2.0 * k2[2] + 2.0 * k3[2] + k4[2]),
+            s[3] + h * (k1[3] + 2.0 * k2[3] + 2.0 * k3[3] + k4[3]),
+            s[4] + h * (k1[4] + 2.0 * k2[4] + 2.0 * k3[4] + k4[4]),
+            s[5] + h * (k1[5] + 2.0 * k2[5] + 2.0 * k3[5] + k4[5]),
+            s[6] + h * (k1[6] + 2.0 * k2[6] + 2.0 * k3[6] + k4[6]),
+            s[7] + h * (k1[7] + 2.0 * k2[7] + 2.0 * k3[7] + k4[7]),
+            s[8] + h * (k1[8] + 2.0 * k2[8] + 2.0 * k3[8] + k4[8]),
+            s[9] + h * (k1[9] + 2.0 * k2[9] + 2.0 * k3[9] + k4[9]),
+            s[10] + h * (k1[10] + 2.0 * k2[10] + 2.0 * k3[10] + k4[10]),
+            s[11] + h * (k1[11] + 2.0 * k2[11] + 2.0 * k3[11] + k4[11]),
+            s[12] + h * (k1[12] + 2.0 * k2[12] + 2.0 * k3[12] + k4[12]))
+
+
+@njit(cache=True, inline="always")
+def control_terms(s, lam, kappa, g):
+    """(r, Yθ̂, τ) of one agent at state tuple s: eqs. (errors_v), (s_variable), (Y_z1),
+    (tol_c)."""
+    c1, c2, s2, c12 = trig_s(s[0], s[1])
+    t0, t1, r0, r1, y0, y1, _, _, _, _ = control_law_s(
+        s[8], s[9], s[10], s[11], s[12], c1, c2, s2, c12, s[0], s[1], s[2], s[3], s[4], s[5],
+        s[6], s[7], lam, kappa, g)
+    return r0, r1, y0, y1, t0, t1
+
+
+@njit(cache=True, inline="always")
+def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous):  # noqa: N803
+    """RK4 step and step-end outputs of the agent at flat index j (row 0) with L lanes.
+
+    ``tgt`` = (master's target (2), received master value (2)): a slave's target is the
+    received master value plus its offset γ_i.
+    """
+    s = (ag[j], ag[j + L], ag[j + 2 * L], ag[j + 3 * L], ag[j + 4 * L], ag[j + 5 * L],
+         ag[j + 6 * L], ag[j + 7 * L], ag[j + 8 * L], ag[j + 9 * L], ag[j + 10 * L],
+         ag[j + 11 * L], ag[j + 12 * L])
+    t = j + R_TH * L
+    gn = j + R_GAIN * L
+    p = (ag[t], ag[t + L], ag[t + 2 * L], ag[t + 3 * L], ag[t + 4 * L],
+         ag[gn + G_LAM * L], ag[gn + G_KAPPA * L], ag[gn + G_ALPHA * L], ag[gn + G_BETA * L],
+         ag[gn + G_GAMMA * L], ag[gn + G_TAUMAX * L])
+    wl = j + R_WALL * L
+    w = (ag[wl], ag[wl + L], ag[wl + 2 * L], ag[wl + 3 * L], ag[wl + 4 * L], ag[wl + 5 * L],
+         ag[wl + 6 * L], ag[wl + 7 * L], ag[wl + 8 * L], ag[wl + 9 * L])
+    master = ag[j + R_MASTER * L]
+    ismaster = master > 0.5
+    tg0 = tgt[0] if ismaster else tgt[2] + ag[j + R_OFF * L]
+    tg1 = tgt[1] if ismaster else tgt[3] + ag[j + (R_OFF + 1) * L]
+    u = (ag[j + R_TAU * L], ag[j + (R_TAU + 1) * L], tg0, tg1, opk[0], opk[1], opk[2], opk[3],
+         master)
+    half = 0.5 * dt
+    k1 = _rhs(s, p, w, u, e0, g, continuous)
+    k2 = _rhs(_axpy(s, half, k1), p, w, u, e1, g, continuous)
+    k3 = _rhs(_axpy(s, half, k2), p, w, u, e1, g, continuous)
+    k4 = _rhs(_axpy(s, dt, k3), p, w, u, e2, g, continuous)
+    n = _rk4(s, k1, k2, k3, k4, dt)
+    for c in range(NS):
+        ag[j + c * L] = n[c]
+    # step-end quantities: r, Yθ̂, the τ an update would apply, ι_z's state part, Σ|S|
+    r0, r1, y0, y1, t0, t1 = control_terms(n, p[5], p[6], g)
+    p0 = y0 - ag[j + R_YK * L]
+    p1 = y1 - ag[j + (R_YK + 1) * L]
+    d0 = r0 - ag[j + R_RK * L]
+    d1 = r1 - ag[j + (R_RK + 1) * L]
+    cu = j + R_CUR * L
+    ag[cu + C_R * L] = r0
+    ag[cu + (C_R + 1) * L] = r1
+    ag[cu + C_Y * L] = y0
+    ag[cu + (C_Y + 1) * L] = y1
+    ag[cu + C_TAU * L] = t0
+    ag[cu + (C_TAU + 1) * L] = t1
+    ag[cu + C_IOTA * L] = control_trigger_part(
+        math.sqrt(p0 * p0 + p1 * p1), math.sqrt(d0 * d0 + d1 * d1), math.sqrt(r0 * r0 + r1 * r1),
+        p[6], ag[gn + G_SIGMA * L])
+    acc = 0.0
+    for c in range(NS):
+        acc += abs(n[c])
+    ag[cu + C_ABS * L] = acc
+
+
+# The block loops start at 0 so that LLVM knows every index is non-negative (Numba's
+# negative-index wraparound then folds away and the lane accesses stay contiguous).
+@njit(cache=True, _nrt=False, error_model="numpy")
+def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous):
+    """Advance the agents of the first ``nblk`` blocks one step, 4 lanes per block.
+
+    ``e0, e1, e2`` are the stage inputs at t, t + dt/2, t + dt (:data:`NSTAGE` each),
+    ``opk`` the operator's (K0, K1, B0, B1), ``tgt`` the targets (see :func:`_lane`);
+    ``continuous`` selects eq. (tol_event) (etcom) over the held torque of eq. (tol_c).
+    """
+    for b in range(nblk):
+        for k in range(LANES_SMALL):
+            _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt, g,
+                  continuous)
+
+
+@njit(cache=True, _nrt=False, error_model="numpy")
+def step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous):
+    """As :func:`step_lanes4`, 8 lanes per block."""
+    for b in range(nblk):
+        for k in range(LANES):
+            _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g, continuous)
+
+
+@njit(cache=True, parallel=True)
+def step_lanes8_par(ag, nblk, nchunk, e0, e1, e2, opk, tgt, dt, g, continuous):
+    """As :func:`step_lanes8` over ``nblk`` blocks cut into ``nchunk`` contiguous chunks
+    that Numba's threads share (many agents). Each chunk is a view starting at its first
+    block, so the vectorized serial kernel runs on it unchanged."""
+    for c in prange(nchunk):
+        lo = c * nblk // nchunk
+        hi = (c + 1) * nblk // nchunk
+        step_lanes8(ag[lo * (NR * LANES):hi * (NR * LANES)], hi - lo, e0, e1, e2, opk, tgt,
+                    dt, g, continuous)
