@@ -4,8 +4,11 @@ An independent implementation of the model and of the discrete-time contract in
 ``DESIGN.md`` (shared design notes), written from the paper and the design notes only: it
 imports nothing from ``smms``. It has two jobs:
 
-1. the baseline of the speed benchmark: "a plain-NumPy per-step loop", vectorised over agents
-   with NumPy, one Python iteration per time step;
+1. the baseline of the speed benchmark, in two forms: the *per-agent* loop (``per_agent=True``:
+   one Python iteration per step and per agent, the paper's per-agent equations on NumPy
+   2-vectors, the plain transcription) and the *agent-vectorised* loop (the default: one
+   Python iteration per step, NumPy over all agents at once, a much stronger baseline for many
+   agents). Both do the same floating-point operations per agent, so they agree bit for bit;
 2. an independent cross-check of the compiled engine.
 
 Discrete-time contract (DESIGN.md, "Discrete-time semantics"), as implemented here:
@@ -212,8 +215,11 @@ def _offsets(cfg: dict, n_slaves: int) -> np.ndarray:
 # ----------------------------------------------------------------------------- simulator
 
 
-def simulate_numpy(cfg: dict, max_steps: int | None = None) -> dict:
+def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = False) -> dict:
     """Simulate a scenario (parsed TOML dict) with a plain NumPy per-step loop.
+
+    ``per_agent=True`` loops over the agents inside each step (RK4 and controller updates one
+    agent at a time); the default vectorises each step over all agents.
 
     Returns a dict with ``final_sync_error``, ``t_log``, ``sync_error``, ``control_updates``
     (master first, t = 0 included), ``transmissions`` {forward, backward} (t = 0 included),
@@ -299,30 +305,32 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None) -> dict:
         r1, r2 = dq1 + lam * e1, dq2 + lam * e2
         return u1, u2, r1, r2, (a1, a2, y12, y22, y23, gc1, gc12, c2, s2)
 
-    def deriv(X, tgt, tau):
-        """Time derivative of the packed state; tau (A,2) held, or None = continuous."""
+    def deriv(X, tgt, tau, sl):
+        """Time derivative of the packed state of agents ``sl``; tau held, or None =
+        continuous."""
         u1, u2, r1, r2, (a1, a2, y12, y22, y23, gc1, gc12, c2, s2) = yth_r(X)
         if tau is None:
             tau1, tau2 = -kappa * r1 - u1, -kappa * r2 - u2
         else:
             tau1, tau2 = tau[:, 0], tau[:, 1]
         dq1, dq2 = X[:, 2], X[:, 3]
-        hs = t2 * s2
+        p1, p2, p3, p4, p5 = t1[sl], t2[sl], t3[sl], t4[sl], t5[sl]
+        hs = p2 * s2
         # rhs = τ − C q̇ − G
-        f1 = tau1 + hs * (dq2 * dq1 + (dq1 + dq2) * dq2) - (t4 * gc1 + t5 * gc12)
-        f2 = tau2 - hs * dq1 * dq1 - t5 * gc12
-        m11 = t1 + 2.0 * t2 * c2
-        m12 = t3 + t2 * c2
-        det = m11 * t3 - m12 * m12
+        f1 = tau1 + hs * (dq2 * dq1 + (dq1 + dq2) * dq2) - (p4 * gc1 + p5 * gc12)
+        f2 = tau2 - hs * dq1 * dq1 - p5 * gc12
+        m11 = p1 + 2.0 * p2 * c2
+        m12 = p3 + p2 * c2
+        det = m11 * p3 - m12 * m12
         D = np.empty_like(X)
         D[:, 0:2] = X[:, 2:4]
-        D[:, 2] = (t3 * f1 - m12 * f2) / det
+        D[:, 2] = (p3 * f1 - m12 * f2) / det
         D[:, 3] = (m11 * f2 - m12 * f1) / det
         D[:, 4:6] = X[:, 6:8]
         D[:, 6:8] = (
-            -alpha[:, None] * X[:, 6:8]
+            -alpha[sl, None] * X[:, 6:8]
             - kappa * (X[:, 4:6] - X[:, 0:2])
-            - beta[:, None] * (X[:, 4:6] - tgt)
+            - beta[sl, None] * (X[:, 4:6] - tgt)
         )
         D[:, 8] = Gamma * a1 * r1
         D[:, 9] = Gamma * (y12 * r1 + y22 * r2)
@@ -409,6 +417,8 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None) -> dict:
     half = 0.5 * dt
     sixth = dt / 6.0
     cont = scheme == "etcom"
+    # agents handled together: one agent at a time (per-agent loop) or all at once
+    groups = [slice(k, k + 1) for k in range(A)] if per_agent else [slice(None)]
 
     for n in range(steps):
         t = n * dt
@@ -417,12 +427,15 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None) -> dict:
         xs_recv = bwd.receive(n, bwd_delay(t))
         tgt[0] = xs_recv.mean(axis=0)
         tgt[1:] = offsets + xm_recv
-        tau_arg = None if cont else tau
-        k1 = deriv(S, tgt, tau_arg)
-        k2 = deriv(S + half * k1, tgt, tau_arg)
-        k3 = deriv(S + half * k2, tgt, tau_arg)
-        k4 = deriv(S + dt * k3, tgt, tau_arg)
-        S += sixth * (k1 + 2.0 * (k2 + k3) + k4)
+        for sl in groups:
+            X = S[sl]
+            tg = tgt[sl]
+            tau_arg = None if cont else tau[sl]
+            k1 = deriv(X, tg, tau_arg, sl)
+            k2 = deriv(X + half * k1, tg, tau_arg, sl)
+            k3 = deriv(X + half * k2, tg, tau_arg, sl)
+            k4 = deriv(X + dt * k3, tg, tau_arg, sl)
+            X += sixth * (k1 + 2.0 * (k2 + k3) + k4)
 
         n1 = n + 1
         t1_ = n1 * dt
@@ -444,22 +457,28 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None) -> dict:
 
         # controllers at the step end
         if scheme == "etc":
-            u1, u2, r1, r2, _ = yth_r(S)
-            rho = np.hypot(u1 - ref_u[:, 0], u2 - ref_u[:, 1])
-            eps = np.hypot(r1 - ref_r[:, 0], r2 - ref_r[:, 1])
-            iota = rho + kappa * eps - 0.5 * sigma * np.hypot(r1, r2)
-            iota -= eps_t * math.exp(-nu_t * t1_)
-            upd = iota >= 0.0
-            if upd.any():
-                tau[upd, 0] = -kappa * r1[upd] - u1[upd]
-                tau[upd, 1] = -kappa * r2[upd] - u2[upd]
-                ref_u[upd, 0], ref_u[upd, 1] = u1[upd], u2[upd]
-                ref_r[upd, 0], ref_r[upd, 1] = r1[upd], r2[upd]
-                updates += upd
+            dec = eps_t * math.exp(-nu_t * t1_)
+            for sl in groups:
+                u1, u2, r1, r2, _ = yth_r(S[sl])
+                ru, rr = ref_u[sl], ref_r[sl]
+                rho = np.hypot(u1 - ru[:, 0], u2 - ru[:, 1])
+                eps = np.hypot(r1 - rr[:, 0], r2 - rr[:, 1])
+                iota = rho + kappa * eps - 0.5 * sigma * np.hypot(r1, r2)
+                iota -= dec
+                upd = iota >= 0.0
+                if upd.any():
+                    ta = tau[sl]
+                    ta[upd, 0] = -kappa * r1[upd] - u1[upd]
+                    ta[upd, 1] = -kappa * r2[upd] - u2[upd]
+                    ru[upd, 0], ru[upd, 1] = u1[upd], u2[upd]
+                    rr[upd, 0], rr[upd, 1] = r1[upd], r2[upd]
+                    updates[sl] += upd
         elif scheme == "periodic":
-            u1, u2, r1, r2, _ = yth_r(S)
-            tau[:, 0] = -kappa * r1 - u1
-            tau[:, 1] = -kappa * r2 - u2
+            for sl in groups:
+                u1, u2, r1, r2, _ = yth_r(S[sl])
+                ta = tau[sl]
+                ta[:, 0] = -kappa * r1 - u1
+                ta[:, 1] = -kappa * r2 - u2
 
         if n1 % L == 0:
             sync_log[n1 // L] = sync_err(S)
@@ -510,11 +529,14 @@ def main(argv=None) -> None:
     ap.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO))
     ap.add_argument("--slaves", type=int, nargs="*", default=[3, 100])
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--per-agent", action="store_true",
+                    help="loop over the agents inside each step (default: vectorised)")
     args = ap.parse_args(argv)
     with open(args.scenario, "rb") as fh:
         cfg = tomllib.load(fh)
     for n in args.slaves:
-        res = simulate_numpy(scaled_scenario(cfg, n), max_steps=args.steps)
+        res = simulate_numpy(scaled_scenario(cfg, n), max_steps=args.steps,
+                             per_agent=args.per_agent)
         sps = res["steps"] / res["wall_time_s"]
         print(
             f"{cfg.get('name', '?')} scheme={cfg.get('scheme')} N={n}: {res['steps']} steps in "

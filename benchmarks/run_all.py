@@ -3,7 +3,8 @@
 Prints and (with ``--write PATH``) writes a Markdown report with
 
 * robot-steps per second of one run (one core) per scheme for N = 3, 100, 10 000 slaves;
-* the same scenario through the plain-NumPy loop (``benchmarks/numpy_loop.py``) and the ratio;
+* the same scenario through the plain-NumPy loops (``benchmarks/numpy_loop.py``: per agent, and
+  vectorised over agents) and the ratios;
 * the fitted cost exponents in N and in duration (cost ∝ N^a, ∝ T^b);
 * batched throughput (runs/s) and sweep throughput on a local Dask cluster, when available;
 * the wall time of a second ``smms run`` of the default scenario (compile cache);
@@ -68,14 +69,15 @@ def bench_engine(sc, repeats: int = 3) -> dict:
             "rsps": rs / best_wall, "ns_per_robot_step": 1e9 * best_wall / rs}
 
 
-def bench_numpy(sc, steps: int) -> dict:
-    """The plain-NumPy per-step loop on the same scenario (first ``steps`` steps)."""
+def bench_numpy(sc, steps: int, per_agent: bool = False) -> dict:
+    """A plain-NumPy loop on the same scenario (first ``steps`` steps): per agent and step,
+    or (default) vectorised over the agents of each step."""
     mod = _numpy_loop()
     cfg = copy.deepcopy(sc.data)
     if cfg["gains"].get("theta0") == "zero":
         del cfg["gains"]["theta0"]
     steps = min(steps, sc.n_steps)
-    res = mod.simulate_numpy(cfg, max_steps=steps)
+    res = mod.simulate_numpy(cfg, max_steps=steps, per_agent=per_agent)
     rs = (sc.N + 1) * res["steps"]
     return {"robot_steps": rs, "wall_s": res["wall_time_s"], "rsps": rs / res["wall_time_s"],
             "ns_per_robot_step": 1e9 * res["wall_time_s"] / rs}
@@ -185,27 +187,38 @@ def main(argv: list[str] | None = None) -> int:
     out("plant, observer and adaptation, triggers, protocol and delayed channels. Scenario: the")
     out("default preset (planar2 arms, gravity on, sine delays, TOD) with N slaves. Single-run")
     out("numbers are on one core (`NUMBA_NUM_THREADS=1`), best of 3 runs (1 for N = 10 000),")
-    out("wall clock, after a warm-up run that loads the compile cache. The NumPy loop is")
-    out("`benchmarks/numpy_loop.py` (one Python iteration per step, vectorised over agents) on")
-    out("the first steps of the same scenario.")
+    out("wall clock, after a warm-up run that loads the compile cache.")
+    out()
+    out("The baselines are the two forms of `benchmarks/numpy_loop.py`, an independent")
+    out("plain-NumPy implementation, on the first steps of the same scenario (they agree with")
+    out("each other bit for bit and with the engine to 1e-7, tested):")
+    out()
+    out("* **per agent**: one Python iteration per step and per agent, the paper's per-agent")
+    out("  equations on NumPy 2-vectors; its cost per robot-step does not depend on N;")
+    out("* **vectorised**: one Python iteration per step, NumPy over all agents at once. Its")
+    out("  interpreter overhead is shared by the agents, so it gets cheaper per robot-step as N")
+    out("  grows, and the ratio against it shrinks accordingly.")
     out()
     sizes = [(3, 10.0), (100, 2.0)] + ([] if quick else [(10_000, 10.0)])
     if quick:
         sizes = [(3, 2.0), (100, 0.5)]
-    out("## One run, one core: engine vs the plain-NumPy loop")
+    out("## One run, one core: engine vs the plain-NumPy loops")
     out()
-    out("| scheme | N | steps | engine robot-steps/s | ns / robot-step | NumPy loop robot-steps/s"
-        " | ratio |")
-    out("|---|---|---|---|---|---|---|")
+    out("| scheme | N | steps | engine robot-steps/s | ns / robot-step | per-agent NumPy"
+        " robot-steps/s | ratio | vectorised NumPy robot-steps/s | ratio |")
+    out("|---|---|---|---|---|---|---|---|---|")
     for scheme in ("etc", "etcom", "periodic"):
         for N, dur in sizes:
             sc = scenario(scheme, N, dur)
             e = bench_engine(sc, repeats=1 if N >= 10_000 else 3)
             np_steps = 200 if N >= 10_000 else (1000 if quick else 3000)
-            nres = bench_numpy(sc, np_steps)
+            vres = bench_numpy(sc, np_steps)
+            pa_steps = max(2, min(np_steps, 12_000 // (N + 1)))
+            pres = bench_numpy(sc, pa_steps, per_agent=True)
             out(f"| {scheme} | {N} | {sc.n_steps} | {e['rsps']:.3g} | "
-                f"{e['ns_per_robot_step']:.0f} | {nres['rsps']:.3g} | "
-                f"{e['rsps'] / nres['rsps']:.0f}× |")
+                f"{e['ns_per_robot_step']:.0f} | {pres['rsps']:.3g} | "
+                f"{e['rsps'] / pres['rsps']:.0f}× | {vres['rsps']:.3g} | "
+                f"{e['rsps'] / vres['rsps']:.0f}× |")
     out()
     if not quick:
         out("## N = 10 000 slaves for 10 s (dt = 1 ms), both cores")
@@ -222,8 +235,8 @@ def main(argv: list[str] | None = None) -> int:
     Ts = [1.0, 2.0, 4.0, 8.0] if not quick else [0.5, 1.0, 2.0]
     out("Least-squares exponents of wall time ∝ N^a (N = " + ", ".join(map(str, Ns))
         + "; 1 s) and ∝ T^b (N = 100; T = " + ", ".join(f"{t:g}" for t in Ts) + " s).")
-    out("Below N ≈ 12 the engine runs a plain loop; above, a vectorized parallel loop whose")
-    out("fixed per-step cost (~1.5 µs) is amortised as N grows, so a < 1 there.")
+    out("The agent kernel runs 4 (N ≤ 3) or 8 agents per SIMD block (`smms.lanes`); the per-step")
+    out("network and trigger bookkeeping is a fixed cost plus O(N) scans, so a ≤ 1.")
     out()
     out("| scheme | a (in N) | b (in duration) |")
     out("|---|---|---|")

@@ -254,3 +254,17 @@ def test_max_steps_prefix_is_consistent():
     short = nl.simulate_numpy(cfg, max_steps=100)
     longer = nl.simulate_numpy(cfg, max_steps=250)
     np.testing.assert_array_equal(short["sync_error"], longer["sync_error"][: len(short["t_log"])])
+
+
+@pytest.mark.parametrize("scheme", ["etc", "etcom", "periodic"])
+def test_per_agent_loop_equals_vectorised_loop(scheme):
+    """The two benchmark baselines do the same arithmetic per agent: identical runs."""
+    cfg = _small_cfg(scheme=scheme, **{"plant.gravity": 9.81})
+    vec = nl.simulate_numpy(cfg, max_steps=400)
+    per = nl.simulate_numpy(cfg, max_steps=400, per_agent=True)
+    np.testing.assert_array_equal(per["state"], vec["state"])
+    np.testing.assert_array_equal(per["sync_error"], vec["sync_error"])
+    for key in ("control_updates", "transmissions", "tod_picks"):
+        assert per[key] == vec[key]
+    if scheme == "etc":  # the trigger must have acted, or the check above is vacuous
+        assert 3 < max(vec["control_updates"]) < 400
