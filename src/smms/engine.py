@@ -73,7 +73,7 @@ __all__ = ["initialize", "run_chunk"]
 F_DT, F_G, F_EPSC, F_NUC, F_PM, F_PS, F_BETAM, F_DIVLIM, F_DFREQ, F_DDECAY, F_DPHASE = range(11)
 NFCFG = 11
 # int config (I_LANESLOG2: log2 of the lanes per block; I_CHUNKS: > 1 shares the blocks
-# among that many threads)
+# among that many threads, 0 or 1 keeps them on one)
 (I_SCHEME, I_PROTOCOL, I_HSTEPS, I_LOGEVERY, I_HEARTBEAT, I_OPKIND, I_DKF, I_DKB,
  I_SATURATE, I_NAGENTS, I_FORCES, I_NU_UNIFORM, I_LANESLOG2, I_NBLOCKS, I_CHUNKS) = range(15)
 NICFG = 15

@@ -119,12 +119,32 @@ def _stats(A: int) -> np.ndarray:
     return st
 
 
-def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
+def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None = None,
+                chunks: int = 0) -> EngineState:
     """Allocate and fill every engine array for scenario ``sc``.
 
-    ``Q`` overrides the TOD weights (used when ``network.Q = "certificate"``).
+    Parameters
+    ----------
+    sc : Scenario
+    Q : ndarray, optional
+        TOD weights instead of the scenario's (used when ``network.Q = "certificate"``).
+    lanes : {4, 8}, optional
+        Agents per SIMD block (default :func:`smms.lanes.lanes_for`). Results do not depend
+        on it (tested); it is a speed choice.
+    chunks : int
+        Threads that share one step's agent blocks (8 lanes only): 0 lets
+        :func:`run_state` choose (:func:`thread_chunks`), 1 keeps a run on one thread (the
+        batch kernel's runs are parallel already).
     """
     N, n, A = sc.N, sc.n, sc.N + 1
+    if lanes is None:
+        lanes = La.lanes_for(A)
+    if lanes not in (La.LANES_SMALL, La.LANES):
+        raise ValueError(f"lanes: must be {La.LANES_SMALL} or {La.LANES}, not {lanes!r}")
+    if not isinstance(chunks, int | np.integer) or chunks < 0:
+        raise ValueError(f"chunks: must be a whole number >= 0, not {chunks!r}")
+    if lanes == La.LANES_SMALL and chunks > 1:
+        raise ValueError(f"chunks: threads share 8-lane blocks only (lanes = {lanes})")
     S0 = np.zeros((A, La.NS))
     S0[:, 0:2] = sc.q0
     S0[:, 2:4] = sc.dq0
@@ -177,10 +197,9 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None) -> EngineState:
     icfg[E.I_NAGENTS] = A
     icfg[E.I_FORCES] = int(opkind != E.OPK_NONE or bool(np.any(wallp[8:] != 0)))
     icfg[E.I_NU_UNIFORM] = int(np.all(sc.nu == sc.nu[0]))
-    lanes = La.lanes_for(A)
     icfg[E.I_LANESLOG2] = lanes.bit_length() - 1
     icfg[E.I_NBLOCKS] = La.n_blocks(A, lanes)
-    icfg[E.I_CHUNKS] = 1  # simulate() shares many agents' blocks among threads
+    icfg[E.I_CHUNKS] = chunks
     # delays
     dpar = np.vstack([sc.forward.params(), sc.backward.params()])
     K = max(sc.forward.knots_t.size, sc.backward.knots_t.size)
@@ -296,7 +315,8 @@ def run_state(st: EngineState, n_steps: int, *, progress: bool | None = None,
     """Run the t = 0 events and then ``n_steps`` steps on ``st``; returns wall time (s)."""
     t0 = time.perf_counter()
     A = st.n_agents
-    st.icfg[E.I_CHUNKS] = thread_chunks(A)
+    if st.icfg[E.I_CHUNKS] == 0 and st.lanes == La.LANES:
+        st.icfg[E.I_CHUNKS] = thread_chunks(A)
     E.initialize(*st.init_args())
     if chunk is None:
         chunk = max(1000, int(2e7 // max(A, 1)))
