@@ -96,3 +96,27 @@ def test_build_state_rejects_bad_lanes_and_chunks():
 def test_thread_chunks_only_for_many_agents():
     assert thread_chunks(4) == 1
     assert thread_chunks(10_000) in (1, __import__("numba").get_num_threads())
+
+
+def test_lane_kernel_is_vectorized():
+    """The engine's speed rests on LLVM turning the lane loop into SIMD code. Guard against a
+    change that silently falls back to scalar code (an index Numba cannot prove non-negative,
+    a refcount or exception branch inside the loop): compile the kernel afresh and look for
+    vector arithmetic in its LLVM IR (the cached kernel carries no IR)."""
+    import re
+
+    from numba import njit
+
+    if "_nrt" not in La._KERNEL:
+        pytest.skip("this Numba has no '_nrt' option: the kernels run refcounted (scalar)")
+    opts = {k: v for k, v in La._KERNEL.items() if k != "cache"}
+    kern = njit(**opts)(La.step_lanes4.py_func)
+    sc = load_scenario("paper-etc", {"duration": 0.01})
+    st_ = build_state(sc)
+    e = tuple(float(v) for v in st_.stage[0])
+    kern(st_.ag, int(st_.icfg[E.I_NBLOCKS]), e, e, e, (0.0,) * 4, (0.1, 0.2, 0.3, 0.4),
+         sc.dt, 9.81, False)
+    ir = "".join(kern.inspect_llvm().values())
+    widths = [int(w) for w in re.findall(r"fmul <(\d+) x double>", ir)]
+    assert len(widths) > 100 and min(widths) >= 2, (
+        f"lane kernel not vectorized: {len(widths)} vector multiplies")

@@ -15,8 +15,8 @@ instruction:
   With a single array and compile-time constant distances between rows, LLVM proves that the
   lanes do not overlap and vectorizes the whole RK4 step without runtime alias checks. (With
   one array per quantity it gives up: too many pairwise checks.)
-* The kernels are compiled without reference counting (``_nrt=False``; they never allocate)
-  and with ``error_model="numpy"`` (a singular mass matrix gives inf/NaN, caught by the
+* The kernels are compiled without reference counting (they never allocate; see
+  ``_KERNEL``) and with ``error_model="numpy"`` (a singular mass matrix gives inf/NaN, caught by the
   divergence check, instead of a branch out of the vector loop).
 * The last block is padded with copies of the master; padded lanes are computed and ignored.
 
@@ -44,6 +44,7 @@ import math
 
 import numpy as np
 from numba import njit, prange
+from numba.core.cpu import CPUTargetOptions
 
 from smms.control import adaptation_law_s, control_law_s
 from smms.observers import observer_accel
@@ -77,6 +78,12 @@ R_CUR = R_RK + NQ
 NR = R_CUR + NCUR
 LANES_SMALL = 4
 LANES = 8
+# The lane kernels never allocate, so they run without reference counting: Numba's refcount
+# calls on the array inside the lane loop would otherwise stop LLVM from vectorizing it.
+# ``_nrt`` is a Numba option without a public name; should a Numba release drop it, the
+# kernels still compile (with refcounting), only slower.
+_KERNEL = {"cache": True, "error_model": "numpy",
+           **({"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {})}
 # time-only stage inputs (per RK4 stage time t, t + dt/2, t + dt): disturbance envelope,
 # operator force F (2), operator reference (2), operator on (0/1)
 NSTAGE = 6
@@ -261,7 +268,7 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous):  # noqa: N803
 
 # The block loops start at 0 so that LLVM knows every index is non-negative (Numba's
 # negative-index wraparound then folds away and the lane accesses stay contiguous).
-@njit(cache=True, _nrt=False, error_model="numpy")
+@njit(**_KERNEL)
 def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous):
     """Advance the agents of the first ``nblk`` blocks one step, 4 lanes per block.
 
@@ -275,7 +282,7 @@ def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous):
                   continuous)
 
 
-@njit(cache=True, _nrt=False, error_model="numpy")
+@njit(**_KERNEL)
 def step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous):
     """As :func:`step_lanes4`, 8 lanes per block."""
     for b in range(nblk):
