@@ -25,7 +25,7 @@ Rows (``R_*``)::
     0..12   S: q0 q1 q̇0 q̇1 x0 x1 ẋ0 ẋ1 θ̂0..θ̂4        (R_S + c, c < NS)
     13..17  θ (true parameters, planar2)                (R_TH)
     18..27  gains, columns G_*                            (R_GAIN + G_*)
-    28..37  walls and disturbance amplitudes, rows W_*    (R_WALL)
+    28..37  walls (4 per joint), disturbance amplitudes (2) (R_WALL, see NWALLP)
     38..39  held torque τ(t_k)                            (R_TAU)
     40..41  formation offset γ (0 for the master)         (R_OFF)
     42      1 for the master, else 0                      (R_MASTER)
