@@ -8,6 +8,7 @@ bit across those choices (padding lanes included: they must not leak into real a
 from __future__ import annotations
 
 import copy
+import re
 
 import numpy as np
 import pytest
@@ -17,7 +18,7 @@ from hypothesis import strategies as st
 from smms import engine as E
 from smms import lanes as La
 from smms.scenario import load_scenario
-from smms.simulate import build_state, run_state, thread_chunks
+from smms.simulate import PAR_MIN_AGENTS, build_state, run_state, thread_chunks
 
 
 @settings(max_examples=60, deadline=None)
@@ -30,14 +31,22 @@ def test_pack_unpack_and_index_agree(A, L, seed):
     nb = La.n_blocks(A, L)
     assert ag.shape == (nb * La.NR * L,) and nb * L >= A > (nb - 1) * L
     full = La.unpack(ag, A, L, slice(None))
-    assert full.shape == (La.NR, A)
+    assert full.shape == (La.NR, A) and La.unpack(ag, A, L, 3).shape == (A,)
     for r, v in cols.items():
         np.testing.assert_array_equal(full[r], v)
     lg = L.bit_length() - 1
+    padded = La.unpack(ag, A, L, slice(None), padding=True)
+    assert padded.shape == (La.NR, nb * L)
     for k in range(nb * L):
-        for r in (La.R_S, La.R_TH + 2, La.R_CUR + La.C_ABS, La.NR - 1):
-            # real agents at their index; padding lanes are copies of agent 0 (the master)
-            assert ag[La.index(lg, k, r)] == cols[r][k if k < A else 0]
+        for r in range(La.NR):
+            assert ag[La.index(lg, k, r)] == padded[r, k]
+    np.testing.assert_array_equal(padded[:, :A], full)
+    if nb * L > A:  # padding: an inert arm with the master's parameters, at rest
+        pad = padded[:, A:]
+        th = slice(La.R_TH, La.R_TH + La.NP)
+        np.testing.assert_array_equal(pad[th], np.repeat(full[th, :1], pad.shape[1], axis=1))
+        assert np.all(pad[La.R_S] == -0.5 * np.pi) and np.all(pad[La.R_S + 1:La.R_S + 4] == 0)
+        assert np.all(pad[La.R_GAIN + La.G_GAMMA] == 0) and np.all(pad[La.R_MASTER] == 0)
 
 
 def test_lanes_for_avoids_padding_for_the_default_team():
@@ -64,15 +73,15 @@ def _run(sc, lanes: int, chunks: int):
 
 
 @pytest.mark.parametrize("scheme", ["etc", "etcom", "periodic"])
-@pytest.mark.parametrize("N", [3, 9])
+@pytest.mark.parametrize("N", [3, 9, 20])
 def test_results_do_not_depend_on_lanes_or_thread_sharing(scheme, N):
+    """N = 3: one block of 4 or 8; N = 9: 3 blocks of 4 or 2 of 8; N = 20: 3 blocks of 8,
+    shared unevenly among 2 chunks (with more than one Numba thread, on different threads)."""
     sc = _scenario(scheme, N)
     ref = _run(sc, La.LANES_SMALL, 1)
     assert np.all(np.isfinite(ref.S))
-    for lanes, chunks in [(La.LANES, 1), (La.LANES, 2), (La.LANES, 3), (La.LANES_SMALL, 2)]:
-        if lanes == La.LANES_SMALL and chunks > 1:
-            continue  # thread sharing is an 8-lane path only
-        other = _run(sc, lanes, chunks)
+    for chunks in (1, 2, 3):
+        other = _run(sc, La.LANES, chunks)
         np.testing.assert_array_equal(other.S, ref.S)
         np.testing.assert_array_equal(other.tau, ref.tau)
         for name in ("log_q", "log_tau", "log_sync_stats", "st_ctrl", "st_b", "picks", "ev_t",
@@ -83,36 +92,72 @@ def test_results_do_not_depend_on_lanes_or_thread_sharing(scheme, N):
         assert 1 < counts.min() < sc.n_steps and len(set(counts)) > 1
 
 
-def test_build_state_rejects_bad_lanes_and_chunks():
+@pytest.mark.parametrize("preset", ["paper-etc", "e2-teleop"])
+def test_padding_lanes_stay_at_rest(preset):
+    """Padding lanes are computed with their block for the whole run: they must stay bounded
+    (here: at rest) whatever the real agents do under gravity, operator and disturbance."""
+    sc = load_scenario(preset, {"duration": 20.0, "disturbance.agents": "all"})
+    st_ = build_state(sc, lanes=La.LANES)
+    A = st_.n_agents
+    before = La.unpack(st_.ag, A, La.LANES, slice(None), padding=True)[:, A:]
+    run_state(st_, sc.n_steps)
+    assert int(st_.ist[E.S_STATUS]) == E.STATUS_OK
+    after = La.unpack(st_.ag, A, La.LANES, slice(None), padding=True)[:, A:]
+    assert after.shape[1] == La.LANES - A > 0
+    plant = slice(La.R_S, La.R_S + 4)  # q, q̇: the unactuated arm hangs at rest
+    np.testing.assert_allclose(after[plant], before[plant], rtol=0, atol=1e-9)
+    # x, ẋ: a stable linear filter of the received master value, so as bounded as that value
+    x = after[La.R_S + 4:La.R_S + 8]
+    assert np.all(np.isfinite(x)) and np.max(np.abs(x)) < 5.0
+    est = slice(La.R_S + La.NS - La.NP, La.R_S + La.NS)
+    np.testing.assert_array_equal(after[est], before[est])  # θ̂: no adaptation
+
+
+def test_build_state_lanes_and_chunks_arguments():
     sc = load_scenario("paper-etc", {"duration": 0.01})
-    with pytest.raises(ValueError, match="lanes"):
-        build_state(sc, lanes=6)
-    with pytest.raises(ValueError, match="chunks"):
-        build_state(sc, chunks=-1)
+    assert build_state(sc).lanes == La.LANES_SMALL  # N = 3: no padding
+    assert build_state(sc, lanes=np.int64(8)).lanes == La.LANES
+    assert build_state(sc, chunks=2).lanes == La.LANES  # thread sharing picks 8 lanes
+    for bad in (6, 8.0, True, "8"):
+        with pytest.raises(ValueError, match="lanes"):
+            build_state(sc, lanes=bad)
+    for bad in (-1, 1.5, True):
+        with pytest.raises(ValueError, match="chunks"):
+            build_state(sc, chunks=bad)
     with pytest.raises(ValueError, match="chunks"):
         build_state(sc, lanes=4, chunks=2)
 
 
-def test_thread_chunks_only_for_many_agents():
-    assert thread_chunks(4) == 1
-    assert thread_chunks(10_000) in (1, __import__("numba").get_num_threads())
+def test_thread_chunks_threshold():
+    import numba
+
+    old = numba.get_num_threads()
+    try:
+        numba.set_num_threads(1)
+        assert thread_chunks(10_000) == 1
+        if numba.config.NUMBA_NUM_THREADS >= 2:
+            numba.set_num_threads(2)
+            assert thread_chunks(PAR_MIN_AGENTS - 1) == 1
+            assert thread_chunks(PAR_MIN_AGENTS) == 2
+    finally:
+        numba.set_num_threads(old)
 
 
-def test_lane_kernel_is_vectorized():
+@pytest.mark.parametrize("lanes", [La.LANES_SMALL, La.LANES])
+def test_lane_kernel_is_vectorized(lanes):
     """The engine's speed rests on LLVM turning the lane loop into SIMD code. Guard against a
     change that silently falls back to scalar code (an index Numba cannot prove non-negative,
     a refcount or exception branch inside the loop): compile the kernel afresh and look for
     vector arithmetic in its LLVM IR (the cached kernel carries no IR)."""
-    import re
-
     from numba import njit
 
     if "_nrt" not in La._KERNEL:
         pytest.skip("this Numba has no '_nrt' option: the kernels run refcounted (scalar)")
     opts = {k: v for k, v in La._KERNEL.items() if k != "cache"}
-    kern = njit(**opts)(La.step_lanes4.py_func)
+    py = (La.step_lanes4 if lanes == La.LANES_SMALL else La.step_lanes8).py_func
+    kern = njit(**opts)(py)
     sc = load_scenario("paper-etc", {"duration": 0.01})
-    st_ = build_state(sc)
+    st_ = build_state(sc, lanes=lanes)
     e = tuple(float(v) for v in st_.stage[0])
     kern(st_.ag, int(st_.icfg[E.I_NBLOCKS]), e, e, e, (0.0,) * 4, (0.1, 0.2, 0.3, 0.4),
          sc.dt, 9.81, False)

@@ -36,7 +36,7 @@ def run_batch_kernel(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xba
                      ev_agent, ev_kind, ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx,
                      log_th, log_tau, log_sync, log_sync_stats, stage, eta):
     """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel;
-    each run's agent blocks on one thread: ``build_state`` leaves ``I_CHUNKS`` at 0)."""
+    each run's agent blocks on one thread: ``_stack`` sets ``I_CHUNKS`` to 1)."""
     B = ag.shape[0]
     for b in prange(B):
         if ist[b, E.S_STEP] == 0 and ist[b, E.S_LOGROW] == 0:
@@ -87,6 +87,8 @@ def _stack(states: list[EngineState]) -> dict[str, np.ndarray]:
             out[name] = big
         else:
             out[name] = np.ascontiguousarray(np.stack(arrs))
+    # the runs of a batch are the parallel loop: each run's agent blocks stay on its thread
+    out["icfg"][:, E.I_CHUNKS] = 1
     return out
 
 

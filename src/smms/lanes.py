@@ -18,7 +18,8 @@ instruction:
 * The kernels are compiled without reference counting (they never allocate; see
   ``_KERNEL``) and with ``error_model="numpy"`` (a singular mass matrix gives inf/NaN, caught by the
   divergence check, instead of a branch out of the vector loop).
-* The last block is padded with copies of the master; padded lanes are computed and ignored.
+* The last block is padded with inert arms at rest (:func:`pack`); padding lanes are
+  computed with their block and never read.
 
 Rows (``R_*``)::
 
@@ -99,21 +100,38 @@ def n_blocks(A: int, L: int) -> int:
 
 
 def pack(cols: dict[int, np.ndarray], A: int, L: int) -> np.ndarray:
-    """The blocked array from per-row agent vectors ``{row: (A,)}``; other rows are 0 and the
-    padding lanes copy agent 0 (the master), so they stay finite."""
+    """The blocked array from per-row agent vectors ``{row: (A,)}``; other rows are 0.
+
+    Padding lanes (agents A … of the last block) get an inert arm: the master's parameters,
+    hanging at rest (q = (−π/2, 0), a stable equilibrium of the unactuated arm), with no
+    adaptation (Γ = 0), no disturbance and no operator. The arm stays at rest for any run
+    length and its virtual system, a stable filter of the received master value, stays
+    bounded. They are computed with the block and never read.
+    """
     nb = n_blocks(A, L)
     full = np.zeros((NR, nb * L))
     for r, v in cols.items():
         full[r, :A] = v
-    full[:, A:] = full[:, :1]
+    if nb * L > A:
+        pad = full[:, A:]
+        pad[:] = full[:, :1]
+        pad[R_S:R_S + NS - NP] = 0.0
+        pad[R_S] = pad[R_S + 4] = -0.5 * math.pi  # q0 = x0 = −π/2, the rest zero
+        pad[R_GAIN + G_GAMMA] = 0.0
+        pad[R_WALL + 8:R_WALL + 10] = 0.0
+        pad[R_TAU:R_TAU + NQ] = 0.0
+        pad[R_OFF:R_OFF + NQ] = 0.0
+        pad[R_MASTER] = 0.0
     return np.ascontiguousarray(full.reshape(NR, nb, L).transpose(1, 0, 2)).reshape(-1)
 
 
-def unpack(ag: np.ndarray, A: int, L: int, rows: slice | int) -> np.ndarray:
-    """Rows of the blocked array as an (rows, A) array (a copy)."""
+def unpack(ag: np.ndarray, A: int, L: int, rows: slice | int, *, padding: bool = False
+           ) -> np.ndarray:
+    """Rows of the blocked array as (rows, A), or (A,) for one row (a copy); with
+    ``padding`` the padding lanes are kept (A rounded up to whole blocks)."""
     nb = ag.size // (NR * L)
     full = ag.reshape(nb, NR, L).transpose(1, 0, 2).reshape(NR, nb * L)
-    return np.array(full[rows, :A])
+    return np.array(full[rows, :] if padding else full[rows, :A])
 
 
 @njit(cache=True, inline="always")

@@ -129,20 +129,23 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
     Q : ndarray, optional
         TOD weights instead of the scenario's (used when ``network.Q = "certificate"``).
     lanes : {4, 8}, optional
-        Agents per SIMD block (default :func:`smms.lanes.lanes_for`). Results do not depend
-        on it (tested); it is a speed choice.
+        Agents per SIMD block (default :func:`smms.lanes.lanes_for`, or 8 when ``chunks``
+        > 1). Results do not depend on it (tested); it is a speed choice.
     chunks : int
         Threads that share one step's agent blocks (8 lanes only): 0 lets
         :func:`run_state` choose (:func:`thread_chunks`), 1 keeps a run on one thread (the
         batch kernel's runs are parallel already).
     """
     N, n, A = sc.N, sc.n, sc.N + 1
-    if lanes is None:
-        lanes = La.lanes_for(A)
-    if lanes not in (La.LANES_SMALL, La.LANES):
-        raise ValueError(f"lanes: must be {La.LANES_SMALL} or {La.LANES}, not {lanes!r}")
-    if not isinstance(chunks, int | np.integer) or chunks < 0:
+    if isinstance(chunks, bool) or not isinstance(chunks, int | np.integer) or chunks < 0:
         raise ValueError(f"chunks: must be a whole number >= 0, not {chunks!r}")
+    chunks = int(chunks)
+    if lanes is None:
+        lanes = La.LANES if chunks > 1 else La.lanes_for(A)
+    if (isinstance(lanes, bool) or not isinstance(lanes, int | np.integer)
+            or lanes not in (La.LANES_SMALL, La.LANES)):
+        raise ValueError(f"lanes: must be {La.LANES_SMALL} or {La.LANES}, not {lanes!r}")
+    lanes = int(lanes)
     if lanes == La.LANES_SMALL and chunks > 1:
         raise ValueError(f"chunks: threads share 8-lane blocks only (lanes = {lanes})")
     S0 = np.zeros((A, La.NS))
@@ -298,14 +301,20 @@ def _wall_disturbance_array(walls: list[dict], d: dict, A: int) -> np.ndarray:
 
 
 PAR_MIN_AGENTS = 256
+_IMPORT_PID = os.getpid()
 
 
 def thread_chunks(A: int) -> int:
     """How many threads share one run's agent blocks: all of Numba's threads
     (``numba.set_num_threads``, ``NUMBA_NUM_THREADS``) from :data:`PAR_MIN_AGENTS` agents on,
-    where the work of a step outweighs the thread pool's start-up (a few µs); else 1."""
+    where the work of a step outweighs the thread pool's start-up (a few µs); else 1 (also
+    in a process forked from the one that imported smms)."""
     import numba
 
+    if os.getpid() != _IMPORT_PID:
+        # a forked worker (a pool already runs runs in parallel): OpenMP cannot start its
+        # threads again after fork() in a process that used them, so stay on one thread
+        return 1
     threads = numba.get_num_threads()
     return threads if A >= PAR_MIN_AGENTS and threads > 1 else 1
 
