@@ -51,6 +51,7 @@ from smms.lanes import (
     R_YK,
     control_terms,
     index,
+    load_state,
     step_lanes4,
     step_lanes8,
     step_lanes8_par,
@@ -141,11 +142,7 @@ def _get(ag, lg, k, r):
 @njit(cache=True, inline="always")
 def _state(ag, lg, k):
     """The 13 state values of agent k as a tuple."""
-    j = index(lg, k, R_S)
-    L = 1 << lg
-    return (ag[j], ag[j + L], ag[j + 2 * L], ag[j + 3 * L], ag[j + 4 * L], ag[j + 5 * L],
-            ag[j + 6 * L], ag[j + 7 * L], ag[j + 8 * L], ag[j + 9 * L], ag[j + 10 * L],
-            ag[j + 11 * L], ag[j + 12 * L])
+    return load_state(ag, index(lg, k, R_S), 1 << lg)
 
 
 @njit(cache=True)

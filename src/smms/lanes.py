@@ -231,15 +231,21 @@ def control_terms(s, lam, kappa, g):
 
 
 @njit(cache=True, inline="always")
+def load_state(ag, j, L):  # noqa: N803
+    """The 13 state values (rows R_S …) of the agent whose row 0 is at flat index j."""
+    return (ag[j], ag[j + L], ag[j + 2 * L], ag[j + 3 * L], ag[j + 4 * L], ag[j + 5 * L],
+            ag[j + 6 * L], ag[j + 7 * L], ag[j + 8 * L], ag[j + 9 * L], ag[j + 10 * L],
+            ag[j + 11 * L], ag[j + 12 * L])
+
+
+@njit(cache=True, inline="always")
 def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous):  # noqa: N803
     """RK4 step and step-end outputs of the agent at flat index j (row 0) with L lanes.
 
     ``tgt`` = (master's target (2), received master value (2)): a slave's target is the
     received master value plus its offset γ_i.
     """
-    s = (ag[j], ag[j + L], ag[j + 2 * L], ag[j + 3 * L], ag[j + 4 * L], ag[j + 5 * L],
-         ag[j + 6 * L], ag[j + 7 * L], ag[j + 8 * L], ag[j + 9 * L], ag[j + 10 * L],
-         ag[j + 11 * L], ag[j + 12 * L])
+    s = load_state(ag, j, L)
     t = j + R_TH * L
     gn = j + R_GAIN * L
     p = (ag[t], ag[t + L], ag[t + 2 * L], ag[t + 3 * L], ag[t + 4 * L],
