@@ -12,11 +12,11 @@ $(VENV)/bin/python:
 
 # stamps: reinstall when pyproject.toml changes
 $(VENV)/.stamp-run: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install --quiet -e .
+	$(PY) -m pip install --quiet -e ".[sweep]"
 	touch $@
 
 $(VENV)/.stamp-test: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install --quiet -e ".[test,sweep]"
+	$(PY) -m pip install --quiet -e ".[test,sweep,live]"
 	touch $@ $(VENV)/.stamp-run
 
 run: $(VENV)/.stamp-run

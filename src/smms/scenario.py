@@ -8,9 +8,12 @@ data (every default filled in) and the typed arrays the simulator needs.
 Keys (SI units; ``N`` slaves, ``n`` joints, ``p`` parameters)::
 
     name scheme duration dt log_dt seed description
-    [plant]        model gravity; [plant.master] and [[plant.slaves]] or [plant.slave] count
+    [plant]        model gravity urdf dh lock armature dynamics; [plant.master] and
+                   [[plant.slaves]] or [plant.slave] count (arms: physical keys of planar2, or
+                   q0 dq0 payload_mass payload_com for serial chains)
     [formation]    offsets (N×n) | radius
-    [gains]        kappa lam Gamma (scalar or N+1, master first) alpha_m beta_m
+    [gains]        kappa lam (scalar, N+1 per agent, n per joint, or (N+1)×n) Gamma
+                   (scalar or N+1, master first) alpha_m beta_m
                    alpha_s beta_s (scalar or N) theta0 ("zero" | "true" | p values)
     [trigger]      sigma epsilon nu (scalar or N+1) c_m c_s (scalar or N) epsilon_c nu_c
     [network]      protocol h Q heartbeat hold_init; [network.forward], [network.backward]
@@ -35,9 +38,9 @@ import numpy as np
 
 from smms.network import DELAY_KINDS, PROTOCOLS, DelayModel, load_trace, random_walk_knots
 from smms.robots import get_model
+from smms.robots.base import model_names
 
 SCHEMES = ("etc", "etcom", "periodic")
-MODELS = ("planar2",)
 DEFAULT_PRESET = "paper-etc"
 
 
@@ -56,7 +59,8 @@ _TOP = {"name": "scenario", "description": "", "scheme": "etc", "duration": 10.0
         "dt": 1e-3, "log_dt": 0.01, "seed": 0}
 _SECTIONS = {
     "plant": {"model": "planar2", "gravity": 9.81, "master": None, "slaves": None,
-              "slave": None},
+              "slave": None, "urdf": None, "dh": None, "lock": None, "armature": None,
+              "dynamics": "auto"},
     "formation": {"offsets": None, "radius": None},
     "gains": {"kappa": 5.0, "lam": 1.5, "Gamma": 1.0, "alpha_m": 8.0, "alpha_s": 8.0,
               "beta_m": 4.0, "beta_s": 4.0, "theta0": "zero"},
@@ -84,6 +88,8 @@ _DELAY_KIND_KEYS = {
 }
 _WALL_KEYS = {"slave", "joint", "position", "side", "stiffness", "damping"}
 _ARM_KEYS_EXTRA = {"q0", "dq0"}
+_PAYLOAD_KEYS = {"payload_mass", "payload_com"}
+DYNAMICS = ("auto", "recursive")
 _SLAVE_TABLE_EXTRA = {"count", "q0_spread"}
 
 
@@ -174,8 +180,10 @@ class Scenario:
     q0: np.ndarray = field(default=None, repr=False)  # (A, n)
     dq0: np.ndarray = field(default=None, repr=False)  # (A, n)
     offsets: np.ndarray = field(default=None, repr=False)  # (A, n), row 0 zero
-    kappa: np.ndarray = field(default=None, repr=False)  # (A,)
-    lam: np.ndarray = field(default=None, repr=False)
+    kappa: np.ndarray = field(default=None, repr=False)  # (A,) min over joints
+    lam: np.ndarray = field(default=None, repr=False)  # (A,) min over joints
+    kappa_joint: np.ndarray = field(default=None, repr=False)  # (A, n) per agent and joint
+    lam_joint: np.ndarray = field(default=None, repr=False)  # (A, n)
     Gamma: np.ndarray = field(default=None, repr=False)
     alpha: np.ndarray = field(default=None, repr=False)  # (A,) α_m, α_s1..α_sN
     beta: np.ndarray = field(default=None, repr=False)  # (A,) β_m, β_s1..β_sN
@@ -188,6 +196,7 @@ class Scenario:
     backward: DelayModel = field(default=None, repr=False)
     tau_max: np.ndarray | None = field(default=None, repr=False)
     log_agents: np.ndarray = field(default=None, repr=False)
+    model: Any = field(default=None, repr=False)  # the robot model (smms.robots)
 
     # -- convenience
     @property
@@ -217,6 +226,20 @@ class Scenario:
     @property
     def protocol(self) -> str:
         return self.data["network"]["protocol"]
+
+    @property
+    def per_joint_gains(self) -> bool:
+        """True when κ or λ differ across the joints of some agent."""
+        return bool(np.any(self.kappa_joint != self.kappa_joint[:, :1])
+                    or np.any(self.lam_joint != self.lam_joint[:, :1]))
+
+    @property
+    def closed_form(self) -> bool:
+        """True when the run can use planar2's closed-form SIMD engine (:mod:`smms.lanes`):
+        a planar2 plant, joint-uniform gains and ``plant.dynamics = "auto"``."""
+        return (self.data["plant"]["model"] == "planar2"
+                and self.data["plant"].get("dynamics", "auto") == "auto"
+                and not self.per_joint_gains)
 
     def with_overrides(self, overrides: dict[str, Any] | list[str]) -> Scenario:
         """A new validated scenario with dotted-key overrides (``{"network.h": 0.01}`` or
@@ -249,9 +272,22 @@ def _toml_safe(obj):
 
 # --------------------------------------------------------------------------- parsing
 def _parse_arm(key: str, table: Any, model, extra: set[str] = frozenset()) -> dict:
+    chain = not model.physical_keys
     allowed = set(model.physical_keys) | _ARM_KEYS_EXTRA | set(extra)
+    if chain:
+        allowed |= _PAYLOAD_KEYS
+    elif isinstance(table, dict):
+        for k in _PAYLOAD_KEYS & set(table):
+            _fail(f"{key}.{k}", f"payloads are for serial-chain models (urdf, dh, shipped "
+                  f"robots); a {model.name} arm sets its link parameters directly")
     table = _check_keys(key, table, allowed)
     out = {}
+    if chain:
+        mass = _num(f"{key}.payload_mass", table.get("payload_mass", 0.0), nonneg=True)
+        com = _list(f"{key}.payload_com", table.get("payload_com", [0.0, 0.0, 0.0]), 3)
+        if mass > 0 or "payload_mass" in table:
+            out["payload_mass"] = mass
+            out["payload_com"] = com.tolist()
     for k in model.physical_keys:
         if k not in table:
             _fail(f"{key}.{k}", "missing physical parameter")
@@ -388,8 +424,20 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
 
     # ---- plant
     plant = sec["plant"]
-    model = get_model(_choice("plant.model", plant.get("model", "planar2"), MODELS))
+    model_name = _choice("plant.model", plant.get("model", "planar2"), model_names())
     gravity = _num("plant.gravity", plant.get("gravity", 9.81))
+    dynamics = _choice("plant.dynamics", plant.get("dynamics", "auto"), DYNAMICS)
+    robot_out: dict[str, Any] = {}
+    if model_name != "planar2":
+        from smms.robots.chain import model_from_plant
+
+        model, robot_out = model_from_plant(model_name, plant, base_dir)
+    else:
+        for k in ("urdf", "dh", "lock", "armature"):
+            if k in plant:
+                _fail(f"plant.{k}", "used by serial-chain models (urdf, dh, shipped robots), "
+                      "not by planar2")
+        model = get_model(model_name)
     if "master" not in plant:
         _fail("plant.master", "missing (the master arm's parameters)")
     master = _parse_arm("plant.master", plant["master"], model)
@@ -404,8 +452,8 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
             _fail("plant.slaves", "must be a non-empty list of tables")
         slaves = [_parse_arm(f"plant.slaves[{i}]", t, model)
                   for i, t in enumerate(plant["slaves"])]
-        plant_out = {"model": model.name, "gravity": gravity, "master": master,
-                     "slaves": slaves}
+        plant_out = {"model": model_name, "gravity": gravity, **robot_out,
+                     "dynamics": dynamics, "master": master, "slaves": slaves}
         slave_q0 = np.array([s["q0"] for s in slaves])
         slave_dq0 = np.array([s["dq0"] for s in slaves])
         slave_theta = np.array([model.theta(s) for s in slaves])
@@ -415,7 +463,8 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         spread = _num("plant.slave.q0_spread", st.get("q0_spread", 0.0), nonneg=True)
         st["count"] = count
         st["q0_spread"] = spread
-        plant_out = {"model": model.name, "gravity": gravity, "master": master, "slave": st}
+        plant_out = {"model": model_name, "gravity": gravity, **robot_out,
+                     "dynamics": dynamics, "master": master, "slave": st}
         base = np.array(st["q0"])
         slave_q0 = base + rng.uniform(-spread, spread, size=(count, model.n)) * (spread > 0)
         slave_dq0 = np.tile(st["dq0"], (count, 1))
@@ -457,8 +506,10 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
 
     # ---- gains
     gsec = {**_SECTIONS["gains"], **sec["gains"]}
-    kappa = _vec("gains.kappa", gsec["kappa"], A, positive=True)
-    lam = _vec("gains.lam", gsec["lam"], A, positive=True)
+    kappa_joint = _agent_joint("gains.kappa", gsec["kappa"], A, n)
+    lam_joint = _agent_joint("gains.lam", gsec["lam"], A, n)
+    kappa = kappa_joint.min(axis=1)
+    lam = lam_joint.min(axis=1)
     Gamma = _vec("gains.Gamma", gsec["Gamma"], A, nonneg=True)
     alpha_m = _num("gains.alpha_m", gsec["alpha_m"], positive=True)
     beta_m = _num("gains.beta_m", gsec["beta_m"], positive=True)
@@ -474,7 +525,8 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     else:
         _fail("gains.theta0", f"must be 'zero', 'true' or a list of p = {p} numbers "
               f"(got {th0!r})")
-    gains_out = {"kappa": _compact(kappa), "lam": _compact(lam), "Gamma": _compact(Gamma),
+    gains_out = {"kappa": _compact_aj(kappa_joint), "lam": _compact_aj(lam_joint),
+                 "Gamma": _compact(Gamma),
                  "alpha_m": alpha_m, "alpha_s": _compact(alpha_s), "beta_m": beta_m,
                  "beta_s": _compact(beta_s), "theta0": th0}
 
@@ -641,11 +693,40 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     return Scenario(
         data=d, source=source, N=N, n=n, p=p, scheme=scheme, n_steps=n_steps, h_steps=h_steps,
         log_every=log_every, theta=theta, theta0=theta0, q0=q0, dq0=dq0, offsets=offsets,
-        kappa=kappa, lam=lam, Gamma=Gamma, alpha=np.concatenate([[alpha_m], alpha_s]),
+        kappa=kappa, lam=lam, kappa_joint=kappa_joint, lam_joint=lam_joint, Gamma=Gamma,
+        alpha=np.concatenate([[alpha_m], alpha_s]),
         beta=np.concatenate([[beta_m], beta_s]), sigma=sigma, epsilon=epsilon, nu=nu,
         c=np.concatenate([[c_m], c_s]), Q=Q, forward=forward, backward=backward,
-        tau_max=tau_max, log_agents=log_agents.astype(np.int64),
+        tau_max=tau_max, log_agents=log_agents.astype(np.int64), model=model,
     )
+
+
+def _agent_joint(key: str, v: Any, A: int, n: int) -> np.ndarray:
+    """A gain per agent and joint, (A, n), from a scalar, a list of A values (one per agent,
+    master first), a list of n values (one per joint, every agent), or A rows of n values.
+
+    When A = n a flat list is read per agent (the older contract); write A rows of n values for
+    per-joint gains then.
+    """
+    if isinstance(v, (list, tuple)) and v and all(isinstance(x, (list, tuple)) for x in v):
+        if len(v) != A:
+            _fail(key, f"must have one row per agent (N + 1 = {A} rows of {n}; got {len(v)})")
+        return np.array([_list(f"{key}[{k}]", row, n, positive=True) for k, row in enumerate(v)])
+    if isinstance(v, (list, tuple)) and len(v) == n and len(v) != A:
+        return np.tile(_list(key, v, n, positive=True), (A, 1))
+    if isinstance(v, (list, tuple)) and len(v) not in (A, n):
+        _fail(key, f"must be a number, N + 1 = {A} values (per agent), n = {n} values (per "
+              f"joint) or {A} rows of {n} (got {len(v)} values)")
+    return np.tile(_vec(key, v, A, positive=True)[:, None], (1, n))
+
+
+def _compact_aj(v: np.ndarray) -> Any:
+    """Write an (A, n) gain back as compactly as it reads (:func:`_agent_joint`)."""
+    if np.all(v == v[:, :1]):
+        return _compact(v[:, 0])
+    if np.all(v == v[:1]) and v.shape[0] != v.shape[1]:
+        return v[0].tolist()
+    return v.tolist()
 
 
 def _compact(v: np.ndarray) -> float | list[float]:

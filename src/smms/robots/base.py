@@ -44,6 +44,19 @@ class RobotModel(Protocol):
     ) -> np.ndarray: ...
 
 
+CHAIN_MODELS = ("urdf", "dh")
+
+
+def model_names() -> tuple[str, ...]:
+    """Every accepted ``plant.model``: ``planar2``, ``urdf`` (a file), ``dh`` (a table) and
+    the shipped robots (:mod:`smms.robots.library`)."""
+    try:
+        from smms.robots.library import shipped_names
+    except ImportError:  # pragma: no cover - the library ships with the package
+        return ("planar2", *CHAIN_MODELS)
+    return ("planar2", *CHAIN_MODELS, *shipped_names())
+
+
 def get_model(name: str) -> RobotModel:
     """Return the model called ``name`` (``planar2``)."""
     from smms.robots.planar2 import Planar2
