@@ -345,7 +345,12 @@ def test_maximum_certified_below_not_above(search):
 
 
 def test_search_edges():
+    """No boundary in the search limits: certified nowhere / everywhere (status says which)."""
     low = max_h(case1(alpha_m=0.1, alpha_s=0.1))
     assert math.isnan(low.value) and not low.certificate.feasible
-    high = max_h(case1(N=1), hi=1.0)
-    assert high.value == 1.0 and high.bracket == (1.0, 1.0)
+    assert low.status == "certified nowhere" and not low.found
+    assert low.bracket[1] <= 1e-12 * 1.0001  # widened all the way down to lo_limit
+    # N = 1, Theorem 1: hi = 1 is certified, the bracket widens up to the true 2 - d = 1.95
+    up = max_h(case1(N=1), hi=1.0)
+    assert up.found and up.value == pytest.approx(1.95, rel=1e-5)
+    assert any("widened up" in n for n in up.notes)
