@@ -230,6 +230,21 @@ def ring_push(buf_step, buf_slave, buf_val, ptrs, step, slave, val0, val1):
 
 
 @njit(cache=True, inline="always")
+def ring_push_row(buf_step, buf_slave, buf_val, ptrs, step, slave, vals):
+    """As :func:`ring_push` for a value of any length n (``vals`` (n,), ``buf_val`` (cap, n))."""
+    cap = buf_step.shape[0]
+    if ptrs[0] - ptrs[1] >= cap:
+        return False
+    k = ptrs[0] % cap
+    buf_step[k] = step
+    buf_slave[k] = slave
+    for j in range(vals.shape[0]):
+        buf_val[k, j] = vals[j]
+    ptrs[0] += 1
+    return True
+
+
+@njit(cache=True, inline="always")
 def ring_ready(buf_step, ptrs, cutoff):
     """Index of the next entry sent at or before step ``cutoff``, or −1 (delivery order)."""
     if ptrs[1] >= ptrs[0]:

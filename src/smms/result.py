@@ -117,7 +117,7 @@ class Result:
                 "forward": ie(st.st_f[0])["min"], "backward": ie(st.st_b[0])["min"]},
             "inter_event": {"control": ctrl_ie, "forward": ie(st.st_f[0]),
                             "backward": ie(st.st_b[0])},
-            "theta_error_final": np.linalg.norm(S[:, 8:] - sc.theta, axis=1).tolist(),
+            "theta_error_final": np.linalg.norm(S[:, 4 * sc.n:] - sc.theta, axis=1).tolist(),
             "Q": None if Q_used is None else np.asarray(Q_used).tolist(),
             "events_logged": kept, "events_total": nev, "events_truncated": nev > kept,
             "wall_time_s": wall_time,
@@ -127,11 +127,13 @@ class Result:
             summary["certificate"] = certificate
         if status == E.STATUS_DIVERGED:
             k = int(st.ist[E.S_BADAGENT])
+            col = int(st.ist[E.S_BADQTY])
+            qty = st.quantity_name(col) if hasattr(st, "quantity_name") else E.QUANTITIES[col]
             summary["divergence"] = {
                 "time": int(st.ist[E.S_BADSTEP]) * sc.dt, "agent": agent_name(k),
-                "quantity": E.QUANTITIES[int(st.ist[E.S_BADQTY])],
+                "quantity": qty,
                 "message": (f"diverged at t = {int(st.ist[E.S_BADSTEP]) * sc.dt:.4f} s: agent "
-                            f"{agent_name(k)}, quantity {E.QUANTITIES[int(st.ist[E.S_BADQTY])]} "
+                            f"{agent_name(k)}, quantity {qty} "
                             f"non-finite or beyond limits.divergence"),
             }
         elif status == E.STATUS_OVERFLOW:
@@ -211,8 +213,10 @@ class Result:
 
 
 def final_sync_errors(S: np.ndarray, offsets: np.ndarray) -> np.ndarray:
-    """|q_m − (q_si − γ_i)| for every slave from an engine state array ``S`` (A, ≥2)."""
-    return np.linalg.norm(S[0, 0:2] - (S[1:, 0:2] - offsets[1:]), axis=1)
+    """|q_m − (q_si − γ_i)| for every slave from an engine state array ``S`` (A, ≥ n) whose
+    first n columns are q (n = ``offsets.shape[1]``)."""
+    n = offsets.shape[1]
+    return np.linalg.norm(S[0, 0:n] - (S[1:, 0:n] - offsets[1:]), axis=1)
 
 
 def settling_time(t: np.ndarray, err: np.ndarray, frac: float = 0.02) -> float | None:

@@ -136,7 +136,7 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
         :func:`run_state` choose (:func:`thread_chunks`), 1 keeps a run on one thread (the
         batch kernel's runs are parallel already).
     """
-    N, n, A = sc.N, sc.n, sc.N + 1
+    n, A = sc.n, sc.N + 1
     if isinstance(chunks, bool) or not isinstance(chunks, int | np.integer) or chunks < 0:
         raise ValueError(f"chunks: must be a whole number >= 0, not {chunks!r}")
     chunks = int(chunks)
@@ -171,6 +171,7 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
         Q = sc.Q
     data = sc.data
     dist = data["disturbance"]
+    protocol = PROTOCOLS.index(sc.protocol)
     fcfg = np.zeros(E.NFCFG)
     fcfg[E.F_DT] = sc.dt
     fcfg[E.F_G] = sc.gravity
@@ -183,7 +184,6 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
     fcfg[E.F_DFREQ] = dist["frequency"]
     fcfg[E.F_DDECAY] = dist["decay"]
     fcfg[E.F_DPHASE] = dist["phase"]
-    protocol = PROTOCOLS.index(sc.protocol)
     op, opkind = _operator_array(data["operator"])
     walls = data["environment"].get("walls", [])
     wallp = _wall_disturbance_array(walls, dist, A)
@@ -203,7 +203,25 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
     icfg[E.I_LANESLOG2] = lanes.bit_length() - 1
     icfg[E.I_NBLOCKS] = La.n_blocks(A, lanes)
     icfg[E.I_CHUNKS] = chunks
-    # delays
+    net = network_arrays(sc, Q)
+    books = book_arrays(sc)
+    cols = {La.R_S + c: S0[:, c] for c in range(La.NS)}
+    cols.update({La.R_TH + c: sc.theta[:, c] for c in range(La.NP)})
+    cols.update({La.R_GAIN + c: G[:, c] for c in range(La.NGAINS)})
+    cols.update({La.R_WALL + c: wallp[c] for c in range(La.NWALLP)})
+    cols.update({La.R_OFF + j: sc.offsets[:, j] for j in range(n)})
+    cols[La.R_MASTER] = (np.arange(A) == 0).astype(float)
+    return EngineState(
+        ag=La.pack(cols, A, lanes), fcfg=fcfg, icfg=icfg, op=op, **net, **books,
+        stage=np.zeros((3, La.NSTAGE)),
+    )
+
+
+def network_arrays(sc: Scenario, Q: np.ndarray) -> dict[str, np.ndarray]:
+    """The network's arrays of a run (any n): delay parameters and knots, TOD weights, the
+    broadcast and held values, the initial holds, the channels' ring buffers, picks and η."""
+    N, n = sc.N, sc.n
+    protocol = PROTOCOLS.index(sc.protocol)
     dpar = np.vstack([sc.forward.params(), sc.backward.params()])
     K = max(sc.forward.knots_t.size, sc.backward.knots_t.size)
     dkt = np.zeros((2, K))
@@ -213,49 +231,47 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
         dkn[ch] = dm.knots_t.size
         dkt[ch, : dm.knots_t.size] = dm.knots_t
         dkv[ch, : dm.knots_v.size] = dm.knots_v
-    ist = np.zeros(E.NISTATE, dtype=np.int64)
-    ist[E.S_RNG] = (sc.seed * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) % (2**63 - 1) or 1
     # initial hold (Definition 1: zero; or the initial state)
     xhat = np.zeros((N, n))
     recv_m = np.zeros(n)
-    if data["network"]["hold_init"] == "initial":
+    if sc.data["network"]["hold_init"] == "initial":
         xhat[:] = sc.q0[1:]
         recv_m[:] = sc.q0[0]
     # ring buffers: entries in flight within one delay bound, per instant 1 (or N for 'all')
     cap_f = int(math.ceil(sc.forward.bound / sc.dt)) + 4
     cap_b = (int(math.ceil(sc.backward.bound / sc.dt)) + 4) * (N if protocol == P_ALL else 1)
-    L = sc.n_steps // sc.log_every + 1
-    la = len(sc.log_agents)
-    n_sync = min(N, 64)
-    # the event log never needs more room than the events a run can have: controller updates
-    # (etc only) of every agent and one event per channel instant, at most one per step each
-    max_ev = min(data["log"]["max_events"],
-                 ((A if sc.scheme == "etc" else 0) + 2) * (sc.n_steps + 1))
-    cols = {La.R_S + c: S0[:, c] for c in range(La.NS)}
-    cols.update({La.R_TH + c: sc.theta[:, c] for c in range(La.NP)})
-    cols.update({La.R_GAIN + c: G[:, c] for c in range(La.NGAINS)})
-    cols.update({La.R_WALL + c: wallp[c] for c in range(La.NWALLP)})
-    cols.update({La.R_OFF + j: sc.offsets[:, j] for j in range(n)})
-    cols[La.R_MASTER] = (np.arange(A) == 0).astype(float)
-    return EngineState(
-        ag=La.pack(cols, A, lanes), Q=np.ascontiguousarray(Q, dtype=float), fcfg=fcfg,
-        icfg=icfg, dpar=dpar, dkt=dkt, dkv=dkv, dkn=dkn, op=op, ist=ist,
+    return dict(
+        Q=np.ascontiguousarray(Q, dtype=float), dpar=dpar, dkt=dkt, dkv=dkv, dkn=dkn,
         xbar_m=np.zeros(n), xhat=xhat, xbar_s=np.zeros((N, n)), recv_m=recv_m,
         recv_hat=xhat.copy(), recv_sum=xhat.sum(axis=0),
         fbuf_step=np.zeros(cap_f, dtype=np.int64), fbuf_slave=np.zeros(cap_f, dtype=np.int64),
         fbuf_val=np.zeros((cap_f, n)), fptr=np.zeros(2, dtype=np.int64),
         bbuf_step=np.zeros(cap_b, dtype=np.int64), bbuf_slave=np.zeros(cap_b, dtype=np.int64),
         bbuf_val=np.zeros((cap_b, n)), bptr=np.zeros(2, dtype=np.int64),
-        picks=np.zeros(N, dtype=np.int64), st_ctrl=_stats(A), st_f=_stats(1), st_b=_stats(1),
+        picks=np.zeros(N, dtype=np.int64), eta=np.zeros((N, n)))
+
+
+def book_arrays(sc: Scenario) -> dict[str, np.ndarray]:
+    """Counters, statistics, the event log and the decimated log of a run (any n, p)."""
+    N, n, A = sc.N, sc.n, sc.N + 1
+    ist = np.zeros(E.NISTATE, dtype=np.int64)
+    ist[E.S_RNG] = (sc.seed * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) % (2**63 - 1) or 1
+    L = sc.n_steps // sc.log_every + 1
+    la = len(sc.log_agents)
+    n_sync = min(N, 64)
+    # the event log never needs more room than the events a run can have: controller updates
+    # (etc only) of every agent and one event per channel instant, at most one per step each
+    max_ev = min(sc.data["log"]["max_events"],
+                 ((A if sc.scheme == "etc" else 0) + 2) * (sc.n_steps + 1))
+    return dict(
+        ist=ist, st_ctrl=_stats(A), st_f=_stats(1), st_b=_stats(1),
         ev_t=np.zeros(max_ev), ev_agent=np.zeros(max_ev, dtype=np.int64),
         ev_kind=np.zeros(max_ev, dtype=np.int64), ev_slave=np.zeros(max_ev, dtype=np.int64),
         log_idx=sc.log_agents, log_t=np.full(L, np.nan), log_q=np.full((L, la, n), np.nan),
         log_dq=np.full((L, la, n), np.nan), log_x=np.full((L, la, n), np.nan),
         log_dx=np.full((L, la, n), np.nan), log_th=np.full((L, la, sc.p), np.nan),
         log_tau=np.full((L, la, n), np.nan), log_sync=np.full((L, n_sync), np.nan),
-        log_sync_stats=np.full((L, 2), np.nan), stage=np.zeros((3, La.NSTAGE)),
-        eta=np.zeros((N, n)),
-    )
+        log_sync_stats=np.full((L, 2), np.nan))
 
 
 def _operator_array(op: dict) -> tuple[np.ndarray, int]:
@@ -319,21 +335,31 @@ def thread_chunks(A: int) -> int:
     return threads if A >= PAR_MIN_AGENTS and threads > 1 else 1
 
 
-def run_state(st: EngineState, n_steps: int, *, progress: bool | None = None,
+def run_state(st, n_steps: int, *, progress: bool | None = None,
               chunk: int | None = None) -> float:
-    """Run the t = 0 events and then ``n_steps`` steps on ``st``; returns wall time (s)."""
+    """Run the t = 0 events and then ``n_steps`` steps on ``st`` (an :class:`EngineState`
+    or a :class:`smms.chain_run.ChainState`); returns wall time (s)."""
     t0 = time.perf_counter()
     A = st.n_agents
-    if st.icfg[E.I_CHUNKS] == 0 and st.lanes == La.LANES:
-        st.icfg[E.I_CHUNKS] = thread_chunks(A)
-    E.initialize(*st.init_args())
+    if isinstance(st, EngineState):
+        if st.icfg[E.I_CHUNKS] == 0 and st.lanes == La.LANES:
+            st.icfg[E.I_CHUNKS] = thread_chunks(A)
+        E.initialize(*st.init_args())
+        advance = lambda nxt: E.run_chunk(nxt, *st.chunk_args())  # noqa: E731
+        per_step = A
+    else:
+        from smms import chain_engine as CE
+
+        CE.initialize(*st.init_args())
+        advance = lambda nxt: CE.run_chunk(nxt, *st.run_args())  # noqa: E731
+        per_step = A * st.model.n * st.model.n
     if chunk is None:
-        chunk = max(1000, int(2e7 // max(A, 1)))
+        chunk = max(100, int(2e7 // max(per_step, 1)))
     done = 0
     shown = False
     while done < n_steps and st.ist[E.S_STATUS] == E.STATUS_OK:
         nxt = min(n_steps, done + chunk)
-        E.run_chunk(nxt, *st.chunk_args())
+        advance(nxt)
         done = int(st.ist[E.S_STEP])
         elapsed = time.perf_counter() - t0
         show = progress if progress is not None else (elapsed > 2.0 and sys.stderr.isatty())
@@ -346,6 +372,16 @@ def run_state(st: EngineState, n_steps: int, *, progress: bool | None = None,
     if shown:
         sys.stderr.write("\n")
     return time.perf_counter() - t0
+
+
+def build_any(sc: Scenario, Q: np.ndarray | None = None):
+    """The engine state of ``sc``: planar2's closed-form :class:`EngineState`, or the
+    robot-generic :class:`smms.chain_run.ChainState` for every other model."""
+    if sc.closed_form:
+        return build_state(sc, Q=Q)
+    from smms.chain_run import build_chain_state
+
+    return build_chain_state(sc, Q=Q)
 
 
 def simulate(scenario: Scenario, *, progress: bool | None = None,
@@ -366,33 +402,38 @@ def simulate(scenario: Scenario, *, progress: bool | None = None,
     ----------
     Paper Algorithms 1 and 2; DESIGN §1 (discrete-time contract).
     """
+    from smms.stiffness import check_step_size
+
+    check_step_size(scenario)
     cert_info = None
     if Q is None and isinstance(scenario.Q, str):
         from smms.certificates import certificate_weights
 
         Q, cert_info = certificate_weights(scenario)
     startup = warm_up(scenario, Q)
-    st = build_state(scenario, Q=Q)
+    st = build_any(scenario, Q=Q)
     wall = run_state(st, scenario.n_steps, progress=progress)
     res = Result.from_state(scenario, st, wall, Q_used=st.Q.copy(), certificate=cert_info)
     res.summary["startup_s"] = startup
     return res
 
 
-_WARM = False
+_WARM: set[bool] = set()
 
 
 def warm_up(scenario: Scenario, Q: np.ndarray | None = None) -> float:
-    """Load (or compile) the engine once per process with a one-step run of ``scenario``, so
-    that ``wall_time_s`` measures the run itself. Returns the seconds it took (0 if warm)."""
-    global _WARM
-    if _WARM:
+    """Load (or compile) the scenario's engine once per process with a one-step run, so that
+    ``wall_time_s`` measures the run itself. Returns the seconds it took (0 if warm). One
+    compiled robot-generic engine serves every serial chain (the robot is data)."""
+    kind = scenario.closed_form
+    if kind in _WARM:
         return 0.0
+    name = "engine.run_chunk" if kind else "chain_engine.run_chunk"
     cache = Path(os.environ.get("SMMS_NUMBA_CACHE", Path(E.__file__).parent / "__pycache__"))
-    if not any(cache.rglob("engine.run_chunk-*.nbi")):
+    if not any(cache.rglob(f"{name}-*.nbi")):
         sys.stderr.write("smms: compiling the simulation engine (first run only; about a "
                          "minute, then cached)...\n")
     t0 = time.perf_counter()
-    run_state(build_state(scenario, Q=Q), 1, progress=False)
-    _WARM = True
+    run_state(build_any(scenario, Q=Q), 1, progress=False)
+    _WARM.add(kind)
     return time.perf_counter() - t0

@@ -62,9 +62,11 @@ Chain = namedtuple("Chain", ["jtype", "axis", "Rp", "pp", "armature"])
 
 #: Scratch of one agent (all (n, ·) float64): motion transforms E (n, 3, 3) and r (n, 3);
 #: spatial vectors v, vr, ar, psi, arp (plant), fc, fp (forces) (n, 6); composite inertia
-#: (n, 10); mass matrix and its Cholesky factor (n, n); a vector y (n,).
+#: (n, 10); mass matrix and its Cholesky factor (n, n); vectors (n,): y (a torque), the
+#: controller's regressor arguments a = λ(q̇ − ẋ), b = λ e and r = q̇ + λ e, the applied
+#: torque u, the joint acceleration qdd, and zero.
 Work = namedtuple("Work", ["E", "r", "v", "vr", "ar", "psi", "arp", "fc", "fp", "Ic", "M",
-                           "L", "y"])
+                           "L", "y", "a", "b", "rr", "u", "qdd", "zero"])
 
 
 def make_chain(desc) -> Chain:
@@ -81,7 +83,8 @@ def make_work(n: int) -> Work:
     """A fresh :class:`Work` for n joints."""
     z6 = lambda: np.zeros((n, 6))  # noqa: E731
     return Work(np.zeros((n, 3, 3)), np.zeros((n, 3)), z6(), z6(), z6(), z6(), z6(), z6(),
-                z6(), np.zeros((n, NPL)), np.zeros((n, n)), np.zeros((n, n)), np.zeros(n))
+                z6(), np.zeros((n, NPL)), np.zeros((n, n)), np.zeros((n, n)),
+                *(np.zeros(n) for _ in range(7)))
 
 
 def n_params(n: int, armature: bool) -> int:

@@ -1,0 +1,587 @@
+r"""The robot-generic compiled hybrid loop: any serial arm (n joints, p parameters).
+
+Same discrete-time contract as :mod:`smms.engine` (DESIGN §1, ``docs/semantics.md``): classic
+RK4 at ``dt`` on (q, q̇, x, ẋ, θ̂); held torques, received values and delays evaluated at the
+step start; triggers, transmissions and controller updates at step ends (master first); at
+t = 0 both channels transmit and every controller computes τ(0). planar2 keeps its SIMD fast
+path (:mod:`smms.lanes`); this loop serves every model through :mod:`smms.robots.chain`, and
+planar2 too (``plant.dynamics = "recursive"``, equal to the closed form to ~1e-13).
+
+Data, in Pinocchio's model/data spirit — constants in named tuples, state in arrays:
+
+* ``ch`` (:class:`~smms.robots.chain.Chain`): the robot; ``cst`` (:data:`Consts`): scalars of
+  the run; ``agp`` (:data:`AgentParams`): per-agent constants (θ, gains, walls, offsets);
+  ``op`` (:data:`Operator`): the operator's per-joint constants;
+* ``ags`` (:data:`AgentState`): per-agent state ``S`` (A, 4n + p) laid out as
+  ``q | q̇ | x | ẋ | θ̂`` (see :func:`state_slices`), the held torque and the values at t_k;
+* ``net`` (:data:`Network`): delays, channel ring buffers, held and received values, picks;
+* ``bk`` (:data:`Books`): counters, statistics, the event log and the decimated log;
+* ``w`` (:class:`~smms.robots.chain.Work`) and ``scr`` (:data:`Scratch`): scratch.
+
+A live node steps one agent with :func:`agent_step` and :func:`step_end_outputs`; the
+simulator calls the same functions for every agent.
+
+References
+----------
+Paper Algorithm 1 (scheme etc), Algorithm 2 (scheme etcom), eqs. (1)-(2) (plants),
+(virtual_m_c), (virtual_si_c) (virtual systems), (tol_c), (tol_event) (controllers,
+adaptation), (eq:event_iota1) (control trigger), (eq:event_iota2) (communication trigger).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import namedtuple
+
+from numba import njit
+
+from smms.engine import (
+    EV_BACKWARD,
+    EV_CONTROL,
+    EV_FORWARD,
+    S_BADAGENT,
+    S_BADQTY,
+    S_BADSTEP,
+    S_KSLAVE,
+    S_LASTSLAVE,
+    S_LOGROW,
+    S_PTRF,
+    S_RNG,
+    S_STATUS,
+    S_STEP,
+    SCHEME_ETC,
+    SCHEME_ETCOM,
+    SCHEME_PERIODIC,
+    STATUS_DIVERGED,
+    STATUS_OVERFLOW,
+    _log_event,
+    _stat_add,
+)
+from smms.lanes import _wall_1
+from smms.network import (
+    P_ALL,
+    P_RANDOM,
+    P_RR,
+    delay_at,
+    ring_push_row,
+    ring_ready,
+    rr_pick,
+    tod_pick,
+    xorshift_uniform,
+)
+from smms.observers import observer_accel
+from smms.robots.chain import (
+    backward_pass,
+    cholesky_solve,
+    forward_pass,
+    kinematics,
+    mass_matrix,
+    regressor_transpose,
+)
+from smms.triggers import (
+    comm_trigger,
+    control_trigger,
+    control_trigger_part,
+    heartbeat_due,
+    periodic_due,
+)
+
+__all__ = ["initialize", "run_chunk", "agent_step", "step_end_outputs"]
+
+OPK_NONE, OPK_SPRING, OPK_PULSE = 0, 1, 2
+
+#: Scalars of a run: base step, gravity vectors for Yθ̂ (+g) and the plant (−g), scheme,
+#: protocol, h in steps, log decimation, heartbeat, operator kind and timing, delay kinds of the
+#: forward/backward channels, saturation, external forces on, uniform ν, Algorithm 2 constants
+#: (ε′, ν′, p_m, p_s, β_m), divergence limit, disturbance frequency/decay/phase.
+Consts = namedtuple("Consts", [
+    "dt", "g0c", "g0p", "scheme", "protocol", "h_steps", "log_every", "heartbeat", "op_kind",
+    "op_freq", "op_ton", "op_toff", "dkf", "dkb", "saturate", "forces", "nu_uniform", "eps_c",
+    "nu_c", "p_m", "p_s", "beta_m", "divlim", "d_freq", "d_decay", "d_phase"])
+#: Per-agent constants (leading axis A): θ (A, p), κ and λ per joint (A, n), Γ, α, β, σ, ε, ν,
+#: c, τ_max (A,), formation offsets γ (A, n), walls (A, n, 4: position, side, K, B), disturbance
+#: amplitudes (A, n).
+AgentParams = namedtuple("AgentParams", [
+    "theta", "kappa", "lam", "Gamma", "alpha", "beta", "sigma", "epsilon", "nu", "c",
+    "tau_max", "offsets", "walls", "dist_amp"])
+#: The operator's per-joint constants: spring K, damping B, amplitude, phase, centre (n,).
+Operator = namedtuple("Operator", ["K", "B", "amp", "phase", "center"])
+#: Per-agent state: S (A, 4n + p), held τ(t_k) (A, n), Yθ̂ and r at t_k (A, n), and the
+#: step-end outputs r, Yθ̂, the τ an update would apply (A, n), the state part of ι_z and
+#: Σ|S| (A,).
+AgentState = namedtuple("AgentState", [
+    "S", "tau", "yk", "rk", "r_end", "y_end", "tau_end", "iota", "absum"])
+#: Network: delay parameters and knots (both channels), the master's broadcast x̄_m and its
+#: received hold, the slaves' held values x̂ and samples x̄_s, the received holds and their sum,
+#: the ring buffers of both channels, TOD weights, picks, and η.
+Network = namedtuple("Network", [
+    "dpar", "dkt", "dkv", "dkn", "Q", "xbar_m", "recv_m", "xhat", "xbar_s", "recv_hat",
+    "recv_sum", "fbuf_step", "fbuf_slave", "fbuf_val", "fptr", "bbuf_step", "bbuf_slave",
+    "bbuf_val", "bptr", "picks", "eta"])
+#: Bookkeeping: int state ``ist`` (the ``S_*`` slots of :mod:`smms.engine`), inter-event
+#: statistics (control per agent, forward, backward), the event log and the decimated log.
+Books = namedtuple("Books", [
+    "ist", "st_ctrl", "st_f", "st_b", "ev_t", "ev_agent", "ev_kind", "ev_slave", "log_idx",
+    "log_t", "log_q", "log_dq", "log_x", "log_dx", "log_th", "log_tau", "log_sync",
+    "log_sync_stats"])
+#: RK4 scratch: k1..k4 and the stage state (4n + p each), stage inputs (3, 2 + 2n: disturbance
+#: envelope, operator on, operator force F (n), reference (n)), the agent's target (n).
+Scratch = namedtuple("Scratch", ["k1", "k2", "k3", "k4", "s", "stage", "target"])
+
+
+@njit(cache=True, inline="always")
+def state_slices(S, k, n):  # noqa: N803
+    """Views (q, q̇, x, ẋ, θ̂) of agent k's state row."""
+    row = S[k]
+    return row[0:n], row[n:2 * n], row[2 * n:3 * n], row[3 * n:4 * n], row[4 * n:]
+
+
+# --------------------------------------------------------------------------- one agent
+@njit(cache=True)
+def _controller_args(q, dq, x, dx, lam, w):
+    """Fill w.a = λ(q̇ − ẋ), w.b = λ e and w.rr = r = q̇ + λ e (eqs. (errors_v), (s_variable))."""
+    for j in range(q.shape[0]):
+        e = q[j] - x[j]
+        w.a[j] = lam[j] * (dq[j] - dx[j])
+        w.b[j] = lam[j] * e
+        w.rr[j] = dq[j] + w.b[j]
+
+
+@njit(cache=True)
+def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w, out):
+    """dS/dt of agent k at state ``s`` (4n + p) into ``out``: plant (eqs. (1)-(2), τ + f + d),
+    virtual system ((virtual_m_c) / (virtual_si_c)), adaptation θ̂̇ = Γ Yᵀ r ((tol_c)).
+
+    ``held_tau`` is τ(t_k) (eq. (tol_c)), used unless ``continuous`` (eq. (tol_event));
+    ``target`` the agent's virtual-system target; ``stage[j]`` the time-only inputs of this
+    RK4 stage (disturbance envelope, operator on, F (n), reference (n)).
+    """
+    n = held_tau.shape[0]
+    p = agp.theta.shape[1]
+    q = s[0:n]
+    dq = s[n:2 * n]
+    x = s[2 * n:3 * n]
+    dx = s[3 * n:4 * n]
+    lam = agp.lam[k]
+    kap = agp.kappa[k]
+    _controller_args(q, dq, x, dx, lam, w)
+    kinematics(ch, q, w)
+    forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, True)
+    if continuous:
+        backward_pass(ch, w, s[4 * n:4 * n + p], w.ar, w.vr, w.fc, w.a, w.u)  # Y θ̂
+        for i in range(n):
+            w.u[i] = -kap[i] * w.rr[i] - w.u[i]
+    else:
+        for i in range(n):
+            w.u[i] = held_tau[i]
+    # adaptation law θ̂̇ = Γ Yᵀ r, from the controller's forward pass
+    th_rate = out[4 * n:4 * n + p]
+    regressor_transpose(ch, w, w.a, w.rr, th_rate)
+    gam = agp.Gamma[k]
+    for c in range(p):
+        th_rate[c] *= gam
+    # applied torque: saturated τ plus walls, disturbance and (master) the operator
+    lim = agp.tau_max[k]
+    on = stage[j, 1] if k == 0 else 0.0
+    for i in range(n):
+        wl = agp.walls[k, i]
+        f = agp.dist_amp[k, i] * stage[j, 0] + _wall_1(q[i], dq[i], wl[0], wl[1], wl[2], wl[3])
+        if on != 0.0:
+            f += on * (stage[j, 2 + i] + op.K[i] * (stage[j, 2 + n + i] - q[i])
+                       - op.B[i] * dq[i])
+        w.y[i] = min(max(w.u[i], -lim), lim) + f
+    # the plant: C q̇ + G (b = q̇, true θ), then M q̈ = u − C q̇ − G
+    th = agp.theta[k]
+    backward_pass(ch, w, th, w.arp, w.v, w.fp, w.zero, w.qdd)
+    mass_matrix(ch, w, th, w.M)
+    for i in range(n):
+        w.qdd[i] = w.y[i] - w.qdd[i]
+    cholesky_solve(w.M, w.L, w.qdd, out[n:2 * n])
+    al = agp.alpha[k]
+    be = agp.beta[k]
+    for i in range(n):
+        out[i] = dq[i]
+        out[2 * n + i] = dx[i]
+        out[3 * n + i] = observer_accel(x[i], dx[i], q[i], target[i], al, kap[i], be)
+
+
+@njit(cache=True)
+def agent_step(ch, cst, agp, op, k, S, held_tau, target, stage, continuous, w, scr):  # noqa: N803
+    """One classic RK4 step of agent k's row ``S[k]`` (in place), inputs held over the step."""
+    row = S[k]
+    m = row.shape[0]
+    dt = cst.dt
+    half = 0.5 * dt
+    agent_rhs(ch, cst, agp, op, k, row, held_tau, target, stage, 0, continuous, w, scr.k1)
+    for c in range(m):
+        scr.s[c] = row[c] + half * scr.k1[c]
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, continuous, w, scr.k2)
+    for c in range(m):
+        scr.s[c] = row[c] + half * scr.k2[c]
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, continuous, w, scr.k3)
+    for c in range(m):
+        scr.s[c] = row[c] + dt * scr.k3[c]
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 2, continuous, w, scr.k4)
+    sixth = dt / 6.0
+    for c in range(m):
+        row[c] = row[c] + sixth * (scr.k1[c] + 2.0 * scr.k2[c] + 2.0 * scr.k3[c] + scr.k4[c])
+
+
+@njit(cache=True)
+def step_end_outputs(ch, cst, agp, k, ags, w):
+    """Agent k's step-end quantities: r, Yθ̂, the τ an update would apply (eq. (tol_c)), the
+    state part of ι_z with the per-joint generalization ‖K ε_z‖ of κ|ε_z| (eq.
+    (eq:event_iota1)), and Σ|S| (divergence screen)."""
+    n = ags.tau.shape[1]
+    p = agp.theta.shape[1]
+    q, dq, x, dx, th_hat = state_slices(ags.S, k, n)
+    kap = agp.kappa[k]
+    _controller_args(q, dq, x, dx, agp.lam[k], w)
+    kinematics(ch, q, w)
+    forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, False)
+    backward_pass(ch, w, th_hat, w.ar, w.vr, w.fc, w.a, w.u)
+    rho2 = 0.0
+    keps2 = 0.0
+    r2 = 0.0
+    for i in range(n):
+        r = w.rr[i]
+        y = w.u[i]
+        ags.r_end[k, i] = r
+        ags.y_end[k, i] = y
+        ags.tau_end[k, i] = -kap[i] * r - y
+        d = y - ags.yk[k, i]
+        rho2 += d * d
+        e = kap[i] * (r - ags.rk[k, i])
+        keps2 += e * e
+        r2 += r * r
+    ags.iota[k] = control_trigger_part(math.sqrt(rho2), math.sqrt(keps2), math.sqrt(r2), 1.0,
+                                       agp.sigma[k])
+    acc = 0.0
+    row = ags.S[k]
+    for c in range(4 * n + p):
+        acc += abs(row[c])
+    ags.absum[k] = acc
+
+
+@njit(cache=True, inline="always")
+def take_update(ags, k):
+    """A controller event of agent k (eq. (event1)): hold the step-end τ, store Yθ̂(t_k) and
+    r(t_k) that ρ_z and ε_z are measured from."""
+    for i in range(ags.tau.shape[1]):
+        ags.tau[k, i] = ags.tau_end[k, i]
+        ags.yk[k, i] = ags.y_end[k, i]
+        ags.rk[k, i] = ags.r_end[k, i]
+
+
+# --------------------------------------------------------------------------- time-only inputs
+@njit(cache=True)
+def stage_inputs(cst, op, t, stage):
+    """The time-only inputs at the stage times t, t + dt/2, t + dt: disturbance envelope
+    e^{−decay τ} sin(2π f τ + φ), and the operator: on (0/1), force F (pulse), reference
+    (spring: centre + amplitude sin(2π f (τ − t_on) + phase), active t_on ≤ τ ≤ t_off)."""
+    n = op.K.shape[0]
+    for j in range(3):
+        tj = t + 0.5 * cst.dt * j
+        stage[j, 0] = math.exp(-cst.d_decay * tj) * math.sin(
+            2.0 * math.pi * cst.d_freq * tj + cst.d_phase)
+        active = cst.op_kind != OPK_NONE and cst.op_ton <= tj <= cst.op_toff
+        stage[j, 1] = 1.0 if active else 0.0
+        for i in range(n):
+            stage[j, 2 + i] = 0.0
+            stage[j, 2 + n + i] = 0.0
+        if not active:
+            continue
+        if cst.op_kind == OPK_SPRING:
+            wt = 2.0 * math.pi * cst.op_freq * (tj - cst.op_ton)
+            for i in range(n):
+                stage[j, 2 + n + i] = op.center[i] + op.amp[i] * math.sin(wt + op.phase[i])
+        else:
+            sn = math.sin(math.pi * (tj - cst.op_ton) / (cst.op_toff - cst.op_ton))
+            for i in range(n):
+                stage[j, 2 + i] = op.amp[i] * sn * sn
+
+
+# --------------------------------------------------------------------------- network
+@njit(cache=True)
+def master_send(ags, net, bk, t, step):
+    """The master broadcasts x̄_m = x_m (Algorithm 1: at k h; Algorithm 2: when ι′_m ≥ 0)."""
+    n = ags.tau.shape[1]
+    for j in range(n):
+        net.xbar_m[j] = ags.S[0, 2 * n + j]
+    if not ring_push_row(net.fbuf_step, net.fbuf_slave, net.fbuf_val, net.fptr, step, 0,
+                         net.xbar_m):
+        return False
+    _stat_add(bk.st_f, 0, t)
+    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, 0, EV_FORWARD, -1)
+    return True
+
+
+@njit(cache=True)
+def slave_instant(ags, net, bk, protocol, t, step):
+    """A slave-side instant s_k: sample every slave, let the protocol pick, send
+    (eqs. (updating_x_sk), (weighting_matrices), (greatest_error))."""
+    n = ags.tau.shape[1]
+    N = net.xhat.shape[0]
+    for i in range(N):
+        for j in range(n):
+            v = ags.S[i + 1, 2 * n + j]
+            net.eta[i, j] = net.xhat[i, j] - v
+            net.xbar_s[i, j] = v
+    kk = bk.ist[S_KSLAVE]
+    if protocol == P_ALL:
+        for i in range(N):
+            for j in range(n):
+                net.xhat[i, j] = net.xbar_s[i, j]
+            if not ring_push_row(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
+                                 net.xhat[i]):
+                return False
+            net.picks[i] += 1
+        pick = -2
+    else:
+        if protocol == P_RR:
+            i = rr_pick(kk, N)
+        elif protocol == P_RANDOM:
+            i = min(int(xorshift_uniform(bk.ist, S_RNG) * N), N - 1)
+        else:
+            i = tod_pick(net.eta, net.Q)
+        for j in range(n):
+            net.xhat[i, j] = net.xbar_s[i, j]
+        if not ring_push_row(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
+                             net.xhat[i]):
+            return False
+        net.picks[i] += 1
+        pick = i + 1
+    bk.ist[S_KSLAVE] = kk + 1
+    bk.ist[S_LASTSLAVE] = step
+    _stat_add(bk.st_b, 0, t)
+    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t,
+               pick if pick > 0 else -1, EV_BACKWARD, pick)
+    return True
+
+
+@njit(cache=True)
+def deliver(cst, net, bk, n_step, t):
+    """Step start: evaluate both delays and deliver what has arrived (delayed zero-order hold);
+    the master's received mean is kept incrementally."""
+    n = net.xbar_m.shape[0]
+    tol = 1e-9
+    Tf = delay_at(cst.dkf, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 0, t)
+    Tb = delay_at(cst.dkb, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 1, t)
+    cut_f = math.floor(n_step - Tf / cst.dt + tol)
+    cut_b = math.floor(n_step - Tb / cst.dt + tol)
+    while True:
+        kf = ring_ready(net.fbuf_step, net.fptr, cut_f)
+        if kf < 0:
+            break
+        for j in range(n):
+            net.recv_m[j] = net.fbuf_val[kf, j]
+        net.fptr[1] += 1
+    while True:
+        kb = ring_ready(net.bbuf_step, net.bptr, cut_b)
+        if kb < 0:
+            break
+        i = net.bbuf_slave[kb]
+        for j in range(n):
+            net.recv_sum[j] += net.bbuf_val[kb, j] - net.recv_hat[i, j]
+            net.recv_hat[i, j] = net.bbuf_val[kb, j]
+        net.bptr[1] += 1
+
+
+@njit(cache=True)
+def agent_target(agp, net, k, out):
+    """The virtual-system target of agent k: the mean of the received slave values (master,
+    eq. (virtual_m_c)), or the received master value plus γ_i (slave i, eq. (virtual_si_c))."""
+    N = net.xhat.shape[0]
+    for j in range(out.shape[0]):
+        if k == 0:
+            out[j] = net.recv_sum[j] / N
+        else:
+            out[j] = net.recv_m[j] + agp.offsets[k, j]
+
+
+# --------------------------------------------------------------------------- bookkeeping
+@njit(cache=True)
+def log_row(row, t, agp, ags, bk, saturate):
+    """One decimated log row: full states of the logged agents (applied torque, after
+    saturation), sync errors |q_m − (q_si − γ_i)| of every slave."""
+    n = ags.tau.shape[1]
+    p = agp.theta.shape[1]
+    A = ags.S.shape[0]
+    bk.log_t[row] = t
+    for a in range(bk.log_idx.shape[0]):
+        k = bk.log_idx[a]
+        lim = agp.tau_max[k]
+        for j in range(n):
+            bk.log_q[row, a, j] = ags.S[k, j]
+            bk.log_dq[row, a, j] = ags.S[k, n + j]
+            bk.log_x[row, a, j] = ags.S[k, 2 * n + j]
+            bk.log_dx[row, a, j] = ags.S[k, 3 * n + j]
+            u = ags.tau[k, j]
+            if saturate:
+                u = min(max(u, -lim), lim)
+            bk.log_tau[row, a, j] = u
+        for c in range(p):
+            bk.log_th[row, a, c] = ags.S[k, 4 * n + c]
+    mx = 0.0
+    ms = 0.0
+    for i in range(1, A):
+        e2 = 0.0
+        for j in range(n):
+            e = ags.S[0, j] - (ags.S[i, j] - agp.offsets[i, j])
+            e2 += e * e
+        ms += e2
+        if e2 > mx:
+            mx = e2
+        if i - 1 < bk.log_sync.shape[1]:
+            bk.log_sync[row, i - 1] = math.sqrt(e2)
+    bk.log_sync_stats[row, 0] = math.sqrt(mx)
+    bk.log_sync_stats[row, 1] = ms / (A - 1)
+
+
+@njit(cache=True)
+def check_state(ags, bk, divlim, step):
+    """Stop on a non-finite or exploding state; record step, agent and quantity (the column of
+    S: ``smms.chain_run.quantity_name`` turns it into a name and a joint)."""
+    A, m = ags.S.shape
+    for k in range(A):
+        if not (ags.absum[k] < divlim):
+            for c in range(m):
+                if not (abs(ags.S[k, c]) < divlim):
+                    bk.ist[S_STATUS] = STATUS_DIVERGED
+                    bk.ist[S_BADSTEP] = step
+                    bk.ist[S_BADAGENT] = k
+                    bk.ist[S_BADQTY] = c
+                    return False
+    return True
+
+
+@njit(cache=True)
+def _comm_fires(cst, agp, ags, k, ref, p_rate, t):
+    """ι′_z ≥ 0 for agent k against its last transmitted/sampled value ``ref`` (n,)."""
+    n = ags.tau.shape[1]
+    d2 = 0.0
+    v2 = 0.0
+    for j in range(n):
+        d = ags.S[k, 2 * n + j] - ref[j]
+        d2 += d * d
+        v = ags.S[k, 3 * n + j]
+        v2 += v * v
+    return comm_trigger(d2, agp.c[k], p_rate, cst.beta_m, cst.eps_c, cst.nu_c, v2, t) >= 0.0
+
+
+# --------------------------------------------------------------------------- the loop
+@njit(cache=True)
+def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
+    """Advance the closed loop from step ``bk.ist[S_STEP]`` to step ``n_end``.
+
+    Step 0 must have been prepared by :func:`initialize`. Returns the status code (0 ok,
+    1 diverged, 2 ring-buffer overflow), also in ``bk.ist[S_STATUS]``.
+
+    References
+    ----------
+    Paper Algorithm 1 (scheme etc), Algorithm 2 (scheme etcom); DESIGN §1.
+    """
+    A = ags.S.shape[0]
+    scheme = cst.scheme
+    continuous = scheme == SCHEME_ETCOM
+    nu0 = agp.nu[0]
+    n = bk.ist[S_STEP]
+    while n < n_end:
+        t = n * cst.dt
+        deliver(cst, net, bk, n, t)
+        if cst.forces:
+            stage_inputs(cst, op, t, scr.stage)
+        for k in range(A):
+            agent_target(agp, net, k, scr.target)
+            agent_step(ch, cst, agp, op, k, ags.S, ags.tau[k], scr.target, scr.stage,
+                       continuous, w, scr)
+        n += 1
+        t = n * cst.dt
+        bk.ist[S_STEP] = n
+        logging = n % cst.log_every == 0
+        for k in range(A):
+            if scheme != SCHEME_ETCOM or logging:
+                step_end_outputs(ch, cst, agp, k, ags, w)
+            else:
+                _absum(ags, k)
+        if not check_state(ags, bk, cst.divlim, n):
+            break
+        # ---- step end: transmissions (master first), then controller updates
+        if scheme == SCHEME_ETCOM:
+            if _comm_fires(cst, agp, ags, 0, net.xbar_m, cst.p_m, t):
+                if not master_send(ags, net, bk, t, n):
+                    bk.ist[S_STATUS] = STATUS_OVERFLOW
+                    break
+            fire = cst.heartbeat != 0 and heartbeat_due(n, bk.ist[S_LASTSLAVE], cst.h_steps)
+            if not fire:
+                for i in range(1, A):
+                    if _comm_fires(cst, agp, ags, i, net.xbar_s[i - 1], cst.p_s, t):
+                        fire = True
+                        break
+            if fire and not slave_instant(ags, net, bk, cst.protocol, t, n):
+                bk.ist[S_STATUS] = STATUS_OVERFLOW
+                break
+        elif periodic_due(n, cst.h_steps):
+            if not (master_send(ags, net, bk, t, n)
+                    and slave_instant(ags, net, bk, cst.protocol, t, n)):
+                bk.ist[S_STATUS] = STATUS_OVERFLOW
+                break
+        if scheme == SCHEME_ETC:
+            dec = math.exp(-nu0 * t)
+            for k in range(A):
+                if not cst.nu_uniform:
+                    dec = math.exp(-agp.nu[k] * t)
+                if control_trigger(ags.iota[k], agp.epsilon[k], dec) >= 0.0:  # (event_iota1)
+                    take_update(ags, k)
+                    _stat_add(bk.st_ctrl, k, t)
+                    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, k,
+                               EV_CONTROL, -1)
+        elif scheme == SCHEME_PERIODIC:
+            for k in range(A):
+                take_update(ags, k)
+                _stat_add(bk.st_ctrl, k, t)
+        else:
+            for k in range(A):
+                _stat_add(bk.st_ctrl, k, t)
+        if logging:
+            if continuous:
+                for k in range(A):  # τ(t) of the continuous controller, for the log
+                    for j in range(ags.tau.shape[1]):
+                        ags.tau[k, j] = ags.tau_end[k, j]
+            row = bk.ist[S_LOGROW]
+            if row < bk.log_t.shape[0]:
+                log_row(row, t, agp, ags, bk, cst.saturate != 0)
+                bk.ist[S_LOGROW] = row + 1
+    return bk.ist[S_STATUS]
+
+
+@njit(cache=True, inline="always")
+def _absum(ags, k):
+    acc = 0.0
+    row = ags.S[k]
+    for c in range(row.shape[0]):
+        acc += abs(row[c])
+    ags.absum[k] = acc
+
+
+@njit(cache=True)
+def initialize(ch, cst, agp, ags, net, bk, w):
+    """The t = 0 events: both channels transmit (s_0 = 0), every controller computes τ(0)
+    (t_0 = 0), and the first log row is written. ``net.xhat`` holds the initial hold already."""
+    A = ags.S.shape[0]
+    for k in range(A):
+        step_end_outputs(ch, cst, agp, k, ags, w)
+        take_update(ags, k)
+        _stat_add(bk.st_ctrl, k, 0.0)
+        if cst.scheme == SCHEME_ETC:
+            _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, 0.0, k,
+                       EV_CONTROL, -1)
+    if not (master_send(ags, net, bk, 0.0, 0)
+            and slave_instant(ags, net, bk, cst.protocol, 0.0, 0)):
+        bk.ist[S_STATUS] = STATUS_OVERFLOW
+    log_row(0, 0.0, agp, ags, bk, cst.saturate != 0)
+    bk.ist[S_LOGROW] = 1
+    return bk.ist[S_STATUS]
+
+
+
