@@ -124,3 +124,81 @@ def test_periodic_scheme_is_not_held_to_kappa_above_sigma():
     """σ belongs to Algorithm 1's trigger; the periodic baseline has none."""
     st = certified_status(load_scenario("paper-periodic", {"trigger.sigma": 6.0}))
     assert st["certified"] is True
+
+
+# ---------------------------------------------------------------- per-joint gains
+
+
+class _NoJointGains:
+    """A scenario as it was before per-joint gains: no ``kappa_joint`` attribute."""
+
+    def __init__(self, sc):
+        self._sc = sc
+
+    def __getattr__(self, name):
+        if name in ("kappa_joint", "lam_joint"):
+            raise AttributeError(name)
+        return getattr(self._sc, name)
+
+
+class _JointGains:
+    """A scenario with per-joint controller gains ``kappa_joint`` (A, n) (``kappa``: the min
+    over joints, as Scenario defines it), independent of which models the validator allows."""
+
+    def __init__(self, sc, per_joint):
+        self._sc = sc
+        self.kappa_joint = np.tile(np.asarray(per_joint, dtype=float), (sc.N + 1, 1))
+        self.kappa = self.kappa_joint.min(axis=1)
+
+    def __getattr__(self, name):
+        return getattr(self._sc, name)
+
+
+def test_per_joint_gains_all_joints_certified():
+    """kappa differs across joints, all above sigma: certified, max h as with uniform gains
+    (kappa enters only kappa > sigma), every joint named."""
+    from smms.certificates import joint_designs, search_scenario
+
+    sc = _JointGains(load_scenario("paper-etc", {"duration": 0.5}), [5.0, 3.0])
+    groups = joint_designs(sc)
+    assert [js for js, _ in groups] == [(0,), (1,)]
+    assert all(d.n == 1 for _, d in groups)
+    np.testing.assert_allclose(groups[1][1].kappa, 3.0)
+    cert = certify_scenario(sc)
+    assert cert.feasible and "joint 1: feasible; joint 2: feasible" in cert.notes[-1]
+    uniform = load_scenario("paper-etc", {"duration": 0.5})
+    a = search_scenario(sc, "h", rtol=1e-5)
+    b = search_scenario(uniform, "h", rtol=1e-5)
+    assert a.value == pytest.approx(b.value, rel=1e-12) and "binding: joints 1, 2" in a.notes[-1]
+
+
+def test_per_joint_gains_failing_joint_binds():
+    """Joint 2 has kappa <= sigma (0.5 < 0.8): not certified, and the reason names joint 2."""
+    from smms.certificates import search_scenario
+
+    sc = _JointGains(load_scenario("paper-etc", {"duration": 0.5}), [5.0, 0.5])
+    cert = certify_scenario(sc)
+    assert cert.status == "infeasible" and cert.reason.startswith("joint 2: kappa <= sigma")
+    r = search_scenario(sc, "h", rtol=1e-4)
+    assert r.status == "certified nowhere" and np.isnan(r.value)
+    assert "binding: joint 2" in r.notes[-1]
+    # the one combined design (kappa = min over joints) gives the same verdict
+    assert not certify_scenario(sc).feasible and design_from_scenario(sc).kappa.min() == 0.5
+
+
+def test_scenarios_without_per_joint_field_still_certify():
+    sc = load_scenario("paper-etc", {"duration": 0.5})
+    old = _NoJointGains(sc)
+    c = certify_scenario(old)
+    assert c.feasible and c is certify_scenario(sc)
+
+
+def test_cli_certify_max_h_at_N_1000():
+    """`smms certify --max h` answers at N = 1000 (issue 12): below the old lower end 1e-4."""
+    cp = subprocess.run([sys.executable, "-m", "smms.cli", "certify", "e7-many-slaves", "--max",
+                         "h", "--set", "plant.slave.count=1000", "--json"],
+                        capture_output=True, text=True, timeout=300)
+    assert cp.returncode == 0, cp.stderr
+    d = json.loads(cp.stdout)["max_h"]
+    assert d["status"] == "found" and 1e-5 < d["value"] < 1e-4
+    assert d["certificate"]["feasible"]

@@ -1,8 +1,9 @@
 """Tests of the LMI certificates (Lemma 1, Theorems 1-2) in ``smms.stability``.
 
 Reference values: ``/work/shared/reference/certify-golden.json`` (independent full-matrix cvxpy
-implementation, margin 1e-6, bisection on [1e-4, 2]) and closed forms derived by hand in
-``docs/certificates.md`` (section "Hand-derived cases").
+implementation, absolute margin 1e-6, bisection on [1e-4, 2]; our margin is relative, 1e-6,
+which moves max h by ~1e-6 relative at these magnitudes) and closed forms derived by hand in
+``docs/certificates.md`` (section "Hand-derived cases"), also at N = 1e3..1e5.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ def test_lemma1_theta_is_exact(N):
     assert best(th * (1 + 1e-3)) > 0
 
 
-def _hand_max_h(alpha_m, A_s, beta_m, d_m, d_s, p_s, N, theorem=1, c=0.0):
+def _hand_max_h(alpha_m, A_s, beta_m, d_m, d_s, p_s, N, theorem=1, c=0.0, lo=1e-6):
     """Margin-free max h for identical slaves (docs/certificates.md): the LMIs reduce to
     X(r) Y(r) > K h^2 with K = beta_m^2 (N-1) / (4 (1-p_s) theta_N)."""
     K = beta_m**2 * (N - 1) / (4 * (1 - p_s) * lemma1_theta(N))
@@ -73,7 +74,7 @@ def _hand_max_h(alpha_m, A_s, beta_m, d_m, d_s, p_s, N, theorem=1, c=0.0):
                        options={"xatol": 1e-12, "fatol": 1e-14, "maxiter": 4000})
         return -res.fun - K * h * h
 
-    return brentq(g, 1e-6, 5.0, xtol=1e-14)
+    return brentq(g, lo, 5.0, xtol=1e-14 * lo / 1e-6, rtol=1e-12)
 
 
 def test_golden_case1_closed_form():
@@ -354,3 +355,125 @@ def test_search_edges():
     up = max_h(case1(N=1), hi=1.0)
     assert up.found and up.value == pytest.approx(1.95, rel=1e-5)
     assert any("widened up" in n for n in up.notes)
+
+
+# ---------------------------------------------------------------- certificates at any N
+
+# the paper-etc preset's design (src/smms/presets/paper-etc.toml): alpha = 8, beta = 4,
+# sine delays with bounds 0.05 / 0.08 s and periods 2 / 3 s, so p_s = pi 0.08 / 3
+PAPER_ETC = dict(alpha_m=8.0, alpha_s=8.0, beta_m=4.0, beta_s=4.0, d_m=0.05, d_s=0.08,
+                 p_m=math.pi * 0.05 / 2, p_s=math.pi * 0.08 / 3, h=0.02)
+
+
+def _g(N):
+    """(N-1)(sqrt(N) + sqrt(N-1))/2: K_N = beta_m^2 g(N)^2 / (1 - p_s) (docs/certificates.md)."""
+    return (N - 1) * (math.sqrt(N) + math.sqrt(N - 1)) / 2
+
+
+@pytest.mark.parametrize("N", [10**3, 10**4, 10**5])
+def test_large_identical_teams_certify_at_the_hand_derived_max_h(N):
+    """Identical slaves at N = 1e3..1e5 certify at their true largest h: the margin-free closed
+    form max_r X Y = K_N h^2 (hand-derived, docs/certificates.md), to the relative margin."""
+    d = Design.identical(N, **PAPER_ETC)
+    res = max_h(d, rtol=1e-7)
+    assert res.found and res.value > 0 and res.certificate.feasible
+    assert res.value < 1e-4  # below the old fixed lower end: the bracket widened down
+    assert any("widened down" in n for n in res.notes)
+    ref = _hand_max_h(8.0, 8.0, 4.0, 0.05, 0.08, PAPER_ETC["p_s"], N, lo=1e-12)
+    assert res.value == pytest.approx(ref, rel=1e-4)
+    assert res.value < ref  # the margin only ever removes points
+    # the search's own configuration (no SCS fallback) rejects the top of the bracket
+    assert not certify(d.replace(h=res.bracket[1]), fallback=None).feasible
+    assert not certify(d.replace(h=res.bracket[1] * (1 + 1e-4))).feasible
+
+
+def test_growth_law_at_large_N():
+    """h* g(N) is constant for large N (h << d makes X Y independent of h): fitted b = -1."""
+    from smms.search import fit_growth_law
+
+    Ns = [10**3, 10**4, 10**5]
+    hs = [max_h(Design.identical(N, **PAPER_ETC), rtol=1e-7).value for N in Ns]
+    prod = [h * _g(N) for h, N in zip(hs, Ns, strict=True)]
+    assert max(prod) / min(prod) - 1 < 2e-3
+    law = next(x for x in fit_growth_law(Ns, hs)["laws"] if x["law"] == "a*g(N)^b")
+    assert law["b"] == pytest.approx(-1.0, abs=1e-3) and law["max_rel_residual"] < 1e-3
+    power = next(x for x in fit_growth_law(Ns, hs)["laws"] if x["law"] == "a*N^b")
+    assert power["b"] == pytest.approx(-1.5, abs=2e-3)
+
+
+def test_max_h_versus_N_and_figure():
+    """max_h_versus_N over 2..1e5: a result with both fits, JSON-safe, and its figure."""
+    from smms.analysis.cert_scaling import plot_max_h_vs_N
+
+    r = st.max_h_versus_N(Design.identical(3, **PAPER_ETC), [2, 10, 100, 1000, 10**5],
+                          rtol=1e-5)
+    assert r.status == ["found"] * 5 and np.all(np.diff(r.max_h) < 0)
+    assert r.fit["best"]["law"] in ("a*N^b", "a*g(N)^b") and r.fit_large["N_range"] == [100, 10**5]
+    big = next(x for x in r.fit_large["laws"] if x["law"] == "a*g(N)^b")
+    assert big["b"] == pytest.approx(-1.0, abs=2e-3)
+    json.dumps(r.to_dict())
+    fig = plot_max_h_vs_N(r)
+    assert len(fig.axes) == 2 and fig.axes[0].get_xscale() == "log"
+    with pytest.raises(ValueError, match="identical"):
+        st.max_h_versus_N(hetero3(), [2, 3])
+
+
+def test_boundary_below_the_old_lower_end_is_bracketed():
+    """A case whose max h is ~1.7e-5, far below lo = 1e-4: found, bracket certified/not."""
+    d = Design.identical(3000, **PAPER_ETC)
+    res = max_h(d, lo=1e-4, rtol=1e-6)
+    assert res.found and 1e-6 < res.value < 1e-4
+    assert certify(d.replace(h=res.bracket[0]), fallback=None).feasible
+    assert not certify(d.replace(h=res.bracket[1]), fallback=None).feasible
+    assert res.tol <= 1e-6 * res.bracket[1] * 1.0001
+
+
+def test_no_boundary_certified_everywhere():
+    """Theorem 2 with N = 1: h enters no condition (tau = d, no TOD terms): certified for
+    every h, so the widened search reports no boundary up to hi_limit."""
+    d = Design.identical(1, 6.0, 6.0, 3.0, 3.0, 0.05, 0.05, 0.0, 0.1, 0.5)
+    res = max_h(d, theorem=2, hi_limit=200.0)
+    assert res.status == "certified everywhere" and res.value == 200.0
+    assert res.bracket == (200.0, 200.0) and res.certificate.feasible
+    assert "no boundary" in res.notes[0]
+
+
+def test_no_boundary_kappa_not_above_sigma():
+    """kappa <= sigma fails Theorem 1 for every h and d: reported at once, without a search."""
+    d = case1(kappa=[5, 5, 5], sigma=[1, 6, 1])
+    for res in (max_h(d), max_delay(d)):
+        assert res.status == "certified nowhere" and res.evaluations == 1
+        assert "kappa <= sigma" in res.notes[0]
+
+
+def test_symmetric_and_reduced_agree_at_N_1000():
+    """The reduced SOCP (linear in N) and the symmetric one agree near the boundary."""
+    d = Design.identical(1000, **PAPER_ETC)
+    hstar = max_h(d, rtol=1e-6).value
+    for f, expect in ((1 - 1e-3, True), (1 + 1e-3, False)):
+        dd = d.replace(h=hstar * f)
+        assert certify(dd, method="reduced", diagnose=False).feasible is expect
+        assert certify(dd, method="symmetric", diagnose=False).feasible is expect
+
+
+def test_answer_does_not_depend_on_n():
+    """Every block is (scalar) (x) I_n: n = 2 and n = 7 full-matrix forms agree with the
+    scalar form on both sides of max h, and a scalar point has the same re-check margins
+    assembled with n = 1 and n = 7."""
+    for theorem in (1, 2):
+        d = case1(c_m=0.2, c_s=0.2)
+        hstar = max_h(d, theorem, method="scalar", rtol=1e-6).value
+        for f, expect in ((1 - 1e-3, True), (1 + 1e-3, False)):
+            for n in (2, 7):
+                c = certify(d.replace(h=hstar * f, n=n), theorem, "full", diagnose=False)
+                assert c.feasible is expect, (theorem, n, f, c.status)
+                if expect:
+                    assert c.unknowns["R_s"].shape == (2, n, n)
+    unk = certify(case1(h=0.5)).unknowns
+    eye7 = np.eye(7)
+    mats = {k: (np.asarray(v) * eye7 if np.ndim(v) == 0 else np.asarray(v)[:, None, None] * eye7)
+            for k, v in unk.items()}
+    a, b = lmi_margin(case1(h=0.5), unk), lmi_margin(case1(h=0.5), mats)
+    for k in ("Xi", "Omega"):
+        assert a[k] == pytest.approx(b[k], rel=1e-9)
+

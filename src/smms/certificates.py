@@ -4,12 +4,17 @@
   (gains, delay bounds d and rate bounds p of both channels, h, thresholds c);
 * :func:`certify_scenario` — the certificate of the scenario's theorem (etc and periodic →
   Theorem 1, etcom → Theorem 2), cached per design so sweeps and repeated runs pay once;
+* :func:`joint_designs`, :func:`search_scenario` — per-joint gains: the closed loop's linear
+  part is diagonal in the joints, so the LMIs (``⊗ I_n``) split into one scalar design per
+  joint; every distinct joint design is certified (all must pass) and a search returns the
+  minimum over joints, naming the joint that binds;
 * :func:`certificate_weights` — the TOD weights Q_i for ``network.Q = "certificate"``;
 * :func:`certified_status` — the ``certified`` block that ``smms run`` adds to a summary.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -22,21 +27,84 @@ def theorem_for(scheme: str) -> int:
     return 2 if scheme == "etcom" else 1
 
 
-def design_from_scenario(sc: Scenario):
-    """The :class:`~smms.stability.Design` of scenario ``sc``."""
+def _joint_kappa(sc: Scenario) -> np.ndarray | None:
+    """``kappa_joint`` (A, n) when the scenario has it and it differs across joints, else None.
+
+    Written with ``getattr`` so it works with scenarios that have no per-joint gains.
+    """
+    kj = getattr(sc, "kappa_joint", None)
+    if kj is None:
+        return None
+    kj = np.asarray(kj, dtype=float)
+    if kj.ndim != 2 or kj.shape[0] != sc.N + 1:
+        raise ScenarioError("gains.kappa", f"per-joint gains must have shape (N + 1, n) = "
+                            f"({sc.N + 1}, n), got {kj.shape}")
+    return None if np.all(kj == kj[:, :1]) else kj
+
+
+def design_from_scenario(sc: Scenario, joint: int | None = None):
+    """The :class:`~smms.stability.Design` of scenario ``sc``.
+
+    Parameters
+    ----------
+    sc : Scenario
+    joint : int, optional
+        With per-joint gains (``sc.kappa_joint``, shape (N + 1, n)): the scalar design of this
+        joint (0-based; ``n = 1``). Default: one design for all joints with
+        ``kappa = min over joints`` (``sc.kappa``). That is exact for the combined
+        certificate, because ``kappa`` enters the conditions only through
+        ``kappa_z > sigma_z`` (eq. (eq:lmi_control_2)); the LMIs (lmi_c), (lmi_e) contain
+        ``alpha``, ``beta``, ``c``, the delays and ``h`` only.
+
+    References
+    ----------
+    Assumptions 1-2; Theorem 1 eqs. (lmi_c), (eq:lmi_control_2); Theorem 2 eq. (lmi_e).
+    """
     from smms.stability import Design
 
+    kappa = np.asarray(sc.kappa, dtype=float)
+    n = sc.n
+    if joint is not None:
+        kj = getattr(sc, "kappa_joint", None)
+        kj = np.tile(kappa[:, None], (1, sc.n)) if kj is None else np.asarray(kj, dtype=float)
+        if not (isinstance(joint, (int, np.integer)) and 0 <= joint < kj.shape[1]):
+            raise ValueError(f"joint: must be an integer in [0, {kj.shape[1]}), got {joint!r}")
+        kappa, n = kj[:, int(joint)], 1
     return Design(
         N=sc.N, alpha_m=float(sc.alpha[0]), beta_m=float(sc.beta[0]),
         alpha_s=np.asarray(sc.alpha[1:], dtype=float), beta_s=np.asarray(sc.beta[1:], dtype=float),
         d_m=float(sc.forward.bound), d_s=float(sc.backward.bound),
         p_m=float(sc.forward.rate), p_s=float(sc.backward.rate), h=sc.h,
         c_m=float(sc.c[0]), c_s=np.asarray(sc.c[1:], dtype=float),
-        kappa=np.asarray(sc.kappa, dtype=float),
+        kappa=kappa,
         # κ > σ belongs to the control trigger of Algorithm 1; periodic and etcom have none
         sigma=np.asarray(sc.sigma, dtype=float) if sc.scheme == "etc" else None,
-        n=sc.n,
+        n=n,
     )
+
+
+def joint_designs(sc: Scenario) -> list[tuple[tuple[int, ...], Any]]:
+    """The distinct scalar designs of the joints, each with the joints (0-based) it covers.
+
+    Without per-joint gains (or when they are equal across joints): one entry, all joints,
+    :func:`design_from_scenario` ``(sc)``. The LMIs do not depend on the number of joints
+    (every block is a scalar times ``I_n``; docs/certificates.md), so a joint's design is the
+    scalar (n = 1) one.
+    """
+    if _joint_kappa(sc) is None:
+        return [(tuple(range(sc.n)), design_from_scenario(sc))]
+    groups: dict[tuple, list[int]] = {}
+    designs: dict[tuple, Any] = {}
+    for k in range(sc.n):
+        d = design_from_scenario(sc, joint=k)
+        key = _key(d, 0, "")
+        groups.setdefault(key, []).append(k)
+        designs.setdefault(key, d)
+    return [(tuple(js), designs[key]) for key, js in groups.items()]
+
+
+def _joints_label(joints: tuple[int, ...]) -> str:
+    return ("joint " if len(joints) == 1 else "joints ") + ", ".join(str(j + 1) for j in joints)
 
 
 def _key(design, theorem: int, method: str) -> tuple:
@@ -52,18 +120,88 @@ _CACHE: dict[tuple, Any] = {}
 _CACHE_MAX = 4096
 
 
-def certify_scenario(sc: Scenario, theorem: int | None = None, method: str = "auto"):
-    """Certificate of ``sc`` under its scheme's theorem (cached per design parameters)."""
+def _certify_cached(design, theorem: int, method: str):
     from smms.stability import certify
 
-    theorem = theorem_for(sc.scheme) if theorem is None else theorem
-    design = design_from_scenario(sc)
     key = _key(design, theorem, method)
     if key not in _CACHE:
         if len(_CACHE) >= _CACHE_MAX:
             _CACHE.clear()
         _CACHE[key] = certify(design, theorem=theorem, method=method)
     return _CACHE[key]
+
+
+_RANK = {"infeasible": 0, "unknown": 1, "feasible": 2}
+
+
+def certify_scenario(sc: Scenario, theorem: int | None = None, method: str = "auto"):
+    """Certificate of ``sc`` under its scheme's theorem (cached per design parameters).
+
+    With per-joint gains that differ across joints, every distinct joint design
+    (:func:`joint_designs`) is certified; the scenario is certified only if all are. The
+    certificate returned is that of the binding joint (the first that fails, else the one with
+    the largest, i.e. least negative, margin), with a note naming it and the status of every
+    joint group.
+
+    References
+    ----------
+    Lemma 1 eq. (LMI_v); Theorem 1 eqs. (lmi_c), (eq:lmi_control_2); Theorem 2 eq. (lmi_e).
+    """
+    theorem = theorem_for(sc.scheme) if theorem is None else theorem
+    groups = joint_designs(sc)
+    if len(groups) == 1:
+        return _certify_cached(groups[0][1], theorem, method)
+    certs = [(js, _certify_cached(d, theorem, method)) for js, d in groups]
+    js, bind = min(certs, key=lambda jc: (_RANK[jc[1].status], -np.nan_to_num(jc[1].margin)))
+    per = "; ".join(f"{_joints_label(j)}: {c.status}" for j, c in certs)
+    out = dataclasses.replace(bind, notes=[*bind.notes, f"per-joint gains: {per}; "
+                                           f"binding: {_joints_label(js)}"])
+    if not bind.feasible:
+        out.reason = f"{_joints_label(js)}: {bind.reason}"
+    return out
+
+
+def search_scenario(sc: Scenario, what: str = "h", theorem: int | None = None,
+                    method: str = "auto", **kw: Any):
+    """Largest certified ``h``, delay bound or ``c`` of ``sc``, over all joints.
+
+    Runs :func:`smms.stability.max_h` / ``max_delay`` / ``max_c`` (keyword arguments ``kw``
+    passed on) on every distinct joint design (:func:`joint_designs`) and returns the
+    :class:`~smms.stability.SearchResult` with the smallest value (a joint with no certified
+    value binds first), with a note naming the binding joint(s).
+
+    Parameters
+    ----------
+    what : {"h", "delay", "c"}
+    theorem : {1, 2}, optional
+        Default: the scheme's theorem (:func:`theorem_for`); ``"c"`` needs Theorem 2.
+    """
+    from smms import stability
+
+    theorem = theorem_for(sc.scheme) if theorem is None else theorem
+    if what not in ("h", "delay", "c"):
+        raise ValueError(f"what: expected 'h', 'delay' or 'c', got {what!r}")
+    if what == "c" and theorem != 2:
+        raise ValueError("what = 'c': the threshold c enters Theorem 2 only (theorem=2)")
+    groups = joint_designs(sc)
+    results = []
+    for js, d in groups:
+        if what == "h":
+            r = stability.max_h(d, theorem, method, **kw)
+        elif what == "delay":
+            r = stability.max_delay(d, theorem, method, **kw)
+        else:
+            r = stability.max_c(d, method, **kw)
+        results.append((js, r))
+    if len(results) == 1:
+        return results[0][1]
+    js, best = min(results, key=lambda jr: (np.isfinite(jr[1].value), np.nan_to_num(jr[1].value)))
+    tied = [j for j, r in results if r.value == best.value or
+            (np.isnan(r.value) and np.isnan(best.value))]
+    per = "; ".join(f"{_joints_label(j)}: {r.value:.6g} ({r.status})" for j, r in results)
+    binding = tuple(sorted(k for j in tied for k in j))
+    return dataclasses.replace(best, notes=[*best.notes, f"per-joint gains: {per}; "
+                                            f"binding: {_joints_label(binding)}"])
 
 
 def certificate_weights(sc: Scenario) -> tuple[np.ndarray, dict[str, Any]]:
