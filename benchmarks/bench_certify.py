@@ -4,10 +4,12 @@ Run: ``python benchmarks/bench_certify.py [--json OUT.json] [--full-timeout 60]`
 
 Measures: one certificate for identical slaves (method "symmetric") at N = 2, 10, 1000, 10**6
 (target <= 50 ms); one certificate for 1000 heterogeneous slaves ("reduced", target <= 5 s); a
-max-h search for 100 heterogeneous slaves (target <= 30 s); the full-matrix cvxpy formulation
-(method "full", n = 2) at N = 10, 20, 50 in a subprocess with a time and memory limit, and its
-ratio to the reduced form; max h against N for the gains of golden case 1
-(/work/shared/reference/certify-golden.json).
+max-h search for 100 heterogeneous slaves (target <= 30 s); max-h searches (widening bracket)
+for N = 10**3, 10**4, 10**5 identical slaves with the paper-etc gains (target <= 3 s each); the
+full-matrix cvxpy formulation (method "full", n = 2) at N = 10, 20, 50 in a subprocess with a
+time and memory limit, and its ratio to the reduced form; max h against N from 2 to 10**5
+(paper-etc gains) with the fitted growth laws (``smms.stability.max_h_versus_N``), and for the
+gains of golden case 1 (/work/shared/reference/certify-golden.json).
 """
 
 from __future__ import annotations
@@ -22,10 +24,13 @@ import time
 
 import numpy as np
 
-from smms.stability import Design, certify, max_h
+from smms.stability import Design, certify, max_h, max_h_versus_N
 
 GOLDEN1 = dict(alpha_m=6.0, alpha_s=6.0, beta_m=3.0, beta_s=3.0, d_m=0.05, d_s=0.05, p_m=0.0,
                p_s=0.1)
+# src/smms/presets/paper-etc.toml: sine delays, bounds 0.05 / 0.08 s, periods 2 / 3 s
+PAPER_ETC = dict(alpha_m=8.0, alpha_s=8.0, beta_m=4.0, beta_s=4.0, d_m=0.05, d_s=0.08,
+                 p_m=np.pi * 0.05 / 2, p_s=np.pi * 0.08 / 3)
 
 
 def _hetero(N: int, h: float, seed: int = 0) -> Design:
@@ -98,7 +103,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     print("\n## 1000 heterogeneous slaves, one certificate (reduced), target <= 5 s")
     res["hetero1000"] = []
-    for h, margin in ((1e-4, 1e-9), (1e-4, 1e-6)):
+    for h, margin in ((1e-5, 1e-6), (1e-4, 1e-6)):
         t, c = _best_of(lambda h=h, m=margin: certify(_hetero(1000, h), margin=m,
                                                       diagnose=False), 1)
         res["hetero1000"].append({"h": h, "margin": margin, "status": c.status, "time_s": t})
@@ -113,6 +118,19 @@ def main(argv: list[str] | None = None) -> dict:
     t = time.perf_counter() - t0
     res["maxh100"] = {"max_h": r.value, "tol": r.tol, "evaluations": r.evaluations, "time_s": t}
     print(f"max h = {r.value:.9g} (tol {r.tol:.2g}, {r.evaluations} certificates) in {t:.2f} s")
+
+    print("\n## max-h search (widening bracket), identical slaves, paper-etc gains, target <= 3 s")
+    print(f"{'N':>7} {'max h':>14} {'solves':>7} {'time [s]':>9}")
+    big = []
+    for N in (10**3, 10**4, 10**5):
+        d = Design.identical(N, h=0.02, **PAPER_ETC)
+        t0 = time.perf_counter()
+        r = max_h(d)
+        t = time.perf_counter() - t0
+        big.append({"N": N, "max_h": r.value, "status": r.status, "evaluations": r.evaluations,
+                    "time_s": t})
+        print(f"{N:>7} {r.value:>14.9g} {r.evaluations:>7} {t:>9.2f}")
+    res["maxh_large_N"] = big
 
     print("\n## full-matrix formulation (n = 2) vs reduced, heterogeneous, h = 1e-3")
     print(f"{'N':>4} {'full status':>28} {'full [s]':>9} {'reduced [s]':>12} {'ratio':>8}")
@@ -130,6 +148,18 @@ def main(argv: list[str] | None = None) -> dict:
         if f["time_s"] is None:
             break
     res["full"] = full_rows
+
+    print("\n## max h against N = 2..1e5, paper-etc gains (Theorem 1, relative margin 1e-6)")
+    Ns = np.unique(np.round(np.geomspace(2, 1e5, 25)).astype(int))
+    t0 = time.perf_counter()
+    sc = max_h_versus_N(Design.identical(3, h=0.02, **PAPER_ETC), Ns)
+    print(f"{len(Ns)} searches in {time.perf_counter() - t0:.1f} s")
+    for fit, label in ((sc.fit, "all N"), (sc.fit_large, "N >= 100")):
+        for law in fit["laws"]:
+            print(f"  {label:>8}: h = {law['a']:.5g} * {law['law'][2:].replace('^b', '')}"
+                  f"^{law['b']:.5f}  rms {law['rms_log10_residual']:.2g} decades, "
+                  f"max |rel residual| {law['max_rel_residual']:.2g}")
+    res["max_h_vs_N_paper_etc"] = sc.to_dict()
 
     print("\n## max h against N, golden case 1 gains (Theorem 1, margin 1e-6)")
     print(f"{'N':>4} {'max h':>14} {'time [s]':>9}")

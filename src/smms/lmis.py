@@ -670,12 +670,12 @@ def build_literal(design: Design, theorem: int, eps: float, n: int, c_var: bool,
             rows.append([zr.T, zr.T, zr.T, zr.T, d5, zz])
             rows.append([b16.T, zr.T, zr.T, zr.T, zz, d6])
         X = cp.bmat(rows)
-        cons.append(0.5 * (X + X.T) << 0)
+        cons.append(X << 0)  # symmetric by construction (symmetric blocks, mirrored)
         if N >= 2 and with_omega:
             Q, U_, P = allv["Q"][i], allv["U"][i], allv["P"][i]
             Om = cp.bmat([[-(1 - eps) * Q / (N - 1) + (1 + eps) * U_, Q],
                           [Q, -(1 - eps) * P + (1 + eps) * Q]])
-            cons.append(0.5 * (Om + Om.T) << 0)
+            cons.append(Om << 0)
     if not with_omega:
         big = 1e6 * (1.0 + abs(co.a0) + float(np.abs(co.b0).max()))
         cons += [v << big * eye for v in [Rm, *Rs] + sum((allv[k] for k in ("P", "U", "Z")

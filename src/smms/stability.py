@@ -221,9 +221,9 @@ class _Attempt:
 def _attempt(design: Design, theorem: int, method: str, eps: float, solver: str, c_var: bool,
              with_omega: bool) -> _Attempt:
     try:
-        prob, extract, cv = _build(design, theorem, method, eps, c_var, with_omega)
-        with warnings.catch_warnings():  # inaccurate solutions are handled via the status
-            warnings.simplefilter("ignore", UserWarning)
+        with warnings.catch_warnings():  # inaccurate solutions are handled via the status;
+            warnings.simplefilter("ignore", UserWarning)  # and cvxpy's compile-speed hints
+            prob, extract, cv = _build(design, theorem, method, eps, c_var, with_omega)
             prob.solve(solver=_SOLVERS[solver], **_SOLVER_OPTS[solver])
     except cp.SolverError as exc:
         return _Attempt("error", solver, f"{solver}: solver error ({exc})")
