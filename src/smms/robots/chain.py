@@ -623,7 +623,8 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
 
             dh = plant["dh"]
             desc = from_dh(dh.get("links"), convention=dh.get("convention", "standard"),
-                           name=dh.get("name", "dh"))
+                           name=dh.get("name", "dh"),
+                           gravity_dir=dh.get("gravity_dir", (0.0, 0.0, -1.0)))
         else:
             for k in ("urdf", "dh"):
                 if k in plant:
