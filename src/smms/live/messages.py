@@ -1,0 +1,483 @@
+r"""The live runtime's wire format: versioned compact binary messages authenticated with
+HMAC-SHA256, and a receiver that rejects (and counts) every bad packet without raising.
+
+Layout (little-endian; byte offsets):
+
+======  =====  ==========  ===============================================================
+offset  size   field       meaning
+======  =====  ==========  ===============================================================
+0       4      magic       ``b"SMMS"``
+4       1      version     :data:`VERSION` (1)
+5       1      kind        :class:`Kind`
+6       2      n           dimension of x (u16); 0 for kinds without x
+8       4      sender      sender id (u32): master 0, slave i → i, service ids ≥ 0xFFFF0000
+12      8      seq         sequence number (u64), strictly increasing per sender
+20      8      t_send      send time (f64, seconds; run time or wall time, see ``max_age``)
+28      4      length      payload length in bytes (u32) = 8·n + the kind's field block
+32      len    payload     x as n float64, then the kind's typed fields (:data:`KIND_FIELDS`)
+32+len  32     mac         HMAC-SHA256 over bytes [0, 32+len) under the session key
+======  =====  ==========  ===============================================================
+
+Rejections (:class:`Reject`), in the order they are checked: ``truncated`` (shorter than its
+header, or than the length it declares), ``bad_magic``, ``bad_version``, ``malformed`` (unknown
+kind, longer than declared, payload length not the kind's, non-finite x), ``forged`` (the MAC
+does not verify; constant-time compare), ``stale`` (``t_send`` older than ``now − max_age``),
+``replayed`` (the sequence number was seen, or is older than the per-sender window — the
+anti-replay bitmap of IPsec, RFC 4303 §3.4.3). The replay window is only updated by messages
+that pass every other check, so a forged packet can never advance it.
+
+Keys: 32 random bytes, stored as hex in a file (mode 0600) or in ``$SMMS_KEY``. A
+:class:`SessionKey` never prints its bytes (its ``repr`` shows a fingerprint only).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import hmac
+import math
+import os
+import secrets
+import struct
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import IntEnum, StrEnum
+from pathlib import Path
+
+import numpy as np
+
+MAGIC = b"SMMS"
+VERSION = 1
+HEADER = struct.Struct("<4sBBHIQdI")
+HEADER_SIZE = HEADER.size  # 32
+MAC_SIZE = 32
+MAX_N = 4096  # largest x accepted (a sanity bound on the declared dimension)
+KEY_ENV = "SMMS_KEY"
+MIN_KEY_BYTES = 16
+
+#: sender ids of the service nodes (robots use 0 = master, 1..N = slaves)
+SENDER_GATEWAY = 0xFFFF0000
+SENDER_NETEM = 0xFFFF0001
+SENDER_COORDINATOR = 0xFFFF0002
+
+
+class Kind(IntEnum):
+    """Message kinds (the header's ``kind`` byte)."""
+
+    MASTER = 1  # the master's transmitted value x̄_m
+    SLAVE = 2  # a slave's value x_si, slave → gateway
+    PICK = 3  # the gateway's forwarded value x̂_{i*} (protocol pick), gateway → master
+    HEARTBEAT = 4  # liveness ping of a node
+    CONTROL = 5  # control/admin: lockstep clock, start/stop
+
+
+class Command(IntEnum):
+    """``command`` field of :attr:`Kind.CONTROL` messages."""
+
+    HELLO = 1  # node → coordinator: subscribed and ready
+    STEP = 2  # coordinator → nodes: run step ``step``
+    DONE = 3  # node → coordinator: step done; ``sent`` deliveries so far, ``received`` so far
+    RECEIVED = 4  # node → coordinator: ``received`` grew after DONE
+    STOP = 5  # coordinator → nodes: stop
+
+
+#: the typed fields after x, per kind: (name, struct code)
+KIND_FIELDS: dict[Kind, tuple[tuple[str, str], ...]] = {
+    Kind.MASTER: (("step", "q"),),
+    Kind.SLAVE: (("step", "q"), ("slave", "i")),
+    Kind.PICK: (("step", "q"), ("slave", "i"), ("instant", "q")),
+    Kind.HEARTBEAT: (("step", "q"),),
+    Kind.CONTROL: (("step", "q"), ("command", "B"), ("sent", "Q"), ("received", "Q")),
+}
+_FIELD_STRUCTS = {k: struct.Struct("<" + "".join(c for _, c in f)) for k, f in KIND_FIELDS.items()}
+
+
+class Reject(StrEnum):
+    """Why a packet was dropped (also the counter names of :class:`Receiver`)."""
+
+    TRUNCATED = "truncated"
+    BAD_MAGIC = "bad_magic"
+    BAD_VERSION = "bad_version"
+    MALFORMED = "malformed"
+    FORGED = "forged"
+    STALE = "stale"
+    REPLAYED = "replayed"
+
+
+@dataclass(frozen=True)
+class Message:
+    """One decoded (or to-be-encoded) message.
+
+    Attributes
+    ----------
+    kind : Kind
+    sender : int
+        Sender id (u32).
+    seq : int
+        Sequence number (u64).
+    t_send : float
+        Send time in seconds.
+    x : ndarray
+        The value, float64 of length ``n`` (empty for heartbeat and control).
+    step, slave, instant, command, sent, received : int
+        Typed fields; only those of :data:`KIND_FIELDS` [kind] travel on the wire, the others
+        decode to their defaults.
+    """
+
+    kind: Kind
+    sender: int
+    seq: int
+    t_send: float
+    x: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    step: int = 0
+    slave: int = -1
+    instant: int = 0
+    command: int = 0
+    sent: int = 0
+    received: int = 0
+
+
+class SessionKey:
+    """An HMAC session key whose bytes are never shown by ``repr``/``str``.
+
+    Parameters
+    ----------
+    raw : bytes
+        At least :data:`MIN_KEY_BYTES` bytes.
+    """
+
+    __slots__ = ("_raw", "_mac")
+
+    def __init__(self, raw: bytes) -> None:
+        if not isinstance(raw, bytes | bytearray) or len(raw) < MIN_KEY_BYTES:
+            raise ValueError(f"session key: need at least {MIN_KEY_BYTES} bytes")
+        self._raw = bytes(raw)
+        self._mac = hmac.new(self._raw, digestmod=hashlib.sha256)
+
+    @property
+    def raw(self) -> bytes:
+        """The key bytes (write them only to a 0600 file or a child's environment)."""
+        return self._raw
+
+    def hex(self) -> str:
+        """The key as hex (the ``SMMS_KEY`` format)."""
+        return self._raw.hex()
+
+    def fingerprint(self) -> str:
+        """8 hex digits that identify the key without revealing it (safe to log)."""
+        return hashlib.sha256(b"smms-key-fingerprint" + self._raw).hexdigest()[:8]
+
+    def mac(self, data: bytes | memoryview) -> bytes:
+        """HMAC-SHA256 of ``data``."""
+        m = self._mac.copy()
+        m.update(data)
+        return m.digest()
+
+    def __repr__(self) -> str:
+        return f"SessionKey(<{len(self._raw)} bytes>, fingerprint={self.fingerprint()})"
+
+    __str__ = __repr__
+
+
+def generate_key() -> SessionKey:
+    """A fresh random 32-byte session key (``smms live`` makes one per run)."""
+    return SessionKey(secrets.token_bytes(32))
+
+
+def write_key(path: str | Path, key: SessionKey) -> Path:
+    """Write ``key`` as hex to ``path`` with mode 0600 (created or truncated)."""
+    path = Path(path)
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(key.hex() + "\n")
+    os.chmod(path, 0o600)
+    return path
+
+
+def _parse_hex(text: str, where: str) -> SessionKey:
+    try:
+        raw = bytes.fromhex(text.strip())
+    except ValueError:
+        raise ValueError(f"{where}: not a hex string") from None
+    if len(raw) < MIN_KEY_BYTES:
+        raise ValueError(f"{where}: key too short ({len(raw)} bytes, need ≥ {MIN_KEY_BYTES})")
+    return SessionKey(raw)
+
+
+def load_key(path: str | Path | None = None, *, env: str = KEY_ENV) -> SessionKey:
+    """The session key from ``path`` (hex text) if given, else from ``$SMMS_KEY`` (hex).
+
+    Raises
+    ------
+    ValueError
+        Naming the file or the variable and the reason (missing, not hex, too short); the
+        message never contains the key.
+    """
+    if path is not None:
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ValueError(f"key file {path}: cannot read: {exc.strerror}") from None
+        return _parse_hex(text, f"key file {path}")
+    text = os.environ.get(env)
+    if not text:
+        raise ValueError(f"session key: give a key file or set ${env} (hex)")
+    return _parse_hex(text, f"${env}")
+
+
+# --------------------------------------------------------------------------- codec
+def encode(msg: Message, key: SessionKey) -> bytes:
+    """The wire bytes of ``msg`` (header, payload, HMAC).
+
+    Raises
+    ------
+    ValueError
+        If a header field is out of its range (sender u32, seq u64, n ≤ :data:`MAX_N`) or x
+        is not a finite 1-D vector.
+    """
+    kind = Kind(msg.kind)
+    x = np.ascontiguousarray(msg.x, dtype="<f8")
+    if x.ndim != 1 or x.shape[0] > MAX_N:
+        raise ValueError(f"message x: need a 1-D vector of at most {MAX_N} values")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("message x: non-finite values")
+    if not 0 <= msg.sender < 2**32:
+        raise ValueError(f"message sender {msg.sender}: not a u32")
+    if not 0 <= msg.seq < 2**64:
+        raise ValueError(f"message seq {msg.seq}: not a u64")
+    fs = _FIELD_STRUCTS[kind]
+    try:
+        extra = fs.pack(*(getattr(msg, name) for name, _ in KIND_FIELDS[kind]))
+    except struct.error as exc:
+        names = ", ".join(name for name, _ in KIND_FIELDS[kind])
+        raise ValueError(f"message {kind.name} fields ({names}): out of range: {exc}") from None
+    payload = x.tobytes() + extra
+    head = HEADER.pack(MAGIC, VERSION, int(kind), x.shape[0], msg.sender, msg.seq,
+                       float(msg.t_send), len(payload))
+    body = head + payload
+    return body + key.mac(body)
+
+
+def decode(data: bytes | bytearray | memoryview, key: SessionKey, *,
+           now: float | None = None, max_age: float | None = None,
+           window: ReplayWindow | None = None) -> Message | Reject:
+    """Decode and check one packet; never raises on any input bytes.
+
+    Parameters
+    ----------
+    data : bytes-like
+        The packet.
+    key : SessionKey
+    now, max_age : float, optional
+        If both are given, a message with ``t_send < now − max_age`` is ``stale``.
+    window : ReplayWindow, optional
+        The sender's anti-replay window; checked and updated only for an otherwise valid
+        message.
+
+    Returns
+    -------
+    Message or Reject
+    """
+    try:
+        buf = memoryview(data).cast("B")
+    except TypeError:
+        return Reject.MALFORMED
+    if len(buf) < HEADER_SIZE:
+        return Reject.TRUNCATED
+    magic, version, kind, n, sender, seq, t_send, length = HEADER.unpack_from(buf, 0)
+    if magic != MAGIC:
+        return Reject.BAD_MAGIC
+    if version != VERSION:
+        return Reject.BAD_VERSION
+    total = HEADER_SIZE + length + MAC_SIZE
+    if len(buf) < total:
+        return Reject.TRUNCATED
+    if len(buf) > total:
+        return Reject.MALFORMED
+    try:
+        kind = Kind(kind)
+    except ValueError:
+        return Reject.MALFORMED
+    fs = _FIELD_STRUCTS[kind]
+    if n > MAX_N or length != 8 * n + fs.size:
+        return Reject.MALFORMED
+    body = buf[:HEADER_SIZE + length]
+    if not hmac.compare_digest(key.mac(body), bytes(buf[HEADER_SIZE + length:total])):
+        return Reject.FORGED
+    x = np.frombuffer(buf, dtype="<f8", count=n, offset=HEADER_SIZE).astype(float)
+    if not (np.all(np.isfinite(x)) and math.isfinite(t_send)):
+        return Reject.MALFORMED
+    if now is not None and max_age is not None and t_send < now - max_age:
+        return Reject.STALE
+    if window is not None and not window.check_and_update(seq):
+        return Reject.REPLAYED
+    values = fs.unpack_from(buf, HEADER_SIZE + 8 * n)
+    fields = {name: int(v) for (name, _), v in zip(KIND_FIELDS[kind], values, strict=True)}
+    return Message(kind, sender, seq, t_send, x, **fields)
+
+
+class ReplayWindow:
+    """Per-sender sliding anti-replay window (RFC 4303 §3.4.3).
+
+    Accepts a sequence number once: a number above the highest seen slides the window; one
+    within ``size`` below it is accepted if its bit is unset; one older than the window is
+    refused. Reordering within ``size`` packets is therefore tolerated.
+
+    Parameters
+    ----------
+    size : int
+        Window length in sequence numbers (≥ 1).
+    """
+
+    __slots__ = ("size", "highest", "bits")
+
+    def __init__(self, size: int = 64) -> None:
+        if size < 1:
+            raise ValueError(f"replay window size {size}: must be ≥ 1")
+        self.size = int(size)
+        self.highest = -1
+        self.bits = 0  # bit j set ⇔ highest − j was seen
+
+    def check_and_update(self, seq: int) -> bool:
+        """True (and remember ``seq``) if ``seq`` is new; False if replayed or too old."""
+        if seq > self.highest:
+            shift = seq - self.highest
+            self.bits = ((self.bits << shift) | 1) & ((1 << self.size) - 1) if shift < self.size \
+                else 1
+            self.highest = seq
+            return True
+        offset = self.highest - seq
+        if offset >= self.size:
+            return False
+        mask = 1 << offset
+        if self.bits & mask:
+            return False
+        self.bits |= mask
+        return True
+
+
+def initial_sequence() -> int:
+    """A starting sequence number above any a previous incarnation of the sender used:
+    microseconds since the epoch (so a restarted node is not refused as a replay, as long as
+    it sent fewer than 10⁶ messages per second before)."""
+    return time.time_ns() // 1000
+
+
+class Sender:
+    """Stamps and encodes outgoing messages of one sender (thread-safe sequence counter).
+
+    Parameters
+    ----------
+    key : SessionKey
+    sender : int
+        This node's sender id.
+    clock : callable, optional
+        Send time source (default :func:`time.time`); lockstep nodes pass their virtual time.
+    start_seq : int, optional
+        First sequence number (default :func:`initial_sequence`).
+    """
+
+    def __init__(self, key: SessionKey, sender: int, *, clock: Callable[[], float] = time.time,
+                 start_seq: int | None = None) -> None:
+        if not 0 <= sender < 2**32:
+            raise ValueError(f"sender id {sender}: not a u32")
+        self.key = key
+        self.sender = int(sender)
+        self.clock = clock
+        self._seq = initial_sequence() if start_seq is None else int(start_seq)
+        self._lock = threading.Lock()
+
+    def next_seq(self) -> int:
+        """Reserve the next sequence number."""
+        with self._lock:
+            s = self._seq
+            self._seq += 1
+        return s
+
+    def message(self, kind: Kind, x: np.ndarray | None = None, *, t_send: float | None = None,
+                **fields: int) -> Message:
+        """A stamped :class:`Message` (next seq, send time now unless given)."""
+        x = np.zeros(0) if x is None else np.asarray(x, dtype=float)
+        t = self.clock() if t_send is None else float(t_send)
+        return Message(Kind(kind), self.sender, self.next_seq(), t, x, **fields)
+
+    def encode(self, kind: Kind, x: np.ndarray | None = None, *, t_send: float | None = None,
+               **fields: int) -> tuple[Message, bytes]:
+        """A stamped message and its wire bytes."""
+        msg = self.message(kind, x, t_send=t_send, **fields)
+        return msg, encode(msg, self.key)
+
+
+class Receiver:
+    """Decodes incoming packets with per-sender replay windows; counts every rejection.
+
+    Thread-safe; :meth:`accept` never raises on any input.
+
+    Parameters
+    ----------
+    key : SessionKey
+    max_age : float, optional
+        Staleness bound in seconds (None: no staleness check, e.g. in lockstep).
+    window : int
+        Replay window length per sender.
+    clock : callable
+        ``now`` for the staleness check (default :func:`time.time`).
+    """
+
+    def __init__(self, key: SessionKey, *, max_age: float | None = None, window: int = 64,
+                 clock: Callable[[], float] = time.time) -> None:
+        if max_age is not None and not max_age > 0:
+            raise ValueError(f"receiver max_age {max_age}: must be > 0 seconds")
+        self.key = key
+        self.max_age = max_age
+        self.window_size = int(window)
+        ReplayWindow(self.window_size)  # validates
+        self.clock = clock
+        self.windows: dict[int, ReplayWindow] = {}
+        self.accepted = 0
+        self.rejected: dict[str, int] = {r.value: 0 for r in Reject}
+        self._lock = threading.Lock()
+
+    def accept(self, data: bytes | bytearray | memoryview) -> Message | Reject:
+        """Decode one packet; returns the message, or the reason it was dropped."""
+        with self._lock:
+            try:
+                sender = _peek_sender(data)
+                win = None
+                if sender is not None:
+                    win = self.windows.get(sender)
+                    if win is None:
+                        win = ReplayWindow(self.window_size)
+                res = decode(data, self.key, now=self.clock() if self.max_age else None,
+                             max_age=self.max_age, window=win)
+                if isinstance(res, Message) and sender is not None:
+                    self.windows[sender] = win  # only authenticated senders get a window
+            except Exception:  # noqa: BLE001 - a receiver must survive any input
+                res = Reject.MALFORMED
+            if isinstance(res, Reject):
+                self.rejected[res.value] += 1
+            else:
+                self.accepted += 1
+            return res
+
+    @property
+    def total_rejected(self) -> int:
+        """Packets dropped, all reasons."""
+        return sum(self.rejected.values())
+
+    def stats(self) -> dict[str, int]:
+        """``{"accepted": …, "truncated": …, …}`` (a copy)."""
+        with self._lock:
+            return {"accepted": self.accepted, **self.rejected}
+
+
+def _peek_sender(data: bytes | bytearray | memoryview) -> int | None:
+    try:
+        buf = memoryview(data).cast("B")
+    except TypeError:
+        return None
+    if len(buf) < HEADER_SIZE:
+        return None
+    return struct.unpack_from("<I", buf, 8)[0]
