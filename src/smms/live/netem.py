@@ -1,0 +1,264 @@
+r"""The wide-area link, emulated at application level (these machines have no ``tc netem``).
+
+==============  ===================  ======================================================
+paper           code                 meaning
+==============  ===================  ======================================================
+T(t)            ``delay``            the channel's :class:`smms.network.DelayModel`
+s               ``t_send``           a packet's send time
+t − T(t) ≥ s    :meth:`Link.due`     a packet sent at s is delivered at the first t with
+                                     t − T(t) ≥ s (the delayed hold of DESIGN §1)
+==============  ===================  ======================================================
+
+Delivery follows the simulator's receiver-side semantics: at time t the receiver holds the
+latest value sent at or before t − T(t). Since Ṫ ≤ p < 1, t − T(t) is strictly increasing, so
+each packet has one delivery time t*, the fixed point of t = s + T(t) (a contraction with rate
+p; :meth:`Link.delivery_time`). For a constant delay t* = s + T.
+
+Faults (``[network.faults]``; every rate a probability in [0, 1], drawn per packet from one
+seeded generator, four uniforms per packet in a fixed order so a run is reproducible):
+
+* ``loss`` — the packet is dropped;
+* ``duplicate`` — a second identical copy is delivered right after the first;
+* ``reorder`` — the packet is held ``reorder_delay`` seconds longer (its effective send time is
+  s + reorder_delay), so packets sent after it can overtake it;
+* ``corrupt`` — one uniformly chosen bit of the packet is flipped (the receiver's MAC check
+  rejects it as ``forged``).
+
+:class:`Link` is pure logic (no threads, no clock) and is what the tests drive;
+:class:`Forwarder` wraps it in a thread that forwards raw bytes between two Zenoh keys.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from smms.network import DelayModel
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Fault rates of one link direction (``[network.faults]``).
+
+    Attributes
+    ----------
+    loss, duplicate, reorder, corrupt : float
+        Per-packet probabilities in [0, 1].
+    reorder_delay : float
+        Extra hold of a reordered packet, seconds (> 0).
+    """
+
+    loss: float = 0.0
+    duplicate: float = 0.0
+    reorder: float = 0.0
+    corrupt: float = 0.0
+    reorder_delay: float = 0.005
+
+    def __post_init__(self) -> None:
+        for name in ("loss", "duplicate", "reorder", "corrupt"):
+            v = getattr(self, name)
+            if not (isinstance(v, int | float) and math.isfinite(v) and 0.0 <= v <= 1.0):
+                raise ValueError(f"network.faults.{name} = {v!r}: must be a probability in [0, 1]")
+        if not (math.isfinite(self.reorder_delay) and self.reorder_delay > 0):
+            raise ValueError(f"network.faults.reorder_delay = {self.reorder_delay!r}: "
+                             "must be > 0 s")
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, float] | None) -> Faults:
+        """From a ``[network.faults]`` table; unknown keys are errors naming the key."""
+        data = dict(data or {})
+        allowed = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - allowed)
+        if unknown:
+            raise ValueError(f"network.faults.{unknown[0]}: unknown key "
+                             f"(allowed: {', '.join(sorted(allowed))})")
+        return cls(**{k: float(v) for k, v in data.items()})
+
+
+@dataclass
+class LinkStats:
+    """Counters of one link."""
+
+    sent: int = 0  # packets offered to the link
+    lost: int = 0
+    duplicated: int = 0
+    reordered: int = 0
+    corrupted: int = 0
+    delivered: int = 0  # copies released (duplicates count twice)
+
+    def as_dict(self) -> dict[str, int]:
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+class Link:
+    """One direction of the emulated wide-area link (pure logic, deterministic for a seed).
+
+    Parameters
+    ----------
+    delay : DelayModel
+        T(t) of the channel (``smms.network``; evaluated through its ``__call__``).
+    faults : Faults, optional
+    seed : int
+        Seed of the fault generator.
+    tol : float
+        Slack of the delivery test t − T(t) ≥ s − tol, seconds. Lockstep runs use 1e-9·dt,
+        the engine's tolerance in steps.
+    """
+
+    def __init__(self, delay: DelayModel | None = None, faults: Faults | None = None,
+                 seed: int = 0, *, tol: float = 1e-12) -> None:
+        self.delay = delay if delay is not None else DelayModel()
+        self.faults = faults if faults is not None else Faults()
+        self.rng = np.random.default_rng(seed)
+        self.tol = float(tol)
+        self.stats = LinkStats()
+        self._heap: list[tuple[float, int, bytes, float]] = []
+        self._count = 0
+
+    def _T(self, t: float) -> float:  # noqa: N802
+        return float(self.delay(t))
+
+    def delivery_time(self, s: float) -> float:
+        """The delivery time t* of a packet with (effective) send time ``s``: the fixed point
+        of t = s + T(t), found by iterating that contraction (|Ṫ| ≤ p < 1)."""
+        t = s + self._T(s)
+        for _ in range(200):
+            t_new = s + self._T(t)
+            if abs(t_new - t) <= 1e-13 * max(1.0, abs(t)):
+                return t_new
+            t = t_new
+        return t
+
+    def send(self, t_send: float, data: bytes) -> int:
+        """Offer a packet sent at ``t_send``; returns how many copies will be delivered
+        (0 lost, 1, or 2 duplicated)."""
+        f = self.faults
+        u = self.rng.random(4)  # loss, duplicate, reorder, corrupt — always four draws
+        self.stats.sent += 1
+        if u[0] < f.loss:
+            self.stats.lost += 1
+            return 0
+        s = float(t_send)
+        if u[2] < f.reorder:
+            s += f.reorder_delay
+            self.stats.reordered += 1
+        if u[3] < f.corrupt and len(data) > 0:
+            bit = int(self.rng.integers(0, 8 * len(data)))
+            b = bytearray(data)
+            b[bit // 8] ^= 1 << (bit % 8)
+            data = bytes(b)
+            self.stats.corrupted += 1
+        copies = 2 if u[1] < f.duplicate else 1
+        if copies == 2:
+            self.stats.duplicated += 1
+        for _ in range(copies):
+            heapq.heappush(self._heap, (s, self._count, data, float(t_send)))
+            self._count += 1
+        return copies
+
+    def due(self, t: float) -> list[bytes]:
+        """Release, in delivery order, every packet whose delivery condition
+        t − T(t) ≥ s − tol holds at time ``t``."""
+        cut = t - self._T(t) + self.tol
+        out = []
+        while self._heap and self._heap[0][0] <= cut:
+            out.append(heapq.heappop(self._heap)[2])
+        self.stats.delivered += len(out)
+        return out
+
+    def due_with_times(self, t: float) -> list[tuple[float, bytes]]:
+        """Like :meth:`due`, with each packet's original send time."""
+        cut = t - self._T(t) + self.tol
+        out = []
+        while self._heap and self._heap[0][0] <= cut:
+            s, _, data, t_send = heapq.heappop(self._heap)
+            out.append((t_send, data))
+        self.stats.delivered += len(out)
+        return out
+
+    def next_delivery(self) -> float | None:
+        """The earliest pending delivery time, or None if nothing is pending."""
+        if not self._heap:
+            return None
+        return self.delivery_time(self._heap[0][0])
+
+    @property
+    def pending(self) -> int:
+        """Copies waiting for delivery."""
+        return len(self._heap)
+
+
+class Forwarder:
+    """A thread that forwards raw packets from one Zenoh key to another through a :class:`Link`.
+
+    Times are run time: ``clock() − t0`` with ``clock`` :func:`time.monotonic` by default,
+    so the delay model's t is seconds since the forwarder started (or since ``t0``).
+
+    Parameters
+    ----------
+    transport : smms.live.transport.Transport
+    src, dst : str
+        Key expressions to read from and publish to.
+    link : Link
+    clock : callable, optional
+    t0 : float, optional
+        Run start on ``clock``'s scale (default: now).
+    on_forward : callable, optional
+        Called as ``on_forward(t, data)`` after each release (for recording).
+    """
+
+    def __init__(self, transport, src: str, dst: str, link: Link, *,
+                 clock: Callable[[], float] = time.monotonic, t0: float | None = None,
+                 on_forward: Callable[[float, bytes], None] | None = None) -> None:
+        self.transport = transport
+        self.src, self.dst = src, dst
+        self.link = link
+        self.clock = clock
+        self.t0 = clock() if t0 is None else t0
+        self.on_forward = on_forward
+        self._cv = threading.Condition()
+        self._stop = False
+        self._pub = transport.raw_publisher(dst)
+        self._sub = transport.subscribe_raw(src, self._on_packet)
+        self._thread = threading.Thread(target=self._run, name=f"netem {src}", daemon=True)
+        self._thread.start()
+
+    def now(self) -> float:
+        """Run time of the link, seconds."""
+        return self.clock() - self.t0
+
+    def _on_packet(self, data: bytes) -> None:
+        with self._cv:
+            self.link.send(self.now(), data)
+            self._cv.notify()
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                if self._stop:
+                    return
+                out = self.link.due(self.now())
+                nxt = self.link.next_delivery()
+                if not out:
+                    wait = 0.05 if nxt is None else min(max(nxt - self.now(), 0.0), 0.05)
+                    self._cv.wait(wait)
+                    continue
+            for data in out:
+                self._pub.put(data)
+                if self.on_forward is not None:
+                    self.on_forward(self.now(), data)
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Stop the thread (bounded wait) and undeclare the subscriber and publisher."""
+        with self._cv:
+            self._stop = True
+            self._cv.notify()
+        self._thread.join(timeout)
+        self._sub.undeclare()
+        self._pub.undeclare()
