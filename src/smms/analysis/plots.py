@@ -131,9 +131,13 @@ def plot_tod_picks(res):
 
 
 def plot_parameters(res):
-    """Parameter estimates θ̂ against the true θ for each logged agent."""
+    """Parameter estimates θ̂ against the true θ for each logged agent (one panel per
+    parameter; for serial chains, p = 10 n or 11 n, one panel per link: the link's mass
+    estimate against its true mass, and ‖θ̂_link − θ_link‖)."""
     plt = _mpl()
     p = res.theta_hat.shape[2]
+    if p > 12:
+        return _plot_link_parameters(res, plt)
     fig, axes = plt.subplots(p, 1, sharex=True, figsize=(7, 1.7 * p), squeeze=False)
     for j in range(p):
         ax = axes[j, 0]
@@ -145,6 +149,31 @@ def plot_parameters(res):
     axes[0, 0].legend(fontsize=7, ncol=6)
     axes[0, 0].set_title(r"$\hat\theta$ (solid) against the true $\theta$ (dotted)")
     axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    return fig
+
+
+def _plot_link_parameters(res, plt):
+    n = res.q.shape[2]
+    fig, axes = plt.subplots(n, 2, sharex=True, figsize=(10, 1.8 * n), squeeze=False)
+    for i in range(n):
+        blk = slice(10 * i, 10 * i + 10)
+        for a, k in enumerate(res.log_agents[:6]):
+            (line,) = axes[i, 0].plot(res.t, res.theta_hat[:, a, 10 * i], lw=1.0,
+                                      label=agent_name(int(k)))
+            axes[i, 0].axhline(res.theta[int(k), 10 * i], color=line.get_color(), ls=":",
+                               lw=0.8)
+            err = np.linalg.norm(res.theta_hat[:, a, blk] - res.theta[int(k), blk], axis=1)
+            axes[i, 1].plot(res.t, err, lw=1.0, color=line.get_color())
+        axes[i, 0].set_ylabel(rf"$\hat m_{i + 1}$ [kg]")
+        axes[i, 1].set_ylabel(rf"$\|\hat\theta_{i + 1} - \theta_{i + 1}\|$")
+        for ax in axes[i]:
+            ax.grid(alpha=0.3)
+    axes[0, 0].legend(fontsize=7, ncol=6)
+    axes[0, 0].set_title(r"link masses: $\hat m$ (solid) against the true $m$ (dotted)")
+    axes[0, 1].set_title("parameter error per link")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
     fig.tight_layout()
     return fig
 
