@@ -1,0 +1,346 @@
+r"""Zenoh transport: sessions, the run's key expressions, and publishers/subscribers that
+carry :mod:`smms.live.messages` packets.
+
+Key expressions of a run named ``<run>`` (:class:`Keys`):
+
+=============================  =====================  ======================================
+key                            publisher → subscriber  content
+=============================  =====================  ======================================
+``smms/<run>/m/x``             master → netem          x̄_m (Kind.MASTER)
+``smms/<run>/net/m/x``         netem → slaves          x̄_m after the forward link
+``smms/<run>/s/<i>/x``         slave i → gateway       x_si (Kind.SLAVE), i = 1..N
+``smms/<run>/gw/pick``         gateway → netem         x̂_{i*} (Kind.PICK)
+``smms/<run>/net/gw/pick``     netem → master          the pick after the backward link
+``smms/<run>/hb/<node>``       any node                Kind.HEARTBEAT
+``smms/<run>/ctl/step``        coordinator → nodes     Kind.CONTROL (STEP, STOP)
+``smms/<run>/ctl/done``        nodes → coordinator     Kind.CONTROL (HELLO, DONE, RECEIVED)
+=============================  =====================  ======================================
+
+Without a netem node the ``net/…`` keys are simply published by the sender itself.
+
+Sessions: peer mode, multicast scouting off, endpoints explicit. Measured on zenoh 1.10 here:
+with gossip scouting off, a peer talks only to the peers it has a direct link to (a star of
+peers around one listening peer delivered 0 of 10 messages between two leaves), so a run either
+connects every node to every other (full mesh, what the tests do: each node listens on its own
+``tcp/127.0.0.1:PORT`` and connects to the others), or turns on ``gossip`` (peers learn each
+other's listen locators over the links they already have, no multicast; with 127.0.0.1 listen
+endpoints nothing leaves loopback), or uses a Zenoh router with nodes in ``client`` mode.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import socket
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from smms.live.messages import Kind, Message, Receiver, Reject, Sender
+
+DEFAULT_PORT = 7447
+_RUN_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+_ENDPOINT_RE = re.compile(r"^(tcp|udp|quic|tls|unixsock-stream)/.+$")
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """A currently free TCP port on ``host`` (bind port 0 and read it back)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return int(s.getsockname()[1])
+
+
+def loopback(port: int) -> str:
+    """``tcp/127.0.0.1:PORT``."""
+    return f"tcp/127.0.0.1:{int(port)}"
+
+
+@dataclass(frozen=True)
+class Keys:
+    """The key expressions of one run (see the module table).
+
+    Parameters
+    ----------
+    run : str
+        Run name: letters, digits, ``_`` and ``-`` only (no Zenoh wildcards or separators).
+    """
+
+    run: str
+
+    def __post_init__(self) -> None:
+        if not _RUN_RE.match(self.run):
+            raise ValueError(f"run name {self.run!r}: use letters, digits, '_' and '-' only")
+
+    @property
+    def root(self) -> str:
+        return f"smms/{self.run}"
+
+    @property
+    def master_x(self) -> str:
+        return f"{self.root}/m/x"
+
+    @property
+    def master_x_net(self) -> str:
+        return f"{self.root}/net/m/x"
+
+    def slave_x(self, i: int) -> str:
+        """Key of slave ``i`` (1-based, as the paper's s_i)."""
+        if int(i) < 1:
+            raise ValueError(f"slave index {i}: slaves are numbered from 1")
+        return f"{self.root}/s/{int(i)}/x"
+
+    @property
+    def slaves_x(self) -> str:
+        """Wildcard matching every slave's key."""
+        return f"{self.root}/s/*/x"
+
+    @property
+    def gw_pick(self) -> str:
+        return f"{self.root}/gw/pick"
+
+    @property
+    def gw_pick_net(self) -> str:
+        return f"{self.root}/net/gw/pick"
+
+    def heartbeat(self, node: str) -> str:
+        if not _RUN_RE.match(node):
+            raise ValueError(f"node name {node!r}: use letters, digits, '_' and '-' only")
+        return f"{self.root}/hb/{node}"
+
+    def ctl(self, what: str) -> str:
+        if not _RUN_RE.match(what):
+            raise ValueError(f"control key {what!r}: use letters, digits, '_' and '-' only")
+        return f"{self.root}/ctl/{what}"
+
+
+@dataclass(frozen=True)
+class TransportConfig:
+    """Where a session listens and what it connects to.
+
+    Attributes
+    ----------
+    listen, connect : tuple of str
+        Zenoh endpoints (``tcp/127.0.0.1:7447``). Default: listen on loopback port 7447.
+    mode : str
+        ``peer`` (default), ``client`` or ``router``.
+    gossip : bool
+        Gossip scouting over existing links (off by default; see the module notes).
+    """
+
+    listen: tuple[str, ...] = (loopback(DEFAULT_PORT),)
+    connect: tuple[str, ...] = ()
+    mode: str = "peer"
+    gossip: bool = False
+
+    def __post_init__(self) -> None:
+        if self.mode not in ("peer", "client", "router"):
+            raise ValueError(f"--mode {self.mode!r}: must be peer, client or router")
+        for flag, eps in (("--listen", self.listen), ("--connect", self.connect)):
+            for ep in eps:
+                if not _ENDPOINT_RE.match(ep):
+                    raise ValueError(f"{flag} {ep!r}: not a Zenoh endpoint like tcp/HOST:PORT")
+
+    def zenoh_config(self):
+        """The ``zenoh.Config`` (multicast scouting off, endpoints explicit)."""
+        zenoh = _zenoh()
+        c = zenoh.Config()
+        c.insert_json5("mode", json.dumps(self.mode))
+        c.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        c.insert_json5("scouting/multicast/enabled", "false")
+        c.insert_json5("scouting/gossip/enabled", json.dumps(bool(self.gossip)))
+        return c
+
+
+def _zenoh():
+    try:
+        import zenoh
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("smms.live needs Zenoh: install the 'live' extra "
+                          "(pip install 'smms[live]')") from exc
+    return zenoh
+
+
+class _RawPublisher:
+    def __init__(self, pub) -> None:
+        self._pub = pub
+
+    def put(self, data: bytes) -> None:
+        self._pub.put(data)
+
+    def wait_matching(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s) until some subscriber matches this key."""
+        deadline = time.monotonic() + timeout
+        while not self._pub.matching_status.matching:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.005)
+        return True
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Transport:
+    """One Zenoh session (context manager; :meth:`close` is idempotent).
+
+    Parameters
+    ----------
+    config : TransportConfig
+    """
+
+    def __init__(self, config: TransportConfig | None = None) -> None:
+        self.config = config if config is not None else TransportConfig()
+        self.session = _zenoh().open(self.config.zenoh_config())
+        self._closed = False
+        self._entities: list = []
+
+    def raw_publisher(self, key: str) -> _RawPublisher:
+        """A publisher of raw bytes on ``key`` (reliable, blocking on congestion)."""
+        zenoh = _zenoh()
+        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        self._entities.append(pub)
+        return _RawPublisher(pub)
+
+    def put_raw(self, key: str, data: bytes) -> None:
+        """One raw put (for injecting packets in tests)."""
+        self.session.put(key, data)
+
+    def subscribe_raw(self, key: str, callback: Callable[[bytes], None]):
+        """Subscribe to ``key``; ``callback(bytes)`` runs on Zenoh's thread. Returns the
+        subscriber (``undeclare()`` it, or let :meth:`close` do it)."""
+
+        def cb(sample) -> None:
+            callback(sample.payload.to_bytes())
+
+        sub = self.session.declare_subscriber(key, cb)
+        self._entities.append(sub)
+        return sub
+
+    def publisher(self, key: str, sender: Sender) -> MessagePublisher:
+        """A :class:`MessagePublisher` on ``key`` stamping with ``sender``."""
+        return MessagePublisher(self.raw_publisher(key), sender, key)
+
+    def subscriber(self, key: str, receiver: Receiver, *,
+                   callback: Callable[[Message, str], None] | None = None,
+                   maxlen: int = 100_000) -> MessageSubscriber:
+        """A :class:`MessageSubscriber` on ``key`` (wildcards allowed)."""
+        s = MessageSubscriber(receiver, callback=callback, maxlen=maxlen)
+        zsub = self.session.declare_subscriber(key, s._on_sample)
+        s._zsub = zsub
+        self._entities.append(zsub)
+        return s
+
+    def close(self) -> None:
+        """Undeclare everything and close the session."""
+        if self._closed:
+            return
+        self._closed = True
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()
+            except Exception:  # noqa: BLE001 - already undeclared
+                pass
+        self.session.close()
+
+    def __enter__(self) -> Transport:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class MessagePublisher:
+    """Encodes and publishes messages of one sender on one key."""
+
+    def __init__(self, raw: _RawPublisher, sender: Sender, key: str) -> None:
+        self.raw = raw
+        self.sender = sender
+        self.key = key
+        self.sent = 0
+
+    def send(self, kind: Kind, x=None, *, t_send: float | None = None, **fields: int) -> Message:
+        """Stamp, encode and put one message; returns it (with its seq and send time)."""
+        msg, data = self.sender.encode(kind, x, t_send=t_send, **fields)
+        self.raw.put(data)
+        self.sent += 1
+        return msg
+
+    def wait_matching(self, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s) until some subscriber matches this key."""
+        return self.raw.wait_matching(timeout)
+
+
+@dataclass
+class Delivery:
+    """A received, accepted message with the key it arrived on."""
+
+    key: str
+    message: Message
+
+
+class MessageSubscriber:
+    """Decodes packets through a :class:`Receiver`; accepted messages go to ``callback(msg,
+    key)`` or, without a callback, to a bounded queue read by :meth:`recv`. Rejections are
+    counted by the receiver; exceptions raised by the callback are counted in
+    ``callback_errors`` and never reach Zenoh."""
+
+    def __init__(self, receiver: Receiver, *,
+                 callback: Callable[[Message, str], None] | None = None,
+                 maxlen: int = 100_000) -> None:
+        self.receiver = receiver
+        self.callback = callback
+        self.callback_errors = 0
+        self.overflow = 0
+        self._queue: deque[Delivery] = deque()
+        self._maxlen = int(maxlen)
+        self._cv = threading.Condition()
+        self._zsub = None
+        self.last_rejection: Reject | None = None
+
+    def _on_sample(self, sample) -> None:
+        res = self.receiver.accept(sample.payload.to_bytes())
+        if isinstance(res, Reject):
+            self.last_rejection = res
+            return
+        key = str(sample.key_expr)
+        if self.callback is not None:
+            try:
+                self.callback(res, key)
+            except Exception:  # noqa: BLE001 - a bad handler must not kill the transport
+                self.callback_errors += 1
+            return
+        with self._cv:
+            if len(self._queue) >= self._maxlen:
+                self._queue.popleft()
+                self.overflow += 1
+            self._queue.append(Delivery(key, res))
+            self._cv.notify()
+
+    def recv(self, timeout: float) -> Delivery | None:
+        """The next accepted message, waiting at most ``timeout`` seconds (None on timeout)."""
+        with self._cv:
+            if not self._queue:
+                self._cv.wait_for(lambda: bool(self._queue), timeout)
+            return self._queue.popleft() if self._queue else None
+
+    def drain(self) -> list[Delivery]:
+        """Every queued message, without waiting."""
+        with self._cv:
+            out = list(self._queue)
+            self._queue.clear()
+            return out
+
+    def undeclare(self) -> None:
+        if self._zsub is not None:
+            self._zsub.undeclare()
+            self._zsub = None
+
+
+def mesh_configs(ports: Sequence[int], *, gossip: bool = False) -> list[TransportConfig]:
+    """Full-mesh loopback configs: session j listens on ``ports[j]`` and connects to every
+    earlier one (so every pair has a direct link with gossip off)."""
+    return [TransportConfig(listen=(loopback(p),), connect=tuple(loopback(q) for q in ports[:j]),
+                            gossip=gossip) for j, p in enumerate(ports)]

@@ -1,0 +1,166 @@
+"""The live transport over real Zenoh on loopback (smms.live.transport, smms.live.netem):
+two processes exchange authenticated messages with injected bad packets; the netem forwarder
+delays and drops over Zenoh. Every wait is bounded; every session listens on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
+
+from smms.live.messages import Kind, Message, Receiver, Sender, SessionKey, generate_key  # noqa: E402
+from smms.live.netem import Faults, Forwarder, Link  # noqa: E402
+from smms.live.transport import (  # noqa: E402
+    Keys,
+    Transport,
+    TransportConfig,
+    free_port,
+    loopback,
+    mesh_configs,
+)
+from smms.network import DelayModel  # noqa: E402
+
+CHILD = r"""
+import json, os, sys, time
+import numpy as np
+from smms.live.messages import Kind, Sender, SessionKey, load_key
+from smms.live.transport import Keys, Transport, TransportConfig
+
+port, n_good = int(sys.argv[1]), int(sys.argv[2])
+key = load_key()                                    # from $SMMS_KEY
+keys = Keys("t-proc")
+with Transport(TransportConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",))) as tr:
+    pub = tr.raw_publisher(keys.slave_x(1))
+    assert pub.wait_matching(10.0), "no subscriber"
+    s = Sender(key, 1, clock=time.time)
+    forger = Sender(SessionKey(os.urandom(32)), 1, start_seq=2**62)
+    rng = np.random.default_rng(0)
+    bad = {"forged": 0, "replayed": 0, "truncated": 0, "random": 0, "stale": 0, "bad_magic": 0}
+    last = None
+    for k in range(n_good):
+        msg, data = s.encode(Kind.SLAVE, np.array([k, 0.5 * k]), step=k, slave=1)
+        pub.put(data)
+        if k % 10 == 5:
+            what = list(bad)[(k // 10) % len(bad)]
+            if what == "forged":
+                pkt = forger.encode(Kind.SLAVE, np.array([-1.0, -1.0]), step=-1, slave=1)[1]
+            elif what == "replayed":
+                pkt = last
+            elif what == "truncated":
+                pkt = data[: int(rng.integers(1, len(data)))]
+            elif what == "random":
+                pkt = bytes(rng.integers(0, 256, int(rng.integers(1, 120)), dtype=np.uint8))
+            elif what == "stale":
+                pkt = s.encode(Kind.SLAVE, np.array([-2.0, -2.0]), t_send=time.time() - 60.0,
+                               step=-2, slave=1)[1]
+            else:
+                pkt = b"EVIL" + data[4:]
+            pub.put(pkt)
+            bad[what] += 1
+        last = data
+    time.sleep(0.2)
+print(json.dumps(bad), flush=True)
+"""
+
+
+def test_two_processes_exchange_authenticated_messages_with_bad_packets():
+    key = generate_key()
+    port = free_port()
+    keys = Keys("t-proc")
+    n_good = 1000
+    env = {**os.environ, "SMMS_KEY": key.hex()}
+    with Transport(TransportConfig(listen=(loopback(port),))) as tr:
+        rx = Receiver(key, max_age=5.0, window=64)
+        sub = tr.subscriber(keys.slaves_x, rx)
+        child = subprocess.Popen([sys.executable, "-c", CHILD, str(port), str(n_good)], env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            got: list[Message] = []
+            deadline = time.monotonic() + 30.0
+            while len(got) < n_good and time.monotonic() < deadline:
+                d = sub.recv(timeout=0.5)
+                if d is not None:
+                    assert d.key == keys.slave_x(1)
+                    got.append(d.message)
+            out, err = child.communicate(timeout=20.0)
+        finally:
+            if child.poll() is None:
+                child.kill()
+                child.wait(5)
+        assert child.returncode == 0, err
+        bad = json.loads(out.strip().splitlines()[-1])
+        time.sleep(0.1)
+        got += [d.message for d in sub.drain()]
+    # every good message, once, in order; nothing bad got through
+    assert [m.step for m in got] == list(range(n_good))
+    assert all(np.array_equal(m.x, [k, 0.5 * k]) for k, m in enumerate(got))
+    assert np.all(np.diff([m.seq for m in got]) > 0)  # (stale packets used seqs too)
+    st = rx.stats()
+    assert st["accepted"] == n_good
+    assert st["forged"] == bad["forged"] and st["replayed"] == bad["replayed"]
+    assert st["stale"] == bad["stale"]
+    assert st["bad_magic"] + st["truncated"] + st["malformed"] \
+        == bad["bad_magic"] + bad["truncated"] + bad["random"]
+    assert rx.total_rejected == sum(bad.values()) == 100
+    assert sub.callback_errors == 0
+
+
+def test_netem_forwarder_over_zenoh_delays_and_drops():
+    """A constant 30 ms link with 20 % loss between two keys: every delivered packet arrives
+    no earlier than 30 ms after it was sent; the number delivered is what the link kept."""
+    key = SessionKey(b"n" * 32)
+    keys = Keys("t-netem")
+    ports = [free_port(), free_port()]
+    cfg_a, cfg_b = mesh_configs(ports)
+    with Transport(cfg_a) as a, Transport(cfg_b) as b:
+        link = Link(DelayModel("constant", 0.03, 0.0, value=0.03), Faults(loss=0.2), seed=4)
+        fwd = Forwarder(a, keys.master_x, keys.master_x_net, link)
+        rx = Receiver(key)
+        arrivals: list[tuple[float, Message]] = []
+        b.subscriber(keys.master_x_net, rx,
+                     callback=lambda m, k: arrivals.append((time.monotonic(), m)))
+        pub = b.publisher(keys.master_x, Sender(key, 0, clock=time.monotonic))
+        assert pub.wait_matching(10.0)
+        fwd._pub.wait_matching(10.0)
+        for k in range(200):
+            pub.send(Kind.MASTER, np.array([float(k)]), step=k)
+            time.sleep(0.001)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and (link.stats.sent < 200 or link.pending
+                                               or len(arrivals) < link.stats.delivered):
+            time.sleep(0.02)
+        fwd.close()
+    lat = np.array([t - m.t_send for t, m in arrivals])
+    assert link.stats.sent == 200
+    assert len(arrivals) == 200 - link.stats.lost == link.stats.delivered
+    assert 0.02 * 200 < link.stats.lost < 0.4 * 200
+    assert lat.min() >= 0.03 - 1e-3           # never early
+    assert np.median(lat) < 0.03 + 0.05        # and not absurdly late on a loaded machine
+    steps = [m.step for _, m in arrivals]
+    assert steps == sorted(steps)              # a constant delay keeps the order
+
+
+def test_keys_and_config_validation():
+    k = Keys("run-1")
+    assert k.master_x == "smms/run-1/m/x" and k.slave_x(3) == "smms/run-1/s/3/x"
+    assert k.gw_pick_net == "smms/run-1/net/gw/pick" and k.ctl("step") == "smms/run-1/ctl/step"
+    with pytest.raises(ValueError, match="run name"):
+        Keys("a/b")
+    with pytest.raises(ValueError, match="run name"):
+        Keys("**")
+    with pytest.raises(ValueError, match="slave index 0"):
+        k.slave_x(0)
+    with pytest.raises(ValueError, match="--connect 'localhost:7447'"):
+        TransportConfig(connect=("localhost:7447",))
+    with pytest.raises(ValueError, match="--mode"):
+        TransportConfig(mode="broker")
+    cfg = json.loads(TransportConfig(listen=(loopback(7000),)).zenoh_config().get_json(
+        "scouting/multicast/enabled"))
+    assert cfg is False
