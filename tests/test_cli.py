@@ -77,9 +77,8 @@ def test_bad_input_exits_2_naming_the_key(args, key):
 
 def test_diverging_run_exits_3_and_keeps_partial(tmp_path):
     out = tmp_path / "d"
-    cp = smms("run", "--set", "gains.kappa=[5.0, 5.0, 4000.0, 5.0]", "--set", "dt=0.005",
-              "--set", "duration=5", "--out", str(out), "--no-plots", "--no-certify",
-              check=False)
+    cp = smms("run", "--set", "gains.Gamma=[1.0, 1.0, 1e9, 1.0]", "--set", "duration=1",
+              "--out", str(out), "--no-plots", "--no-certify", check=False)
     assert cp.returncode == 3
     assert "diverged at t =" in cp.stdout and "agent s2" in cp.stdout
     s = json.loads((out / "summary.json").read_text())

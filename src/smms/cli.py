@@ -1,26 +1,80 @@
 """Command line: ``smms run | certify | presets | sweep | reproduce``.
 
-Thin: parses arguments, calls the public API, prints. Errors in the input are reported as one
-line naming the key and the reason, with exit code 2; a diverged run exits with code 3 after
-saving what it computed.
+Thin: parses arguments, calls the public API, prints. Whatever the input, the CLI ends with one
+of these exit codes and never a Python traceback:
+
+====  ========================================================================================
+code  meaning
+====  ========================================================================================
+0     done
+1     ``certify``: the solver was inconclusive; a missing optional extra; an internal error
+      (one line; ``SMMS_DEBUG=1`` shows the traceback)
+2     bad input: one line naming the key, flag or path and the reason, before any work starts
+      (scenario and sweep contents, output paths, size/time guards of :mod:`smms.guards`)
+3     a diverged run (its results are saved)
+130   interrupted (Ctrl-C): one line saying what was kept
+====  ========================================================================================
+
+Outputs are written atomically (:mod:`smms.outputs`): a results directory is complete or
+absent, and an existing one is never overwritten without ``--force``. With ``--json`` stdout
+holds only the JSON object: anything else written to file descriptor 1 while working (solver
+chatter from C libraries) goes to stderr.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
+import warnings
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
+EXIT_OK = 0
+EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_DIVERGED = 3
+EXIT_INTERRUPTED = 130
+#: bisection solves of one ``--max`` search (for the certify time estimate)
+SEARCH_SOLVES = 30
 
 
-def _print_json(obj: Any) -> None:
+def _print_json(obj: Any, stream=None) -> None:
     from smms.result import json_safe
 
-    sys.stdout.write(json.dumps(json_safe(obj), allow_nan=False) + "\n")
+    stream = stream or sys.stdout
+    stream.write(json.dumps(json_safe(obj), allow_nan=False) + "\n")
+    stream.flush()
+
+
+@contextlib.contextmanager
+def _stdout_to_stderr(active: bool) -> Iterator[Any]:
+    """While working, send everything written to file descriptor 1 (C solvers included) to
+    stderr; yield a stream on the real stdout for the one JSON object."""
+    if not active:
+        yield sys.stdout
+        return
+    sys.stdout.flush()
+    try:
+        saved = os.dup(1)
+    except OSError:  # no usable fd 1 (embedded use): nothing to protect
+        yield sys.stdout
+        return
+    os.dup2(2, 1)
+    real = os.fdopen(os.dup(saved), "w", encoding="utf-8", closefd=True)
+    try:
+        yield real
+    finally:
+        with contextlib.suppress(Exception):
+            sys.stdout.flush()
+        os.dup2(saved, 1)
+        os.close(saved)
+        with contextlib.suppress(Exception):
+            real.flush()
+            real.close()
 
 
 def _fmt(v, spec=".4g"):
@@ -61,26 +115,78 @@ def _human_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
+# --------------------------------------------------------------------------- loading
+def _budget(args):
+    from smms.guards import DEFAULT_MAX_TIME, Budget
+
+    return Budget(max_memory=getattr(args, "max_memory", None),
+                  max_time=getattr(args, "max_time", None) or DEFAULT_MAX_TIME)
+
+
+def _load(args, budget):
+    """Read, override, guard and validate the scenario of ``args`` (before any work)."""
+    from smms import guards
+    from smms.scenario import apply_overrides, from_dict, read_toml, scenario_path
+
+    path = scenario_path(args.scenario)
+    data = apply_overrides(read_toml(path, "scenario"), args.set)
+    guards.check_raw(data, budget)
+    sc = from_dict(data, source=str(path), base_dir=path.parent)
+    guards.check_horizon(sc)
+    return sc
+
+
+# --------------------------------------------------------------------------- commands
 def cmd_run(args) -> int:
+    from smms import guards
     from smms.certificates import certified_status
-    from smms.scenario import load_scenario
+    from smms.outputs import RUN_FILES, AtomicDir
     from smms.simulate import simulate
 
-    sc = load_scenario(args.scenario, args.set)
-    res = simulate(sc, progress=None if not args.json else False)
-    if not args.no_certify:
-        res.summary["certified"] = certified_status(sc)
-    out = args.out
-    if out is not None:
-        res.save(out, plots=not args.no_plots)
-    if args.json:
-        _print_json(res.summary)
-    else:
+    budget = _budget(args)
+    target = None
+    if args.out is not None:  # the path is checked before anything is loaded or run
+        target = AtomicDir(args.out, "--out", force=args.force, owned=RUN_FILES)
+    sc = _load(args, budget)
+    est = guards.check_run(sc, budget)
+    if target is not None:
+        target.need_bytes = est.output_bytes
+        target.check()
+        args.kept = f"nothing was written to {target.final} (an earlier directory there is " \
+                    "unchanged)"
+    try:
+        with _stdout_to_stderr(args.json) as stdout:
+            res = simulate(sc, progress=None if not args.json else False)
+            if not args.no_certify:
+                res.summary["certified"] = certified_status(sc)
+            out = None
+            if target is not None:
+                out = target.write(lambda tmp: res.save(tmp, plots=not args.no_plots))
+            if args.json:
+                _print_json(res.summary, stdout)
+    except BaseException:
+        if target is not None:
+            target.discard()
+        raise
+    if not args.json:
         print(_human_summary(res.summary))
         if out is not None:
-            print(f"wrote      {Path(out).resolve()} (summary.json, result.npz, scenario.toml"
+            print(f"wrote      {out} (summary.json, result.npz, scenario.toml"
                   + ("" if args.no_plots else ", figures") + ")")
-    return 0 if res.ok else EXIT_DIVERGED
+    return EXIT_OK if res.ok else EXIT_DIVERGED
+
+
+def _human_search(label: str, m: dict) -> list[str]:
+    value = m.get("value")
+    notes = list(m.get("notes") or [])
+    if value is None or value <= 0:
+        lo = m.get("bracket", [None, None])[1]
+        why = "; ".join(notes) or (f"not certified at the lower end {lo:g}" if lo else "")
+        return [f"  {label}: none certified" + (f" — {why}" if why else "")
+                + f" ({m['evaluations']} solves)"]
+    line = f"  {label}: {value:.6g} (tolerance {_fmt(m.get('tol'), '.2g')}, " \
+           f"{m['evaluations']} solves)"
+    return [line] + [f"    note: {n}" for n in notes]
 
 
 def _human_cert(d: dict) -> str:
@@ -88,7 +194,8 @@ def _human_cert(d: dict) -> str:
              f"{'Xi_i < 0, kappa > sigma' if d['theorem'] == 1 else 'Pi_i < 0'}): "
              f"{d['status'].upper()}",
              f"  Lemma 1: {d['lemma1']}; margin (largest eigenvalue) {_fmt(d['margin'], '.3e')}; "
-             f"method {d['method']}, solver {d['solver']}, {d['solve_time_s'] * 1e3:.1f} ms"]
+             f"method {d['method']}, solver {d['solver']}, "
+             f"{_fmt((d.get('solve_time_s') or 0) * 1e3, '.1f')} ms"]
     if d.get("reason"):
         lines.append(f"  why: {d['reason']}")
     if d.get("Q") is not None:
@@ -98,79 +205,148 @@ def _human_cert(d: dict) -> str:
     for key, label in (("max_h", "largest certified h"), ("max_delay", "largest certified d"),
                        ("max_c", "largest certified c")):
         if key in d:
-            m = d[key]
-            lines.append(f"  {label}: {m['value']:.6g} (tolerance {m['tol']:.2g}, "
-                         f"{m['evaluations']} solves)")
+            lines += _human_search(label, d[key])
     return "\n".join(lines)
 
 
 def cmd_certify(args) -> int:
+    from smms import guards
     from smms.certificates import design_from_scenario, theorem_for
-    from smms.scenario import load_scenario
     from smms.stability import certify, max_c, max_delay, max_h
 
-    sc = load_scenario(args.scenario, args.set)
+    budget = _budget(args)
+    sc = _load(args, budget)
     theorem = args.theorem or theorem_for(sc.scheme)
+    if "c" in (args.max or []) and theorem != 2:
+        raise _Usage("--max c", "the threshold c enters Theorem 2 only (use --theorem 2, or "
+                     "an etcom scenario)")
     design = design_from_scenario(sc)
-    cert = certify(design, theorem=theorem, method=args.method)
-    d = cert.to_dict()
-    for what in args.max or []:
-        if what == "h":
-            d["max_h"] = max_h(design, theorem=theorem, method=args.method).to_dict()
-        elif what == "delay":
-            d["max_delay"] = max_delay(design, theorem=theorem, method=args.method).to_dict()
-        elif what == "c":
-            if theorem != 2:
-                raise ValueError("--max c: the threshold c enters Theorem 2 only (use "
-                                 "--theorem 2)")
-            d["max_c"] = max_c(design, method=args.method).to_dict()
-    d["scenario"] = sc.name
-    if args.json:
-        _print_json(d)
-    else:
+    method = args.method
+    if method == "auto":
+        method = "symmetric" if design.homogeneous else "reduced"
+    guards.check_certify(sc.N, sc.n, method, budget,
+                         solves=1 + SEARCH_SOLVES * len(set(args.max or [])))
+    with _stdout_to_stderr(args.json) as stdout:
+        cert = certify(design, theorem=theorem, method=args.method)
+        d = cert.to_dict()
+        for what in dict.fromkeys(args.max or []):
+            if what == "h":
+                d["max_h"] = max_h(design, theorem=theorem, method=args.method).to_dict()
+            elif what == "delay":
+                d["max_delay"] = max_delay(design, theorem=theorem, method=args.method).to_dict()
+            elif what == "c":
+                d["max_c"] = max_c(design, method=args.method).to_dict()
+        d["scenario"] = sc.name
+        if args.json:
+            _print_json(d, stdout)
+    if not args.json:
         print(f"scenario {sc.name}: N = {sc.N}, h = {sc.h:g} s, d_m = {sc.forward.bound:g} s, "
               f"d_s = {sc.backward.bound:g} s, p_m = {sc.forward.rate:.3g}, "
               f"p_s = {sc.backward.rate:.3g}")
         print(_human_cert(d))
-    return 0 if cert.status != "unknown" else 1
+    return EXIT_OK if cert.status != "unknown" else EXIT_FAILED
 
 
 def cmd_presets(args) -> int:
-    import tomllib
-
-    from smms.scenario import DEFAULT_PRESET, preset_names, preset_path
+    from smms.scenario import DEFAULT_PRESET, preset_names, preset_path, read_toml
 
     rows = []
     for name in preset_names():
-        data = tomllib.loads(preset_path(name).read_text())
+        data = read_toml(preset_path(name), f"preset {name}")
         rows.append((name, data.get("description", "")))
     if args.json:
         _print_json([{"name": n, "description": d} for n, d in rows])
-        return 0
+        return EXIT_OK
     width = max(len(n) for n, _ in rows)
     for n, d in rows:
         mark = " (default)" if n == DEFAULT_PRESET else ""
         print(f"{n:<{width}}  {d}{mark}")
-    return 0
+    return EXIT_OK
 
 
 def cmd_sweep(args) -> int:
     from smms.sweep import run_sweep
 
-    table = run_sweep(args.sweep, out=args.out, scheduler=args.scheduler, workers=args.workers,
-                      progress=not args.json)
-    if args.json:
-        _print_json({"runs": len(table), "out": str(args.out)})
-    return 0
+    args.kept = ""  # the sweep itself says how many runs it kept, and where
+    with _stdout_to_stderr(args.json) as stdout:
+        table = run_sweep(args.sweep, out=args.out, scheduler=args.scheduler,
+                          workers=args.workers, progress=not args.json, budget=_budget(args),
+                          connect_timeout=args.connect_timeout)
+        if args.json:
+            _print_json({"runs": len(table), "out": str(args.out)}, stdout)
+    return EXIT_OK
 
 
 def cmd_reproduce(args) -> int:
     from smms.experiments import reproduce
+    from smms.outputs import REPORT_FILES, AtomicDir
 
     only = [s.strip() for s in args.only.split(",")] if args.only else None
-    path = reproduce(out=args.out, quick=args.quick, only=only)
-    print(f"report: {path}")
-    return 0
+    target = AtomicDir(args.out, "--out", force=args.force, owned=REPORT_FILES).check()
+    args.kept = f"nothing was written to {target.final} (an earlier directory there is " \
+                "unchanged)"
+    holder: dict[str, Path] = {}
+
+    def work(tmp: Path) -> None:
+        holder["path"] = Path(reproduce(out=tmp, quick=args.quick, only=only))
+
+    out = target.write(work)
+    print(f"report: {out / holder['path'].relative_to(holder['path'].parents[0])}")
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------- parser
+class _Usage(ValueError):
+    """A bad flag value: ``FLAG: reason``."""
+
+    def __init__(self, flag: str, reason: str):
+        super().__init__(f"{flag}: {reason}")
+
+
+def _size(text: str) -> int:
+    from smms.guards import parse_size
+
+    try:
+        return parse_size(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _seconds(text: str) -> float:
+    from smms.guards import parse_seconds
+
+    try:
+        return parse_seconds(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be ≥ 1 (got {v})")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0 (got {text})")
+    return v
+
+
+def _guard_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--max-memory", type=_size, default=None, metavar="SIZE",
+                   help="refuse work estimated to need more memory (e.g. 4G; default: the "
+                   "memory available now)")
+    p.add_argument("--max-time", type=_seconds, default=None, metavar="DURATION",
+                   help="refuse work estimated to take longer (e.g. 2h; default 24h)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -185,11 +361,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", nargs="?", default=None, help="preset name or TOML path")
     r.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a dotted key, e.g. network.h=0.01 (repeatable)")
-    r.add_argument("--out", type=Path, default=None, help="write results and figures here")
+    r.add_argument("--out", default=None, metavar="DIR",
+                   help="write results and figures into this new directory (atomically)")
+    r.add_argument("--force", action="store_true",
+                   help="replace an existing results directory given with --out")
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     r.add_argument("--no-plots", action="store_true", help="do not write figures with --out")
     r.add_argument("--no-certify", action="store_true",
                    help="skip the certificate check of the scenario")
+    _guard_flags(r)
     r.set_defaults(func=cmd_run)
 
     c = sub.add_parser("certify", help="check the paper's LMIs for a scenario's design")
@@ -202,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--method", choices=("auto", "symmetric", "reduced", "scalar", "full"),
                    default="auto")
     c.add_argument("--json", action="store_true")
+    _guard_flags(c)
     c.set_defaults(func=cmd_certify)
 
     ps = sub.add_parser("presets", help="list the shipped scenarios")
@@ -209,33 +390,78 @@ def build_parser() -> argparse.ArgumentParser:
     ps.set_defaults(func=cmd_presets)
 
     sw = sub.add_parser("sweep", help="run a parameter sweep (Dask)")
-    sw.add_argument("sweep", type=Path, help="sweep TOML file")
-    sw.add_argument("--out", type=Path, default=Path("sweep-out"))
+    sw.add_argument("sweep", help="sweep TOML file")
+    sw.add_argument("--out", default="sweep-out", metavar="DIR",
+                    help="output directory (resumed when it holds the same sweep)")
     sw.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler")
-    sw.add_argument("--workers", type=int, default=None, help="local cluster workers")
+    sw.add_argument("--connect-timeout", type=_positive_float, default=10.0, metavar="SECONDS",
+                    help="give up connecting to --scheduler after this long (default 10)")
+    sw.add_argument("--workers", type=_positive_int, default=None,
+                    help="local cluster workers (default 2)")
     sw.add_argument("--json", action="store_true")
+    _guard_flags(sw)
     sw.set_defaults(func=cmd_sweep)
 
     rp = sub.add_parser("reproduce", help="run the experiments and write the report")
-    rp.add_argument("--out", type=Path, default=Path("report"))
+    rp.add_argument("--out", default="report", metavar="DIR",
+                    help="write the report into this new directory (atomically)")
+    rp.add_argument("--force", action="store_true",
+                    help="replace an existing report directory")
     rp.add_argument("--quick", action="store_true", help="short runs, few seeds (CI)")
     rp.add_argument("--only", default=None, help="comma-separated experiment ids, e.g. E3,E4")
     rp.set_defaults(func=cmd_reproduce)
     return p
 
 
-def main(argv: list[str] | None = None) -> int:
-    from smms.scenario import ScenarioError
+def _error(msg: str) -> None:
+    sys.stderr.write(f"smms: error: {msg}\n")
+    sys.stderr.flush()
 
-    args = build_parser().parse_args(argv)
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; returns the exit code (see the module docstring)."""
+    args = None
     try:
-        return args.func(args)
-    except ScenarioError as exc:
-        print(f"smms: error: {exc}", file=sys.stderr)
+        args = build_parser().parse_args(argv)
+        args.kept = "nothing was written"
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            code = args.func(args)
+        seen = set()
+        for w in caught:  # after a clean finish, each distinct warning once, on one line
+            text = " ".join(str(w.message).split())
+            if text not in seen:
+                seen.add(text)
+                sys.stderr.write(f"smms: warning: {text}\n")
+        return code
+    except KeyboardInterrupt:
+        kept = getattr(args, "kept", "nothing was written")
+        sys.stderr.write("\nsmms: interrupted" + (f"; {kept}" if kept else "") + "\n")
+        return EXIT_INTERRUPTED
+    except ValueError as exc:  # ScenarioError, SweepError, OutputError, ResourceError, _Usage
+        _error(" ".join(str(exc).split("\n")))
         return EXIT_BAD_INPUT
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"smms: error: {exc}", file=sys.stderr)
+    except ImportError as exc:
+        _error(str(exc).splitlines()[0] if str(exc) else type(exc).__name__)
+        return EXIT_FAILED
+    except BrokenPipeError:  # stdout closed early (| head): stop quietly
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_FAILED
+    except OSError as exc:
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        _error(f"{where}{os.strerror(exc.errno) if exc.errno else exc}")
         return EXIT_BAD_INPUT
+    except MemoryError:
+        _error("out of memory; lower the sizes (plant.slave.count, duration / dt, log_dt) or "
+               "set --max-memory to be refused early")
+        return EXIT_BAD_INPUT
+    except Exception as exc:
+        if os.environ.get("SMMS_DEBUG"):
+            raise
+        _error(f"internal error: {type(exc).__name__}: {' '.join(str(exc).split())} (please "
+               "report it; SMMS_DEBUG=1 shows the traceback)")
+        return EXIT_FAILED
 
 
 if __name__ == "__main__":

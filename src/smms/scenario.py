@@ -59,8 +59,7 @@ _TOP = {"name": "scenario", "description": "", "scheme": "etc", "duration": 10.0
         "dt": 1e-3, "log_dt": 0.01, "seed": 0}
 _SECTIONS = {
     "plant": {"model": "planar2", "gravity": 9.81, "master": None, "slaves": None,
-              "slave": None, "urdf": None, "dh": None, "lock": None, "armature": None,
-              "dynamics": "auto"},
+              "slave": None, "urdf": None, "dh": None, "lock": None, "armature": None},
     "formation": {"offsets": None, "radius": None},
     "gains": {"kappa": 5.0, "lam": 1.5, "Gamma": 1.0, "alpha_m": 8.0, "alpha_s": 8.0,
               "beta_m": 4.0, "beta_s": 4.0, "theta0": "zero"},
@@ -89,7 +88,6 @@ _DELAY_KIND_KEYS = {
 _WALL_KEYS = {"slave", "joint", "position", "side", "stiffness", "damping"}
 _ARM_KEYS_EXTRA = {"q0", "dq0"}
 _PAYLOAD_KEYS = {"payload_mass", "payload_com"}
-DYNAMICS = ("auto", "recursive")
 _SLAVE_TABLE_EXTRA = {"count", "q0_spread"}
 
 
@@ -100,7 +98,11 @@ def _fail(key: str, reason: str):
 def _num(key: str, v: Any, *, positive: bool = False, nonneg: bool = False) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         _fail(key, f"must be a number (got {v!r})")
-    v = float(v)
+    try:
+        v = float(v)
+    except OverflowError:  # an integer of hundreds of digits
+        _fail(key, f"an integer of {len(str(abs(v)))} digits is beyond the floating-point "
+              "range (±1.8e308)")
     if not math.isfinite(v):
         _fail(key, f"must be finite (got {v})")
     if positive and v <= 0:
@@ -140,8 +142,21 @@ def _choice(key: str, v: Any, options: tuple[str, ...]) -> str:
     return v
 
 
+#: the engine's step counters are int64; a step count beyond this is refused
+MAX_STEPS = 2**62
+
+
+def _steps(key: str, v: float, dt: float) -> int:
+    """``round(v / dt)``, refused (naming ``key``) when it overflows the step counters."""
+    ratio = v / dt
+    if not math.isfinite(ratio) or ratio >= MAX_STEPS:
+        _fail(key, f"{v:g} / dt = {ratio:.3g} steps is beyond the engine's step counter "
+              f"(2^62); raise dt = {dt:g}")
+    return int(round(ratio))
+
+
 def _multiple(key: str, v: float, dt: float) -> int:
-    k = round(v / dt)
+    k = _steps(key, v, dt)
     if k < 1 or abs(k * dt - v) > 1e-9 * max(1.0, v):
         _fail(key, f"must be a whole multiple of dt = {dt:g} (got {v:g})")
     return int(k)
@@ -235,11 +250,9 @@ class Scenario:
 
     @property
     def closed_form(self) -> bool:
-        """True when the run can use planar2's closed-form SIMD engine (:mod:`smms.lanes`):
-        a planar2 plant, joint-uniform gains and ``plant.dynamics = "auto"``."""
-        return (self.data["plant"]["model"] == "planar2"
-                and self.data["plant"].get("dynamics", "auto") == "auto"
-                and not self.per_joint_gains)
+        """True for planar2: the run uses its closed-form SIMD engine (:mod:`smms.lanes`);
+        every other model runs on the robot-generic engine (:mod:`smms.chain_engine`)."""
+        return self.data["plant"]["model"] == "planar2"
 
     def with_overrides(self, overrides: dict[str, Any] | list[str]) -> Scenario:
         """A new validated scenario with dotted-key overrides (``{"network.h": 0.01}`` or
@@ -409,10 +422,10 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     dt = _num("dt", d["dt"], positive=True)
     if dt > duration:
         _fail("dt", f"must be ≤ duration = {duration:g}")
+    n_steps = _steps("dt", duration, dt)
     log_dt = _num("log_dt", d["log_dt"], positive=True)
     log_every = _multiple("log_dt", log_dt, dt)
     seed = _int("seed", d["seed"], minimum=0)
-    n_steps = int(round(duration / dt))
     if abs(n_steps * dt - duration) > 1e-9 * max(1.0, duration):
         _fail("duration", f"must be a whole multiple of dt = {dt:g} (got {duration:g})")
     d.update(duration=duration, dt=dt, log_dt=log_dt, seed=seed)
@@ -426,7 +439,6 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     plant = sec["plant"]
     model_name = _choice("plant.model", plant.get("model", "planar2"), model_names())
     gravity = _num("plant.gravity", plant.get("gravity", 9.81))
-    dynamics = _choice("plant.dynamics", plant.get("dynamics", "auto"), DYNAMICS)
     robot_out: dict[str, Any] = {}
     if model_name != "planar2":
         from smms.robots.chain import model_from_plant
@@ -453,7 +465,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         slaves = [_parse_arm(f"plant.slaves[{i}]", t, model)
                   for i, t in enumerate(plant["slaves"])]
         plant_out = {"model": model_name, "gravity": gravity, **robot_out,
-                     "dynamics": dynamics, "master": master, "slaves": slaves}
+                     "master": master, "slaves": slaves}
         slave_q0 = np.array([s["q0"] for s in slaves])
         slave_dq0 = np.array([s["dq0"] for s in slaves])
         slave_theta = np.array([model.theta(s) for s in slaves])
@@ -464,7 +476,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         st["count"] = count
         st["q0_spread"] = spread
         plant_out = {"model": model_name, "gravity": gravity, **robot_out,
-                     "dynamics": dynamics, "master": master, "slave": st}
+                     "master": master, "slave": st}
         base = np.array(st["q0"])
         slave_q0 = base + rng.uniform(-spread, spread, size=(count, model.n)) * (spread > 0)
         slave_dq0 = np.tile(st["dq0"], (count, 1))
@@ -508,6 +520,10 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     gsec = {**_SECTIONS["gains"], **sec["gains"]}
     kappa_joint = _agent_joint("gains.kappa", gsec["kappa"], A, n)
     lam_joint = _agent_joint("gains.lam", gsec["lam"], A, n)
+    for key, v in (("gains.kappa", kappa_joint), ("gains.lam", lam_joint)):
+        if model_name == "planar2" and np.any(v != v[:, :1]):
+            _fail(key, "per-joint gains need a serial-chain model (planar2's closed-form "
+                  "engine takes one value per agent); describe the arm as model = 'dh'")
     kappa = kappa_joint.min(axis=1)
     lam = lam_joint.min(axis=1)
     Gamma = _vec("gains.Gamma", gsec["Gamma"], A, nonneg=True)
@@ -748,6 +764,9 @@ def parse_override(item: str) -> tuple[str, Any]:
     text = text.strip()
     if not key:
         raise ScenarioError(item, "empty key in override")
+    if "\n" in text or "\r" in text:  # TOML would read the rest as more keys, silently
+        raise ScenarioError(key, f"the override value {text!r} contains a line break; give "
+                            "one value per override")
     try:
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
@@ -813,15 +832,61 @@ def load_scenario(source: str | Path | None = None,
     ScenarioError
         On any invalid key or value (before any work starts).
     """
-    source = DEFAULT_PRESET if source is None else source
-    path = Path(source)
-    if not path.suffix == ".toml" or not path.exists():
-        if path.suffix == ".toml":
-            raise ScenarioError("scenario", f"file not found: {path}")
-        path = preset_path(str(source))
-    try:
-        raw = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError("scenario", f"{path}: invalid TOML: {exc}") from exc
+    path = scenario_path(source)
+    raw = read_toml(path, "scenario")
     return from_dict(apply_overrides(raw, overrides), source=str(path),
                      base_dir=path.parent)
+
+
+def scenario_path(source: str | Path | None = None) -> Path:
+    """The TOML file of a scenario argument: a preset name (no path separator, no suffix), or
+    else a path (a file of any suffix).
+
+    Raises
+    ------
+    ScenarioError
+        ``scenario``: a directory, a missing file, or neither a preset nor a file.
+    """
+    source = DEFAULT_PRESET if source is None else str(source)
+    path = Path(source)
+    if not path.suffix and "/" not in source and source in preset_names():
+        return preset_path(source)
+    if path.is_dir():
+        raise ScenarioError("scenario", f"{path} is a directory, not a scenario file")
+    if path.exists():
+        return path
+    if path.suffix == ".toml" or "/" in source:
+        raise ScenarioError("scenario", f"file not found: {path}")
+    raise ScenarioError("scenario", f"no preset called {source!r} and no file {source!r}; "
+                        f"presets: {', '.join(preset_names())}")
+
+
+def read_toml(path: str | Path, key: str = "scenario") -> dict:
+    """Parse a TOML file, with one-line errors naming ``key``, the file and the reason.
+
+    Raises
+    ------
+    ScenarioError
+        Not found, a directory, unreadable, not UTF-8 text (the byte and its position),
+        invalid TOML (line and column).
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ScenarioError(key, f"file not found: {path}") from None
+    except IsADirectoryError:
+        raise ScenarioError(key, f"{path} is a directory, not a TOML file") from None
+    except OSError as exc:
+        raise ScenarioError(key, f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(key, f"{path} is not a TOML text file (byte 0x{raw[exc.start]:02x} "
+                            f"at position {exc.start} is not UTF-8)") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(key, f"{path}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(key, f"{path}: invalid TOML: nested too deeply") from None

@@ -13,11 +13,12 @@ without redoing finished ``(point, seed)`` runs; the final ``runs.csv`` / ``runs
 the plots are assembled from all parts. See ``docs/sweeps.md``.
 
 Public API: :func:`run_sweep`, :func:`load_sweep`, :class:`Sweep`, :func:`load_runs`,
-:func:`plot_sweep`, :class:`SweepError`.
+:func:`plot_sweep`, :class:`SweepError`, :class:`SweepOptionError`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import hashlib
 import itertools
@@ -27,7 +28,6 @@ import os
 import shutil
 import sys
 import time
-import tomllib
 import uuid
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
@@ -42,6 +42,7 @@ from smms.scenario import (
     from_dict,
     preset_names,
     preset_path,
+    read_toml,
 )
 
 SWEEP_KEYS = ("name", "base", "seeds", "set", "vary", "certify", "chunk")
@@ -67,22 +68,32 @@ class SweepError(ScenarioError):
         ValueError.__init__(self, f"sweep key '{key}': {reason}")
 
 
+class SweepOptionError(ValueError):
+    """A bad option of :func:`run_sweep` (``--out``, ``--workers``, ``--scheduler``): names the
+    flag, its value and the reason (an unusable directory, an unreachable scheduler…)."""
+
+    def __init__(self, flag: str, value: Any, reason: str):
+        self.flag = flag
+        super().__init__(f"{flag} {value!r}: {reason}")
+
+
 def _dask():
     """Import :mod:`distributed` lazily, with an error naming the extra if it is missing."""
     try:
         import distributed
-    except ImportError as exc:  # pragma: no cover - depends on the environment
+    except ImportError as exc:
         raise ImportError("smms sweep needs Dask: pip install 'smms[sweep]' "
-                          f"(could not import distributed: {exc})") from exc
+                          f"(could not import distributed: {exc})") from None
     return distributed
 
 
 def _pandas():
     try:
         import pandas as pd
-    except ImportError as exc:  # pragma: no cover
-        raise ImportError("smms sweep needs pandas and pyarrow: pip install 'smms[sweep]'"
-                          ) from exc
+        import pyarrow  # noqa: F401  (runs.parquet)
+    except ImportError as exc:
+        raise ImportError("smms sweep needs pandas and pyarrow: pip install 'smms[sweep]' "
+                          f"(could not import them: {exc})") from None
     return pd
 
 
@@ -265,6 +276,18 @@ def _expand_random(key: str, spec: dict) -> list:
     return [float(v) for v in np.exp(rng.uniform(math.log(lo), math.log(hi), count))]
 
 
+def _spec_len(key: str, v: Any) -> int:
+    """Number of values a ``[vary]`` entry expands to, without expanding it (0 if malformed:
+    the expansion then names the problem)."""
+    if isinstance(v, list):
+        return len(v)
+    if isinstance(v, dict):
+        n = v.get("num") if "from" in v else v.get("count")
+        if isinstance(n, int) and not isinstance(n, bool) and n > 0:
+            return n
+    return 0
+
+
 def _expand(key: str, v: Any) -> list:
     if isinstance(v, list):
         if not v:
@@ -332,7 +355,37 @@ def _relabel(exc: ScenarioError, fixed: dict, vary: dict, point: dict | None) ->
                       f"{exc.reason}{where}")
 
 
-def load_sweep(path: str | Path, *, validate: bool = True) -> Sweep:
+def _file_like(v: Any) -> bool:
+    return isinstance(v, str) and 0 < len(v) < 4096 and ("." in v or "/" in v or os.sep in v)
+
+
+def _referenced_files(values: Iterable[Any], base_dir: Path) -> dict[str, str]:
+    """SHA-256 of every file the sweep's scenarios refer to (a delay trace, a robot file):
+    string values anywhere in the base data, ``[set]`` and ``[vary]`` that name an existing
+    file (relative paths: relative to the base scenario, as the scenario resolves them)."""
+    found: dict[str, str] = {}
+    stack = list(values)
+    while stack:
+        v = stack.pop()
+        if isinstance(v, dict):
+            stack.extend(v.values())
+        elif isinstance(v, list):
+            stack.extend(v)
+        elif _file_like(v):
+            p = Path(v) if Path(v).is_absolute() else base_dir / v
+            key = str(p)
+            if key in found:
+                continue
+            try:
+                if p.is_file():
+                    found[key] = hashlib.sha256(p.read_bytes()).hexdigest()
+            except OSError as exc:
+                raise SweepError("base", f"cannot read {p}, which the scenario refers to: "
+                                 f"{os.strerror(exc.errno or 5)}") from None
+    return dict(sorted(found.items()))
+
+
+def load_sweep(path: str | Path, *, validate: bool = True, budget=None) -> Sweep:
     """Read and validate a sweep file.
 
     Parameters
@@ -342,6 +395,9 @@ def load_sweep(path: str | Path, *, validate: bool = True) -> Sweep:
     validate : bool
         Build every grid point's scenario (seed 0) so that a bad value fails here, before any
         run starts. Seeds only change the ``seed`` key, which every scenario accepts.
+    budget : smms.guards.Budget, optional
+        Memory and time budget: the number of runs is counted before the grid is expanded,
+        and (with ``validate``) every point's run is estimated (:mod:`smms.guards`).
 
     Returns
     -------
@@ -350,18 +406,17 @@ def load_sweep(path: str | Path, *, validate: bool = True) -> Sweep:
     Raises
     ------
     SweepError
-        Naming the sweep key and the reason.
+        Naming the sweep key and the reason (:class:`smms.guards.ResourceError`, a
+        ``ScenarioError``, when the sweep exceeds the budget).
     """
-    from smms import __version__
+    from smms import __version__, guards
 
     path = Path(path)
-    if not path.is_file():
-        raise SweepError("sweep", f"file not found: {path}")
-    text = path.read_text()
     try:
-        raw = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError("sweep", f"{path}: invalid TOML: {exc}") from exc
+        raw = read_toml(path, "sweep")
+    except ScenarioError as exc:
+        raise SweepError("sweep", exc.reason) from None
+    text = path.read_text(encoding="utf-8")
     for k in raw:
         if k not in SWEEP_KEYS:
             raise SweepError(k, f"unknown sweep key (allowed: {', '.join(SWEEP_KEYS)}); "
@@ -373,9 +428,9 @@ def load_sweep(path: str | Path, *, validate: bool = True) -> Sweep:
         raise SweepError("base", "required: a preset name or a scenario path")
     base_path = _resolve_base(raw["base"], path.parent)
     try:
-        base_data = tomllib.loads(base_path.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError("base", f"{base_path}: invalid TOML: {exc}") from exc
+        base_data = read_toml(base_path, "base")
+    except ScenarioError as exc:
+        raise SweepError("base", exc.reason) from None
     seeds = raw.get("seeds", 1)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise SweepError("seeds", f"must be an integer ≥ 1 (each point runs with seeds "
@@ -404,6 +459,11 @@ def load_sweep(path: str | Path, *, validate: bool = True) -> Sweep:
             where = "set.seed" if k in fixed else "vary.seed"
             raise SweepError(where, "the seed is set by 'seeds' (each point runs with seeds "
                              "0..seeds-1)")
+    lengths = {f"vary.{k}": _spec_len(f"vary.{k}", v) for k, v in flat_vary.items()}
+    try:
+        guards.check_sweep_size(lengths, seeds, budget)
+    except guards.ResourceError as exc:
+        raise SweepError(exc.key, exc.reason) from None
     vary = {k: _expand(f"vary.{k}", v) for k, v in flat_vary.items()}
     for k in vary:
         if k in fixed:
@@ -415,34 +475,66 @@ def load_sweep(path: str | Path, *, validate: bool = True) -> Sweep:
     keys = list(vary)
     points = [dict(zip(keys, combo, strict=True))
               for combo in itertools.product(*(vary[k] for k in keys))]
-    digest = _digest({"base": base_data, "set": fixed, "vary": vary, "keys": keys,
-                      "seeds": seeds, "certify": certify, "smms": __version__})
+    identity = {"base": base_data, "set": fixed, "vary": vary, "keys": keys, "seeds": seeds,
+                "certify": certify, "smms": __version__}
+    files = _referenced_files([base_data, fixed, vary], base_path.parent)
+    if files:  # only then, so that the digests of sweeps without files stay as they were
+        identity["files"] = files
     sw = Sweep(name=name, path=path, text=text, base_source=str(base_path),
                base_data=base_data, seeds=seeds, fixed=fixed, vary=vary, certify=certify,
-               chunk=chunk, digest=digest, points=points)
+               chunk=chunk, digest=_digest(identity), points=points)
     if validate:
-        validate_sweep(sw)
+        validate_sweep(sw, budget)
     return sw
 
 
-def validate_sweep(sw: Sweep) -> None:
-    """Build the base + ``[set]`` scenario, then every grid point's scenario (seed 0).
+def _guarded_build(sw: Sweep, overrides: dict, budget) -> Any:
+    """Build one scenario of the sweep behind the guards of :mod:`smms.guards`."""
+    from smms import guards
+
+    data = apply_overrides(sw.base_data, overrides)
+    guards.check_raw(data, budget)
+    sc = from_dict(data, source=sw.base_source, base_dir=Path(sw.base_dir))
+    guards.check_horizon(sc)
+    return sc
+
+
+def validate_sweep(sw: Sweep, budget=None) -> float:
+    """Build the base + ``[set]`` scenario, then every grid point's scenario (seed 0), each
+    behind the size guards; refuse a sweep whose runs would exceed the time budget.
+
+    Returns
+    -------
+    float
+        Estimated seconds of simulation of one seed of every point (one core).
 
     Raises
     ------
     SweepError
         Naming ``set.K`` or ``vary.K`` (with the offending value) and the reason.
     """
+    from smms import guards
+
+    budget = budget or guards.Budget()
     try:
-        _build(sw.base_data, sw.base_source, sw.base_dir, {**sw.fixed, "seed": 0})
+        _guarded_build(sw, {**sw.fixed, "seed": 0}, budget)
     except ScenarioError as exc:
         raise _relabel(exc, sw.fixed, {}, None) from None
+    seconds = 0.0
+    batch = min(64, sw.chunk or 8)
     for i, pt in enumerate(sw.points):
         try:
-            sw.scenario(i, 0)
+            sc = _guarded_build(sw, sw.overrides(i, 0), budget)
+            seconds += guards.check_run(sc, budget, what=f"one run of grid point {i}",
+                                        copies=batch).seconds
         except ScenarioError as exc:
             err = _relabel(exc, sw.fixed, sw.vary, pt)
             raise SweepError(err.key, f"{err.reason} (grid point {i})") from None
+    if seconds * sw.seeds > budget.max_time * 2:  # two workers by default
+        raise SweepError("seeds", f"{sw.n_runs} runs: about {seconds * sw.seeds / 3600:.3g} h "
+                         f"of simulation, more than --max-time {budget.max_time / 3600:.3g} h "
+                         "on two workers; lower seeds or the grid (or raise --max-time)")
+    return seconds
 
 
 # --------------------------------------------------------------------------- one task
@@ -535,25 +627,60 @@ def _partial_dir(out: Path) -> Path:
     return out / PARTIAL
 
 
-def _check_manifest(out: Path, sw: Sweep) -> None:
-    """Create ``OUT/partial/manifest.json``, or refuse if it belongs to another sweep."""
+def _part_files(out: Path) -> list[Path]:
+    return sorted(_partial_dir(out).glob("runs-*.jsonl"))
+
+
+def _check_manifest(out: Path, sw: Sweep) -> bool:
+    """Create ``OUT/partial/manifest.json``, or refuse if ``OUT`` holds finished runs of
+    another sweep. A manifest without finished runs (a sweep that failed to start) is simply
+    replaced. Returns whether the manifest was (re)written.
+
+    Raises
+    ------
+    SweepError
+        ``--out``: a corrupt manifest beside finished runs, or finished runs of another
+        definition (both hashes named).
+    """
     part = _partial_dir(out)
     man = part / MANIFEST
     if man.exists():
         try:
-            old = json.loads(man.read_text())
-        except (OSError, ValueError):
+            old = json.loads(man.read_text(encoding="utf-8"))
+            if not isinstance(old, dict) or not isinstance(old.get("digest"), str):
+                raise ValueError("no 'digest' string")
+        except (OSError, ValueError) as exc:
+            if _part_files(out):
+                raise SweepError("sweep", f"{man} is not a valid sweep manifest ({exc}); the "
+                                 f"finished runs beside it cannot be matched to a sweep "
+                                 f"definition. Delete {part} to start fresh, or use another "
+                                 "--out") from None
             old = {}
-        if old.get("digest") != sw.digest:
-            raise SweepError("sweep", f"{out} holds results of a different sweep definition "
-                             f"(hash {str(old.get('digest'))[:12]}, this file "
-                             f"{sw.digest[:12]}): its finished runs would be stale. Use "
-                             f"another --out, or delete {part} to start fresh")
-        return
+        if old.get("digest") == sw.digest:
+            return False
+        theirs = [f for f in _part_files(out)
+                  if not f.name.startswith(f"runs-{sw.digest[:16]}-")]
+        if theirs:
+            raise SweepError("sweep", f"{out} holds {len(theirs)} finished chunk(s) of a "
+                             f"different sweep definition (hash {old.get('digest', '?')[:12]}, "
+                             f"this file {sw.digest[:12]}; the definition includes the files "
+                             f"the scenario refers to): they would be stale. Use another "
+                             f"--out, or delete {part} to start fresh")
     part.mkdir(parents=True, exist_ok=True)
-    man.write_text(json.dumps({"digest": sw.digest, "name": sw.name, "runs": sw.n_runs,
-                               "points": sw.n_points, "seeds": sw.seeds,
-                               "vary": list(sw.vary)}, indent=1))
+    _atomic_text(man, json.dumps({"digest": sw.digest, "name": sw.name, "runs": sw.n_runs,
+                                  "points": sw.n_points, "seeds": sw.seeds,
+                                  "vary": list(sw.vary)}, indent=1))
+    return True
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _read_parts(out: Path, digest: str) -> dict[tuple[int, int], dict]:
@@ -578,10 +705,14 @@ def _write_part(out: Path, digest: str, rows: Sequence[dict]) -> Path:
     part = _partial_dir(out)
     name = f"runs-{digest[:16]}-{time.time_ns()}-{uuid.uuid4().hex[:8]}.jsonl"
     tmp = part / (name + ".tmp")
-    with tmp.open("w") as fh:
-        for r in rows:
-            fh.write(json.dumps({"_sweep": digest, **r}) + "\n")
-    tmp.replace(part / name)
+    try:
+        with tmp.open("w") as fh:
+            for r in rows:
+                fh.write(json.dumps({"_sweep": digest, **r}) + "\n")
+        tmp.replace(part / name)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return part / name
 
 
@@ -680,10 +811,33 @@ def _tasks(sw: Sweep, todo: list[tuple[int, int]], chunk: int) -> list[dict]:
     return tasks
 
 
+def _check_out(out: Path) -> None:
+    """Refuse an output directory that is unusable or holds something other than a sweep's
+    outputs (before any work)."""
+    from smms.outputs import check_target
+
+    check_target(out, "--out")
+    if out.is_dir():
+        entries = {e.name for e in out.iterdir()}
+        ours = {"sweep.toml", PARTIAL, "runs.csv", "runs.parquet"}
+        if entries and not entries & ours:
+            shown = ", ".join(sorted(entries)[:3]) + (" …" if len(entries) > 3 else "")
+            raise SweepOptionError("--out", str(out), f"an existing directory that holds no "
+                                   f"sweep ({shown}); give a new directory or a sweep's")
+
+
+def _workers(workers: Any) -> int | None:
+    if workers is None:
+        return None
+    if isinstance(workers, bool) or not isinstance(workers, int | np.integer) or workers < 1:
+        raise SweepOptionError("--workers", workers, "must be a whole number ≥ 1")
+    return int(workers)
+
+
 def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | None = None,
               workers: int | None = None, progress: bool = True, *,
               max_chunks: int | None = None, chunk: int | None = None,
-              plots: bool = True):
+              plots: bool = True, budget=None, connect_timeout: float = 10.0):
     """Run a sweep file and write its tables and plots.
 
     Parameters
@@ -692,13 +846,14 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
         The sweep TOML file (see ``docs/sweeps.md``).
     out : str or Path
         Output directory: ``runs.csv``, ``runs.parquet``, ``sweep.toml``, ``plot_*.png`` and
-        ``partial/`` (finished chunks, kept for resuming).
+        ``partial/`` (finished chunks, kept for resuming). Checked before any work: not a file,
+        not inside a file, writable, and either new, empty or a sweep's directory.
     scheduler : str, optional
         ``None``: a local Dask cluster of ``workers`` processes (default 2); an address such as
         ``tcp://HOST:8786``: an existing Dask scheduler; ``"local-sync"``: no Dask, every chunk
         runs in this process (reference and debugging path).
     workers : int, optional
-        Worker processes of the local cluster (default 2).
+        Worker processes of the local cluster (default 2; a whole number ≥ 1).
     progress : bool
         Print progress and the estimated time left on stderr.
     max_chunks : int, optional
@@ -708,6 +863,10 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
         Runs per task; overrides the file's ``chunk`` (default automatic).
     plots : bool
         Write the summary plots.
+    budget : smms.guards.Budget, optional
+        Memory and time budget of the guards (default: the memory available now, 24 h).
+    connect_timeout : float
+        Seconds to wait for ``scheduler`` (an address) before giving up.
 
     Returns
     -------
@@ -719,14 +878,41 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
     Raises
     ------
     SweepError
-        For an invalid sweep file or grid point (before any run), or when ``out`` holds
-        results of a different sweep definition.
+        For an invalid sweep file or grid point (before any run), an unusable ``out`` or
+        ``workers``, or when ``out`` holds results of a different sweep definition.
+    SweepOptionError
+        When the scheduler cannot be reached or the local cluster cannot start.
+    ImportError
+        Without the ``sweep`` extra (one line naming it).
     """
-    sw = load_sweep(path)
+    from smms.outputs import OutputError, make_dirs
+
+    workers = _workers(workers)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    _check_manifest(out, sw)
-    (out / "sweep.toml").write_text(sw.text)
+    try:
+        _check_out(out)
+    except OutputError as exc:
+        raise SweepOptionError("--out", exc.path, exc.reason) from None
+    _pandas()
+    if scheduler != "local-sync":
+        _dask()
+    sw = load_sweep(path, budget=budget)
+    try:
+        created = make_dirs(out, "--out")
+    except OutputError as exc:
+        raise SweepOptionError("--out", exc.path, exc.reason) from None
+    fresh_manifest = False
+    had_toml = (out / "sweep.toml").exists()
+    try:
+        fresh_manifest = _check_manifest(out, sw)
+        _atomic_text(out / "sweep.toml", sw.text)
+    except OSError as exc:
+        _undo_start(out, created, fresh_manifest, had_toml)
+        raise SweepOptionError("--out", str(out), f"cannot write: "
+                               f"{os.strerror(exc.errno or 5)}") from None
+    except BaseException:
+        _undo_start(out, created, fresh_manifest, had_toml)
+        raise
     done = {k: v for k, v in _read_parts(out, sw.digest).items()
             if k[0] < sw.n_points and k[1] < sw.seeds}
     todo = [r for r in sw.runs() if r not in done]
@@ -740,20 +926,34 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
     if todo:
         try:
             executed, stopped = _execute(sw, out, todo, scheduler, workers, prog, max_chunks,
-                                         chunk or sw.chunk)
-        except KeyboardInterrupt:
+                                         chunk or sw.chunk, connect_timeout)
+        except BaseException as exc:
             n = len(_read_parts(out, sw.digest))
-            prog.enabled = True
-            prog.say(f"interrupted: {n}/{sw.n_runs} runs are saved in {_partial_dir(out)}; "
-                     "run the same command again to resume")
+            if not _part_files(out):  # nothing finished: leave no trace of the attempt
+                _undo_start(out, created, fresh_manifest, had_toml)
+            if isinstance(exc, KeyboardInterrupt):
+                prog.enabled = True
+                where = _partial_dir(out) if n else "nothing (no run had finished)"
+                prog.say(f"interrupted: {n}/{sw.n_runs} runs are saved in {where}"
+                         + ("; run the same command again to resume" if n else ""))
+            if isinstance(exc, OSError):
+                raise SweepOptionError("--out", str(out), f"writing a finished chunk failed: "
+                                       f"{os.strerror(exc.errno or 5)}; the chunks already "
+                                       "written are kept") from None
             raise
         done = _read_parts(out, sw.digest)
     df = _table(sw, done.values())
     complete = len(df) == sw.n_runs
     if complete:
-        write_tables(df, out)
-        if plots:
-            plot_sweep(df, list(sw.vary), out)
+        try:
+            write_tables(df, out)
+            if plots:
+                plot_sweep(df, list(sw.vary), out)
+        except OSError as exc:
+            raise SweepOptionError("--out", str(out), f"writing the tables failed: "
+                                   f"{os.strerror(exc.errno or 5)}; every finished run is kept "
+                                   f"in {_partial_dir(out)} (run the same command again)"
+                                   ) from None
         prog.say(f"done: {len(df)} runs → {out / 'runs.parquet'}")
     elif stopped:
         prog.say(f"stopped after {max_chunks} chunks: {len(df)}/{sw.n_runs} runs finished; "
@@ -764,9 +964,74 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
     return df
 
 
+def _undo_start(out: Path, created: list[Path], fresh_manifest: bool, had_toml: bool) -> None:
+    """Remove what a sweep that never finished a run wrote: its manifest, its copy of the
+    sweep file, and the directories it created."""
+    from smms.outputs import remove_created
+
+    if fresh_manifest:
+        (_partial_dir(out) / MANIFEST).unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            _partial_dir(out).rmdir()
+    if not had_toml:
+        (out / "sweep.toml").unlink(missing_ok=True)
+    remove_created(created)
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Processes started inside inherit SIGINT ignored: a Ctrl-C then reaches only this
+    process, which shuts the cluster down (no KeyboardInterrupt tracebacks from workers)."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def _client(distributed, scheduler: str | None, workers: int | None, timeout: float):
+    """``(client, cluster)``: a local cluster, or a client of ``scheduler``."""
+    import logging
+
+    for name in ("distributed", "tornado", "asyncio"):  # their errors are reported here
+        logging.getLogger(name).setLevel(logging.CRITICAL)
+    cluster = None
+    if scheduler is None:
+        from smms.batch import warm
+
+        warm()  # the local workers then load a complete compile cache
+        try:
+            with _sigint_ignored():
+                cluster = distributed.LocalCluster(n_workers=workers or 2, threads_per_worker=1,
+                                                   processes=True, host="127.0.0.1",
+                                                   dashboard_address=None)
+                client = distributed.Client(cluster)
+        except (OSError, TimeoutError, RuntimeError) as exc:
+            if cluster is not None:
+                cluster.close()
+            raise SweepOptionError("--workers", workers or 2, f"could not start a local Dask "
+                                 f"cluster: {' '.join(str(exc).split())}") from None
+        return client, cluster
+    if not isinstance(scheduler, str) or not scheduler.strip():
+        raise SweepOptionError("--scheduler", scheduler, "give an address such as "
+                             "tcp://HOST:8786")
+    try:
+        client = distributed.Client(scheduler, timeout=timeout)
+    except (OSError, TimeoutError, ValueError, TypeError) as exc:
+        raise SweepOptionError("--scheduler", scheduler, f"could not connect within {timeout:g} "
+                             f"s: {' '.join(str(exc).split())}") from None
+    return client, None
+
+
 def _execute(sw: Sweep, out: Path, todo: list[tuple[int, int]], scheduler: str | None,
              workers: int | None, prog: _Progress, max_chunks: int | None,
-             chunk: int | None) -> tuple[int, bool]:
+             chunk: int | None, connect_timeout: float = 10.0) -> tuple[int, bool]:
     """Run the missing runs; write each finished chunk; return (runs executed, stopped)."""
     executed = 0
     written = 0
@@ -785,17 +1050,7 @@ def _execute(sw: Sweep, out: Path, todo: list[tuple[int, int]], scheduler: str |
         return executed, False
 
     distributed = _dask()
-    cluster = None
-    if scheduler is None:
-        from smms.batch import warm
-
-        warm()  # the local workers then load a complete compile cache
-        cluster = distributed.LocalCluster(n_workers=workers or 2, threads_per_worker=1,
-                                           processes=True, host="127.0.0.1",
-                                           dashboard_address=None)
-        client = distributed.Client(cluster)
-    else:
-        client = distributed.Client(scheduler)
+    client, cluster = _client(distributed, scheduler, workers, connect_timeout)
     try:
         n_workers = max(1, sum(client.nthreads().values()))
         tasks = _tasks(sw, todo, chunk or auto_chunk(len(todo), n_workers))
@@ -818,9 +1073,12 @@ def _execute(sw: Sweep, out: Path, todo: list[tuple[int, int]], scheduler: str |
                 return executed, True
         return executed, False
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        with _sigint_ignored():  # a second Ctrl-C must not abort the shutdown halfway
+            with contextlib.suppress(Exception):
+                client.close()
+            if cluster is not None:
+                with contextlib.suppress(Exception):
+                    cluster.close()
 
 
 # --------------------------------------------------------------------------- outputs
@@ -830,8 +1088,12 @@ def write_tables(df, out: str | Path) -> None:
     for name, write in (("runs.parquet", lambda p: df.to_parquet(p, index=False)),
                         ("runs.csv", lambda p: df.to_csv(p, index=False, na_rep="NaN"))):
         tmp = out / (name + ".tmp")
-        write(tmp)
-        tmp.replace(out / name)
+        try:
+            write(tmp)
+            tmp.replace(out / name)
+        except BaseException:  # a full disk or Ctrl-C leaves no half-written table
+            tmp.unlink(missing_ok=True)
+            raise
 
 
 def _numeric(values: Sequence[Any]) -> bool:
@@ -921,8 +1183,15 @@ def plot_sweep(df, vary_keys: Sequence[str], out: str | Path,
                      fontsize=9)
         fig.tight_layout()
         f = out / (f"plot_{_safe(key)}.png" if key else "plot_summary.png")
-        fig.savefig(f, dpi=110)
-        plt.close(fig)
+        tmp = f.with_name(f.name + ".tmp")
+        try:
+            fig.savefig(tmp, dpi=110, format="png")
+            tmp.replace(f)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        finally:
+            plt.close(fig)
         files.append(f)
     return files
 
