@@ -261,6 +261,10 @@ def main(argv: list[str] | None = None) -> int:
             f"{r['runs']} runs (2 s each) in {r['wall_s']:.1f} s → "
             f"{r['runs'] / r['wall_s']:.0f} runs/s.")
         out()
+    sys.path.insert(0, str(Path(__file__).parent))
+    from bench_chain import report as chain_report
+
+    chain_report(out, quick=quick)
     out("## Start-up")
     out()
     out(f"A second `smms run` of the default scenario (30 s simulated, fresh process, compile "
