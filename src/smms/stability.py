@@ -14,7 +14,8 @@ the eigenvalues of the assembled numeric matrices, normalized by ``D`` (``Certif
 is the largest of them; negative when certified); a failed or inaccurate solve is never
 "feasible". The module is split along its concepts:
 
-* :mod:`smms.lmis` — :class:`Design`, the matrices, their assembly, the re-check, the conic forms;
+* :mod:`smms.lmis` — :class:`Design`, the matrices, their assembly, the re-check;
+* :mod:`smms.conic` — the cvxpy forms (SOCPs and SDPs) of the margined conditions;
 * :mod:`smms.stability` (here) — :func:`certify`, :class:`Certificate`, the solver discipline;
 * :mod:`smms.search` — :func:`max_h`, :func:`max_delay`, :func:`max_c` (widening brackets) and
   :func:`max_h_versus_N` (growth law of max h with N); importable from here as well.
@@ -51,15 +52,13 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
+from smms.conic import _Built, build_fast, build_literal
 from smms.lmis import (
     Design,
-    _Built,
     _coef,
     _eig2max,
     _jsonable,
     assemble_lmis,
-    build_fast,
-    build_literal,
     degenerate_reason,
     lemma1_theta,
     lmi_margin,
