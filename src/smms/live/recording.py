@@ -1,0 +1,246 @@
+r"""MCAP recording of a run, with JSON-schema channels that Foxglove and PlotJuggler open.
+
+Channel layout (one file per node; an offline run writes the same topics for every agent, so
+offline and live files open side by side). ``<node>`` is ``master``, ``slave1`` … ``slaveN``,
+``gateway``, ``netem``:
+
+=====================  ==================  ==================================================
+topic                  schema              fields
+=====================  ==================  ==================================================
+``/<node>/state``      ``smms.State``      ``t`` and one float array per named state
+                                           (caller's names, e.g. ``q``, ``dq``, ``x``)
+``/<node>/tx``         ``smms.Message``    a message sent: ``t``, ``key``, ``kind``, ``sender``,
+                                           ``seq``, ``t_send``, ``step``, ``slave``, ``x``
+``/<node>/rx``         ``smms.Message``    a message received: as tx plus ``latency`` (t − t_send)
+``/<node>/events``     ``smms.Event``      ``t``, ``kind`` (``control``, ``forward``, ``backward``,
+                                           ``absent``, ``rejoin``…), ``agent``, ``slave``, ``info``
+``/<node>/drops``      ``smms.Drop``       ``t``, ``key``, ``reason`` (a messages.Reject value, or a
+                                           netem fault), ``size``
+=====================  ==================  ==================================================
+
+Times: every record's MCAP ``log_time`` is the run time t in nanoseconds (t = 0 at the start of
+the run, virtual time in lockstep and offline runs), so files from different runs align on
+Foxglove's timeline; ``publish_time`` is the wall clock (ns since the epoch) when written.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+_NUM_ARRAY = {"type": "array", "items": {"type": "number"}}
+SCHEMAS: dict[str, dict] = {
+    "smms.Message": {
+        "type": "object",
+        "properties": {
+            "t": {"type": "number"}, "key": {"type": "string"}, "kind": {"type": "string"},
+            "sender": {"type": "integer"}, "seq": {"type": "integer"},
+            "t_send": {"type": "number"}, "step": {"type": "integer"},
+            "slave": {"type": "integer"}, "x": _NUM_ARRAY, "latency": {"type": "number"},
+        },
+        "required": ["t", "key", "kind", "sender", "seq", "t_send"],
+    },
+    "smms.Event": {
+        "type": "object",
+        "properties": {"t": {"type": "number"}, "kind": {"type": "string"},
+                       "agent": {"type": "integer"}, "slave": {"type": "integer"},
+                       "info": {"type": "string"}},
+        "required": ["t", "kind"],
+    },
+    "smms.Drop": {
+        "type": "object",
+        "properties": {"t": {"type": "number"}, "key": {"type": "string"},
+                       "reason": {"type": "string"}, "size": {"type": "integer"}},
+        "required": ["t", "key", "reason"],
+    },
+}
+TOPIC_SCHEMA = {"tx": "smms.Message", "rx": "smms.Message", "events": "smms.Event",
+                "drops": "smms.Drop"}
+
+
+def topic(node: str, what: str) -> str:
+    """``/<node>/<what>`` with ``what`` one of state, tx, rx, events, drops."""
+    if what not in ("state", *TOPIC_SCHEMA):
+        raise ValueError(f"recording topic {what!r}: must be state, tx, rx, events or drops")
+    if not node or "/" in node:
+        raise ValueError(f"recording node name {node!r}: must be non-empty without '/'")
+    return f"/{node}/{what}"
+
+
+def state_schema(fields: Mapping[str, int]) -> dict:
+    """JSON schema of a ``/<node>/state`` record with the named float arrays."""
+    props: dict[str, Any] = {"t": {"type": "number"}}
+    for name, size in fields.items():
+        props[name] = {**_NUM_ARRAY, "minItems": int(size), "maxItems": int(size)}
+    return {"type": "object", "properties": props, "required": ["t", *fields]}
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+class Recorder:
+    """Writes one node's MCAP file (thread-safe; context manager, :meth:`close` flushes).
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file (created or overwritten).
+    node : str
+        Node name (the topic prefix).
+    state_fields : mapping, optional
+        ``{name: size}`` of the state arrays :meth:`state` will record.
+    log_dt : float, optional
+        If given, :meth:`state` records at most one sample per ``log_dt`` of run time.
+    """
+
+    def __init__(self, path: str | Path, node: str, *,
+                 state_fields: Mapping[str, int] | None = None,
+                 log_dt: float | None = None) -> None:
+        from mcap.writer import Writer
+
+        self.path = Path(path)
+        self.node = node
+        self.log_dt = log_dt
+        self._next_state = -math.inf
+        self._lock = threading.Lock()
+        self._fh = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        self._writer = Writer(self._fh)
+        self._writer.start(profile="", library="smms")
+        self._channels: dict[str, int] = {}
+        self._seq: dict[int, int] = {}
+        self.counts: dict[str, int] = {}
+        self.state_fields = dict(state_fields or {})
+        if state_fields is not None:
+            self._add_channel("state", "smms.State", state_schema(self.state_fields))
+        for what, name in TOPIC_SCHEMA.items():
+            self._add_channel(what, name, SCHEMAS[name])
+        self._closed = False
+
+    def _add_channel(self, what: str, schema_name: str, schema: dict) -> None:
+        sid = self._writer.register_schema(name=schema_name, encoding="jsonschema",
+                                           data=json.dumps(schema).encode())
+        cid = self._writer.register_channel(topic=topic(self.node, what),
+                                            message_encoding="json", schema_id=sid)
+        self._channels[what] = cid
+        self._seq[cid] = 0
+        self.counts[topic(self.node, what)] = 0
+
+    def _write(self, what: str, t: float, record: dict) -> None:
+        data = json.dumps(record, separators=(",", ":")).encode()
+        with self._lock:
+            if self._closed:
+                return
+            cid = self._channels[what]
+            self._writer.add_message(channel_id=cid, log_time=max(int(round(t * 1e9)), 0),
+                                     data=data, publish_time=time.time_ns(),
+                                     sequence=self._seq[cid])
+            self._seq[cid] += 1
+            self.counts[topic(self.node, what)] += 1
+
+    def state(self, t: float, values: Mapping[str, Sequence[float] | np.ndarray],
+              *, force: bool = False) -> bool:
+        """Record the node's state at run time ``t`` (subsampled to ``log_dt`` unless
+        ``force``); returns True if written. Names must be the ``state_fields``."""
+        if "state" not in self._channels:
+            raise ValueError("recorder: no state_fields were given, cannot record state")
+        if set(values) != set(self.state_fields):
+            raise ValueError(f"recorder state: fields {sorted(values)} differ from "
+                             f"state_fields {sorted(self.state_fields)}")
+        if not force and self.log_dt is not None:
+            if t < self._next_state - 1e-12:
+                return False
+            self._next_state = t + self.log_dt
+        rec: dict[str, Any] = {"t": float(t)}
+        for name, v in values.items():
+            rec[name] = [float(a) for a in np.asarray(v, dtype=float).reshape(-1)]
+        self._write("state", t, rec)
+        return True
+
+    def message(self, direction: str, t: float, key: str, msg, *,
+                latency: float | None = None) -> None:
+        """Record a :class:`~smms.live.messages.Message` sent (``tx``) or received (``rx``)
+        at run time ``t``."""
+        if direction not in ("tx", "rx"):
+            raise ValueError(f"recorder message direction {direction!r}: must be tx or rx")
+        rec = {"t": float(t), "key": key, "kind": msg.kind.name.lower(), "sender": msg.sender,
+               "seq": msg.seq, "t_send": msg.t_send, "step": msg.step, "slave": msg.slave,
+               "x": [float(a) for a in msg.x]}
+        if latency is not None:
+            rec["latency"] = _finite(float(latency))
+        self._write(direction, t, rec)
+
+    def event(self, t: float, kind: str, *, agent: int = -1, slave: int = -1,
+              info: str = "") -> None:
+        """Record an event (a control update, a transmission, a slave absent/rejoin…)."""
+        self._write("events", t, {"t": float(t), "kind": kind, "agent": int(agent),
+                                  "slave": int(slave), "info": info})
+
+    def drop(self, t: float, key: str, reason: str, size: int = 0) -> None:
+        """Record a dropped packet and why."""
+        self._write("drops", t, {"t": float(t), "key": key, "reason": str(reason),
+                                 "size": int(size)})
+
+    def close(self) -> None:
+        """Finish the file (summary, statistics, index) and close it; idempotent."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._writer.finish()
+            self._fh.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _summary(path: str | Path):
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as fh:
+            summary = make_reader(fh).get_summary()
+    except OSError as exc:
+        raise ValueError(f"MCAP file {path}: cannot read: {exc.strerror}") from None
+    except Exception as exc:  # noqa: BLE001 - mcap raises its own error types
+        raise ValueError(f"MCAP file {path}: no summary (not finished?): {exc}") from None
+    if summary is None:
+        raise ValueError(f"MCAP file {path}: no summary (not finished?)")
+    return summary
+
+
+def read_counts(path: str | Path) -> dict[str, int]:
+    """``{topic: message count}`` of an MCAP file (from its summary statistics)."""
+    summary = _summary(path)
+    if summary.statistics is None:
+        raise ValueError(f"MCAP file {path}: no statistics in its summary")
+    counts = summary.statistics.channel_message_counts
+    return {ch.topic: int(counts.get(cid, 0)) for cid, ch in summary.channels.items()}
+
+
+def read_schemas(path: str | Path) -> dict[str, str]:
+    """``{topic: schema name}`` of an MCAP file."""
+    summary = _summary(path)
+    return {ch.topic: summary.schemas[ch.schema_id].name for ch in summary.channels.values()}
+
+
+def iter_records(path: str | Path, topics: Sequence[str] | None = None
+                 ) -> Iterator[tuple[str, int, dict]]:
+    """Yield ``(topic, log_time_ns, record)`` of an MCAP file in log-time order."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as fh:
+        reader = make_reader(fh)
+        for _schema, channel, message in reader.iter_messages(
+                topics=list(topics) if topics is not None else None, log_time_order=True):
+            yield channel.topic, message.log_time, json.loads(message.data)
