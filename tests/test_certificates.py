@@ -154,10 +154,19 @@ class _JointGains:
         return getattr(self._sc, name)
 
 
-def test_per_joint_gains_all_joints_certified():
+def test_per_joint_gains_all_joints_certified(monkeypatch):
     """kappa differs across joints, all above sigma: certified, max h as with uniform gains
-    (kappa enters only kappa > sigma), every joint named."""
+    (kappa enters only kappa > sigma, so the two joints share one search), every joint named."""
+    from smms import search, stability
     from smms.certificates import joint_designs, search_scenario
+
+    calls = []
+
+    def counting(*a, **k):
+        calls.append(a[0])
+        return search.max_h(*a, **k)
+
+    monkeypatch.setattr(stability, "max_h", counting, raising=False)
 
     sc = _JointGains(load_scenario("paper-etc", {"duration": 0.5}), [5.0, 3.0])
     groups = joint_designs(sc)
@@ -168,6 +177,7 @@ def test_per_joint_gains_all_joints_certified():
     assert cert.feasible and "joint 1: feasible; joint 2: feasible" in cert.notes[-1]
     uniform = load_scenario("paper-etc", {"duration": 0.5})
     a = search_scenario(sc, "h", rtol=1e-5)
+    assert len(calls) == 1
     b = search_scenario(uniform, "h", rtol=1e-5)
     assert a.value == pytest.approx(b.value, rel=1e-12) and "binding: joints 1, 2" in a.notes[-1]
 

@@ -168,7 +168,8 @@ def search_scenario(sc: Scenario, what: str = "h", theorem: int | None = None,
     Runs :func:`smms.stability.max_h` / ``max_delay`` / ``max_c`` (keyword arguments ``kw``
     passed on) on every distinct joint design (:func:`joint_designs`) and returns the
     :class:`~smms.stability.SearchResult` with the smallest value (a joint with no certified
-    value binds first), with a note naming the binding joint(s).
+    value binds first), with a note naming the binding joint(s). Joint designs that differ only
+    in ``kappa`` share one search (``kappa`` enters only ``kappa > sigma``, checked per joint).
 
     Parameters
     ----------
@@ -185,13 +186,21 @@ def search_scenario(sc: Scenario, what: str = "h", theorem: int | None = None,
         raise ValueError("what = 'c': the threshold c enters Theorem 2 only (theorem=2)")
     groups = joint_designs(sc)
     results = []
+    done: dict[tuple, Any] = {}  # joints whose designs differ only in kappa share the search
     for js, d in groups:
+        bad, _ = stability._kappa_check(d) if theorem == 1 else (None, None)
+        lmi_key = _key(d.replace(kappa=None), theorem, method)
+        if not bad and lmi_key in done:
+            results.append((js, done[lmi_key]))
+            continue
         if what == "h":
             r = stability.max_h(d, theorem, method, **kw)
         elif what == "delay":
             r = stability.max_delay(d, theorem, method, **kw)
         else:
             r = stability.max_c(d, method, **kw)
+        if not bad:
+            done[lmi_key] = r
         results.append((js, r))
     if len(results) == 1:
         return results[0][1]
