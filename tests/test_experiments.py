@@ -1,6 +1,6 @@
 """Tests of the experiments and the report (``smms reproduce``), in the test-only tiny mode.
 
-The report is built once per module (all of E1–E8, seconds-long runs). Table cells are checked
+The report is built once per module (all of E1–E9, seconds-long runs). Table cells are checked
 against fresh simulations of the exact scenario files the report recorded, through the API and
 through ``smms run --json``.
 """
@@ -135,7 +135,7 @@ def test_examples_main(tmp_path: Path, monkeypatch):
 
     monkeypatch.syspath_prepend(str(ROOT / "examples"))
     names = sorted(p.stem for p in (ROOT / "examples").glob("e[0-9]_*.py"))
-    assert len(names) == 8
+    assert len(names) == 9
     for name in names:
         spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
         mod = importlib.util.module_from_spec(spec)
@@ -151,4 +151,4 @@ def test_examples_main(tmp_path: Path, monkeypatch):
 
 def test_select_rejects_unknown(tmp_path: Path):
     with pytest.raises(ValueError, match="unknown experiment"):
-        reproduce(out=tmp_path, only=["E9"], mode="tiny")
+        reproduce(out=tmp_path, only=["E99"], mode="tiny")

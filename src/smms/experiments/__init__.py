@@ -23,6 +23,7 @@ E5     trigger tuning: σ, c, h and the certified maxima                  e5_tri
 E6     delays: certificate region vs simulated synchronization           e6_delays.py
 E7     number of slaves: certified h and error vs N, TOD vs RR           e7_many_slaves.py
 E8     adaptive vs exact parameters                                      e8_adaptive.py
+E9     7-DOF Panda team, payload-heterogeneous slaves, both schemes      e9_panda_team.py
 =====  ===============================================================  ======================
 """
 
@@ -39,12 +40,12 @@ from pathlib import Path
 from types import ModuleType
 
 from smms.analysis.report import Report, Section, Table
-from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8
+from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8, e9
 from smms.experiments._core import MODES, Config, Context, _json, run_jobs, write_outputs
 
 __all__ = ["EXPERIMENTS", "MODES", "Config", "example_main", "reproduce"]
 
-EXPERIMENTS: dict[str, ModuleType] = {m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8)}
+EXPERIMENTS: dict[str, ModuleType] = {m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8, e9)}
 
 
 def _select(only: list[str] | None) -> list[str]:
@@ -158,7 +159,7 @@ def reproduce(out: Path | str = Path("report"), quick: bool = False,
     quick : bool
         Shorter runs and fewer seeds / sweep points (CI; under 2 minutes on 2 cores).
     only : list of str, optional
-        Experiment ids to run (``["E3", "E4"]``); default all of E1–E8.
+        Experiment ids to run (``["E3", "E4"]``); default all of E1–E9.
     mode : {"full", "quick", "tiny"}, optional
         Overrides ``quick``; ``"tiny"`` is for unit tests (seconds-long runs, same code paths).
     workers : int
