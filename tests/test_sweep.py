@@ -252,3 +252,100 @@ def test_dask_cluster_interrupted_and_resumed_equals_in_process(tmp_path):
     assert rest.attrs["sweep"]["runs_executed"] == 8 - done
     pd.testing.assert_frame_equal(_untimed(rest), _untimed(local))
     assert np.isfinite(rest["final_sync_error"]).all()
+
+
+# --------------------------------------------------------------------------- reliability
+def test_a_changed_trace_file_changes_the_identity(tmp_path):
+    """A file the base scenario refers to is part of the sweep's identity (docs/sweeps.md)."""
+    trace = tmp_path / "delay.csv"
+    trace.write_text("0,0.01\n1,0.01\n")
+    import tomli_w
+
+    from smms.scenario import preset_path, read_toml
+
+    data = read_toml(preset_path("paper-etc"))
+    data["network"]["backward"] = {"kind": "trace", "file": "delay.csv"}
+    (tmp_path / "base.toml").write_text(tomli_w.dumps(data))
+    sweep = _write(tmp_path, 'base = "base.toml"\ncertify = false\n[set]\nduration = 0.3\n',
+                   "t.toml")
+    first = load_sweep(sweep).digest
+    assert load_sweep(sweep).digest == first  # deterministic
+    run_sweep(sweep, out=tmp_path / "o", scheduler="local-sync", progress=False, plots=False)
+    trace.write_text("0,0.02\n1,0.02\n")
+    assert load_sweep(sweep).digest != first
+    with pytest.raises(SweepError, match="different sweep definition"):
+        run_sweep(sweep, out=tmp_path / "o", scheduler="local-sync", progress=False)
+
+
+def test_a_corrupt_manifest_is_named_as_such(tmp_path):
+    sweep = _write(tmp_path, TINY.format(certify="false"))
+    out = tmp_path / "o"
+    run_sweep(sweep, out=out, scheduler="local-sync", progress=False, max_chunks=1)
+    (out / "partial" / "manifest.json").write_bytes(b"\x00{not json")
+    with pytest.raises(SweepError) as info:
+        run_sweep(sweep, out=out, scheduler="local-sync", progress=False)
+    assert "not a valid sweep manifest" in info.value.reason and "hash None" not in str(
+        info.value)
+    # without finished runs beside it, a corrupt manifest is simply replaced
+    for f in (out / "partial").glob("runs-*.jsonl"):
+        f.unlink()
+    df = run_sweep(sweep, out=out, scheduler="local-sync", progress=False, plots=False)
+    assert df.attrs["sweep"]["complete"]
+
+
+def test_a_failed_start_leaves_nothing_that_blocks_the_corrected_sweep(tmp_path, monkeypatch):
+    import smms.sweep as S
+
+    sweep = _write(tmp_path, TINY.format(certify="false"))
+    out = tmp_path / "new" / "o"
+
+    def broken(*a, **k):
+        raise S.SweepOptionError("--scheduler", "tcp://nowhere:1", "could not connect")
+
+    monkeypatch.setattr(S, "_execute", broken)
+    with pytest.raises(S.SweepOptionError):
+        run_sweep(sweep, out=out, progress=False)
+    assert not (tmp_path / "new").exists()  # no manifest, no sweep.toml, no directories
+    monkeypatch.undo()
+    sweep.write_text(sweep.read_text().replace("duration = 0.3", "duration = 0.2"))
+    df = run_sweep(sweep, out=out, scheduler="local-sync", progress=False, plots=False)
+    assert df.attrs["sweep"]["complete"]
+
+
+@pytest.mark.parametrize("workers", [0, -1, 1.5, True])
+def test_workers_must_be_a_positive_whole_number(tiny, tmp_path, workers):
+    from smms.sweep import SweepOptionError
+
+    with pytest.raises(SweepOptionError, match="--workers"):
+        run_sweep(tiny, out=tmp_path / "o", workers=workers, progress=False)
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_directory_that_holds_no_sweep_is_refused(tiny, tmp_path):
+    from smms.sweep import SweepOptionError
+
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "notes.txt").write_text("keep")
+    with pytest.raises(SweepOptionError, match="holds no sweep"):
+        run_sweep(tiny, out=mine, scheduler="local-sync", progress=False)
+    assert [p.name for p in mine.iterdir()] == ["notes.txt"]
+
+
+def test_a_failed_table_write_leaves_no_temporary(tmp_path, monkeypatch):
+    import errno
+
+    from smms.sweep import SweepOptionError
+
+    sweep = _write(tmp_path, TINY.format(certify="false"))
+    out = tmp_path / "o"
+
+    def full(self, path, *a, **k):
+        Path(path).write_text("half")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(pd.DataFrame, "to_csv", full)
+    with pytest.raises(SweepOptionError, match="no space left|No space left"):
+        run_sweep(sweep, out=out, scheduler="local-sync", progress=False, plots=False)
+    assert not list(out.glob("*.tmp")) and not (out / "runs.csv").exists()
+    assert list((out / "partial").glob("runs-*.jsonl"))  # the finished runs are kept

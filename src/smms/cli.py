@@ -291,7 +291,7 @@ def cmd_reproduce(args) -> int:
         holder["path"] = Path(reproduce(out=tmp, quick=args.quick, only=only))
 
     out = target.write(work)
-    print(f"report: {out / holder['path'].relative_to(holder['path'].parents[0])}")
+    print(f"report: {out / holder['path'].name}")
     return EXIT_OK
 
 
