@@ -83,18 +83,11 @@ def _walls_and_disturbance(sc: Scenario) -> tuple[np.ndarray, np.ndarray]:
         k, j = wall["slave"], wall["joint"] - 1
         walls[k, j] = (wall["position"], 1.0 if wall["side"] == "upper" else -1.0,
                        wall["stiffness"], wall["damping"])
+    from smms.simulate import disturbed_agents
+
     d = sc.data["disturbance"]
-    agents = d["agents"]
-    if agents == "all":
-        idx = np.arange(A)
-    elif agents == "master":
-        idx = np.array([0])
-    elif agents == "slaves":
-        idx = np.arange(1, A)
-    else:
-        idx = np.array(agents, dtype=int)
     amp = np.zeros((A, n))
-    amp[idx] = np.broadcast_to(d["amplitude"], (n,))
+    amp[disturbed_agents(d, A)] = np.broadcast_to(d["amplitude"], (n,))
     return walls, amp
 
 

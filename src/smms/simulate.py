@@ -303,17 +303,20 @@ def _wall_disturbance_array(walls: list[dict], d: dict, A: int) -> np.ndarray:
         k, j = wall["slave"], wall["joint"] - 1
         arr[4 * j: 4 * j + 4, k] = (wall["position"], 1.0 if wall["side"] == "upper" else -1.0,
                                    wall["stiffness"], wall["damping"])
+    arr[8:10, disturbed_agents(d, A)] = np.broadcast_to(d["amplitude"], (2,))[:, None]
+    return arr
+
+
+def disturbed_agents(d: dict, A: int) -> np.ndarray:
+    """Indices of the agents that ``[disturbance].agents`` names (all, master, slaves, list)."""
     agents = d["agents"]
     if agents == "all":
-        idx = np.arange(A)
-    elif agents == "master":
-        idx = np.array([0])
-    elif agents == "slaves":
-        idx = np.arange(1, A)
-    else:
-        idx = np.array(agents, dtype=int)
-    arr[8:10, idx] = np.broadcast_to(d["amplitude"], (2,))[:, None]
-    return arr
+        return np.arange(A)
+    if agents == "master":
+        return np.array([0])
+    if agents == "slaves":
+        return np.arange(1, A)
+    return np.array(agents, dtype=int)
 
 
 PAR_MIN_AGENTS = 256
