@@ -3,6 +3,7 @@ counters over real Zenoh, and the real-time loop's timing statistics."""
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 
@@ -17,8 +18,17 @@ from smms.live.clock import (  # noqa: E402
     LockstepTimeout,
     RealtimeLoop,
 )
-from smms.live.messages import SENDER_COORDINATOR, Kind, Receiver, Sender, SessionKey  # noqa: E402
+from smms.live.messages import (  # noqa: E402
+    SENDER_COORDINATOR,
+    SENDER_NETEM,
+    Kind,
+    Receiver,
+    Sender,
+    SessionKey,
+)
+from smms.live.netem import Faults, Link, LockstepForwarder, Route  # noqa: E402
 from smms.live.transport import Keys, Transport, free_port, mesh_configs  # noqa: E402
+from smms.network import DelayModel  # noqa: E402
 
 KEY = SessionKey(b"c" * 32)
 MOD = 1_000_003
@@ -157,3 +167,74 @@ def test_realtime_loop_stop_and_validation():
     assert loop.run(10_000).steps == 10
     with pytest.raises(ValueError, match="dt"):
         RealtimeLoop(0.0, lambda k, t: None)
+
+
+@pytest.mark.parametrize("delay,faults", [
+    (DelayModel("constant", 0.03, 0.0, value=0.03), Faults()),
+    (DelayModel("sine", 0.05, math.pi * 0.05 / 0.5, period=0.5), Faults(loss=0.2, corrupt=0.2)),
+], ids=["constant", "sine-lossy"])
+def test_lockstep_netem_delivers_at_the_engine_step(delay, faults):
+    """Sender → netem (LockstepForwarder) → receiver on the lockstep clock: a value sent at
+    step j is first seen in the compute phase of base step n = min{n : j ≤ floor(n −
+    T(n·dt)/dt + 1e-9)} (the engine's cutoff, DESIGN §1); lost and corrupted packets do not
+    stall the clock."""
+    keys = Keys("t-lockstep-netem")
+    dt, n_base = 0.01, 40
+    cfgs = mesh_configs([free_port() for _ in range(4)])
+    trs = [Transport(c) for c in cfgs]
+    first_seen: dict[int, int] = {}
+    inbox: list[int] = []
+    lock = threading.Lock()
+    try:
+        coord = LockstepCoordinator(trs[0], keys, KEY, [1, 2, SENDER_NETEM], timeout=20.0,
+                                    settle=0.3)
+        link = Link(delay, faults, seed=7, tol=1e-9 * dt)
+        fwd = LockstepForwarder(trs[1], keys, KEY, SENDER_NETEM,
+                                [Route(keys.master_x, keys.master_x_net, link)], dt)
+        spub = trs[2].publisher(keys.master_x, Sender(KEY, 0))
+
+        def send_step(k: int) -> int:
+            if k % 2 == 0:
+                return 0
+            j = k // 2 + 1  # compute phase of base step n sends at t_{n+1}
+            spub.send(Kind.MASTER, np.array([float(j)]), t_send=j * dt, step=j)
+            return 1
+
+        sender = LockstepNode(trs[2], keys, KEY, 1, send_step)
+
+        def recv_step(k: int) -> int:
+            if k % 2:
+                with lock:
+                    for j in inbox:
+                        first_seen.setdefault(j, k // 2)
+                    inbox.clear()
+            return 0
+
+        receiver = LockstepNode(trs[3], keys, KEY, 2, recv_step)
+
+        def on_msg(m, key):
+            with lock:
+                inbox.append(m.step)
+            receiver.note_received()
+
+        trs[3].subscriber(keys.master_x_net, Receiver(KEY), callback=on_msg,
+                          on_reject=lambda r, key: receiver.note_received())
+        for nd in (fwd, sender, receiver):
+            nd.start()
+        coord.run(2 * n_base)
+    finally:
+        for tr in trs:
+            tr.close()
+    assert sender.error is None and receiver.error is None and fwd.node.error is None
+    expect = {}
+    for j in range(1, n_base):
+        n = next((n for n in range(n_base)
+                  if j <= math.floor(n - float(delay(n * dt)) / dt + 1e-9)), None)
+        if n is not None:
+            expect[j] = n
+    if faults == Faults():
+        assert first_seen == expect
+    else:
+        assert link.stats.lost > 0 and link.stats.corrupted > 0
+        assert first_seen and all(first_seen[j] == expect[j] for j in first_seen)
+        assert len(first_seen) < len(expect)

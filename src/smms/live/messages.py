@@ -473,6 +473,35 @@ class Receiver:
             return {"accepted": self.accepted, **self.rejected}
 
 
+@dataclass(frozen=True)
+class Header:
+    """The unauthenticated header fields of a packet (:func:`peek`)."""
+
+    kind: int
+    n: int
+    sender: int
+    seq: int
+    t_send: float
+
+
+def peek(data: bytes | bytearray | memoryview) -> Header | None:
+    """The header of a packet *without* checking its MAC (None if it has no valid header).
+
+    For scheduling only (the netem reads ``t_send`` to place a packet on the virtual
+    timeline); never act on these fields as if they were authentic.
+    """
+    try:
+        buf = memoryview(data).cast("B")
+        if len(buf) < HEADER_SIZE:
+            return None
+        magic, version, kind, n, sender, seq, t_send, _ = HEADER.unpack_from(buf, 0)
+    except (TypeError, struct.error):
+        return None
+    if magic != MAGIC or version != VERSION:
+        return None
+    return Header(kind, n, sender, seq, t_send)
+
+
 def _peek_sender(data: bytes | bytearray | memoryview) -> int | None:
     try:
         buf = memoryview(data).cast("B")

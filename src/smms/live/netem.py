@@ -262,3 +262,80 @@ class Forwarder:
         self._thread.join(timeout)
         self._sub.undeclare()
         self._pub.undeclare()
+
+
+@dataclass(frozen=True)
+class Route:
+    """One link direction of a :class:`LockstepForwarder`: packets on ``src`` go through
+    ``link`` to ``dst``, which ``fanout`` nodes subscribe to (the lockstep delivery count)."""
+
+    src: str
+    dst: str
+    link: Link
+    fanout: int = 1
+
+
+class LockstepForwarder:
+    """The netem as a lockstep node: releases packets on the virtual timeline.
+
+    Convention (documented in docs/live.md): base step n of length ``dt`` maps to two lockstep
+    steps — ``2n``, the delivery phase, in which this node releases every packet due at
+    t_n = n·dt, and ``2n + 1``, the compute phase, in which the robot nodes step from t_n to
+    t_{n+1} and send with ``t_send`` = t_{n+1} (an instant is the step-end time). A packet is
+    placed on the timeline at its header's ``t_send`` (:func:`smms.live.messages.peek`; a
+    packet without a readable header is placed at the current time, and still forwarded, so
+    the receiver rejects it). Links should use ``tol = 1e-9·dt`` to reproduce the engine's
+    step cutoff.
+
+    Parameters
+    ----------
+    transport, keys, key
+        As for :class:`smms.live.clock.LockstepNode`.
+    node_id : int
+        Its sender id on the control keys (e.g. ``SENDER_NETEM``).
+    routes : sequence of Route
+    dt : float
+        Base step in seconds.
+    """
+
+    def __init__(self, transport, keys, key, node_id: int, routes, dt: float) -> None:
+        from smms.live.clock import LockstepNode
+
+        if not dt > 0:
+            raise ValueError(f"dt = {dt}: must be > 0")
+        self.routes = list(routes)
+        self.dt = float(dt)
+        self._lock = threading.Lock()
+        self._now = 0.0
+        self._pubs = [transport.raw_publisher(r.dst) for r in self.routes]
+        self.node = LockstepNode(transport, keys, key, node_id, self._on_step)
+        for r in self.routes:
+            transport.subscribe_raw(r.src, lambda data, r=r: self._on_packet(r, data))
+
+    def _on_packet(self, route: Route, data: bytes) -> None:
+        from smms.live.messages import peek
+
+        h = peek(data)
+        with self._lock:
+            t = h.t_send if h is not None and math.isfinite(h.t_send) else self._now
+            route.link.send(t, data)
+        self.node.note_received()
+
+    def _on_step(self, k: int) -> int:
+        if k % 2:
+            return 0
+        t = (k // 2) * self.dt
+        sent = 0
+        for r, pub in zip(self.routes, self._pubs, strict=True):
+            with self._lock:
+                self._now = t
+                out = r.link.due(t)
+            for data in out:
+                pub.put(data)
+            sent += len(out) * r.fanout
+        return sent
+
+    def start(self) -> LockstepForwarder:
+        """Start the lockstep node thread."""
+        self.node.start()
+        return self

@@ -225,9 +225,10 @@ class Transport:
 
     def subscriber(self, key: str, receiver: Receiver, *,
                    callback: Callable[[Message, str], None] | None = None,
+                   on_reject: Callable[[Reject, str], None] | None = None,
                    maxlen: int = 100_000) -> MessageSubscriber:
         """A :class:`MessageSubscriber` on ``key`` (wildcards allowed)."""
-        s = MessageSubscriber(receiver, callback=callback, maxlen=maxlen)
+        s = MessageSubscriber(receiver, callback=callback, on_reject=on_reject, maxlen=maxlen)
         zsub = self.session.declare_subscriber(key, s._on_sample)
         s._zsub = zsub
         self._entities.append(zsub)
@@ -284,14 +285,17 @@ class Delivery:
 class MessageSubscriber:
     """Decodes packets through a :class:`Receiver`; accepted messages go to ``callback(msg,
     key)`` or, without a callback, to a bounded queue read by :meth:`recv`. Rejections are
-    counted by the receiver; exceptions raised by the callback are counted in
-    ``callback_errors`` and never reach Zenoh."""
+    counted by the receiver and passed to ``on_reject(reason, key)`` if given (a lockstep node
+    counts every packet that reached it, accepted or not); exceptions raised by either
+    callback are counted in ``callback_errors`` and never reach Zenoh."""
 
     def __init__(self, receiver: Receiver, *,
                  callback: Callable[[Message, str], None] | None = None,
+                 on_reject: Callable[[Reject, str], None] | None = None,
                  maxlen: int = 100_000) -> None:
         self.receiver = receiver
         self.callback = callback
+        self.on_reject = on_reject
         self.callback_errors = 0
         self.overflow = 0
         self._queue: deque[Delivery] = deque()
@@ -302,10 +306,15 @@ class MessageSubscriber:
 
     def _on_sample(self, sample) -> None:
         res = self.receiver.accept(sample.payload.to_bytes())
+        key = str(sample.key_expr)
         if isinstance(res, Reject):
             self.last_rejection = res
+            if self.on_reject is not None:
+                try:
+                    self.on_reject(res, key)
+                except Exception:  # noqa: BLE001 - a bad handler must not kill the transport
+                    self.callback_errors += 1
             return
-        key = str(sample.key_expr)
         if self.callback is not None:
             try:
                 self.callback(res, key)
