@@ -26,6 +26,7 @@ from smms.live.messages import (
     encode,
     generate_key,
     load_key,
+    peek,
     write_key,
 )
 
@@ -217,3 +218,18 @@ def test_encode_validates_fields():
         encode(Message(Kind.MASTER, 0, 0, 0.0, np.zeros((2, 2))), KEY)
     with pytest.raises(ValueError, match=r"SLAVE fields \(step, slave\): out of range"):
         encode(Message(Kind.SLAVE, 0, 0, 0.0, np.zeros(2), slave=2**40), KEY)
+
+
+@given(messages())
+@settings(max_examples=100, deadline=None)
+def test_peek_reads_the_header_without_the_key(msg):
+    h = peek(encode(msg, KEY))
+    assert (h.kind, h.n, h.sender, h.seq, h.t_send) == (int(msg.kind), msg.x.size, msg.sender,
+                                                        msg.seq, msg.t_send)
+
+
+@given(st.binary(max_size=64))
+@settings(max_examples=200, deadline=None)
+def test_peek_never_raises(blob):
+    h = peek(blob)
+    assert h is None or blob[:4] == b"SMMS"
