@@ -164,3 +164,10 @@ def test_keys_and_config_validation():
     cfg = json.loads(TransportConfig(listen=(loopback(7000),)).zenoh_config().get_json(
         "scouting/multicast/enabled"))
     assert cfg is False
+
+
+def test_busy_listen_port_names_the_endpoint():
+    port = free_port()
+    with Transport(TransportConfig(listen=(loopback(port),))):
+        with pytest.raises(RuntimeError, match=rf"--listen tcp/127.0.0.1:{port}.*cannot open"):
+            Transport(TransportConfig(listen=(loopback(port),)))

@@ -206,15 +206,17 @@ class LockstepCoordinator:
               on_resend: Callable[[], None] | None = None) -> int:
         """Wait for ``cond`` (under the lock); returns the number of resends."""
         resends = 0
-        deadline = time.monotonic() + self.timeout
+        now = time.monotonic()
+        deadline, next_resend = now + self.timeout, now + self.resend
         while not cond():
-            left = deadline - time.monotonic()
-            if left <= 0:
+            now = time.monotonic()
+            if now >= deadline:
                 raise LockstepTimeout(f"lockstep: no progress for {self.timeout} s: {what()}")
-            if not self._cv.wait(min(left, self.resend)) and on_resend is not None \
-                    and not cond():
+            if on_resend is not None and now >= next_resend:
                 on_resend()
                 resends += 1
+                next_resend = now + self.resend
+            self._cv.wait(max(min(deadline, next_resend) - now, 0.0))
         return resends
 
     def _balanced(self, k: int) -> bool:

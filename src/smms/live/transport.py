@@ -186,6 +186,10 @@ class _RawPublisher:
 class Transport:
     """One Zenoh session (context manager; :meth:`close` is idempotent).
 
+    A ``connect`` endpoint that is not up yet is retried by Zenoh in the background; use
+    :meth:`MessagePublisher.wait_matching` to wait for the other side. A ``listen`` endpoint
+    that cannot be bound (port in use) raises ``RuntimeError`` naming it.
+
     Parameters
     ----------
     config : TransportConfig
@@ -193,7 +197,13 @@ class Transport:
 
     def __init__(self, config: TransportConfig | None = None) -> None:
         self.config = config if config is not None else TransportConfig()
-        self.session = _zenoh().open(self.config.zenoh_config())
+        zenoh = _zenoh()
+        try:
+            self.session = zenoh.open(self.config.zenoh_config())
+        except zenoh.ZError as exc:
+            raise RuntimeError(f"zenoh session (--listen {' '.join(self.config.listen) or '-'}"
+                               f", --connect {' '.join(self.config.connect) or '-'}): cannot "
+                               f"open: {str(exc).split(' at /')[0]}") from None
         self._closed = False
         self._entities: list = []
 
