@@ -8,7 +8,7 @@ data (every default filled in) and the typed arrays the simulator needs.
 Keys (SI units; ``N`` slaves, ``n`` joints, ``p`` parameters)::
 
     name scheme duration dt log_dt seed description
-    [plant]        model gravity urdf dh lock armature dynamics; [plant.master] and
+    [plant]        model gravity urdf dh lock armature; [plant.master] and
                    [[plant.slaves]] or [plant.slave] count (arms: physical keys of planar2, or
                    q0 dq0 payload_mass payload_com for serial chains)
     [formation]    offsets (N×n) | radius
