@@ -51,7 +51,9 @@ def test_next_delivery_is_the_earliest_pending():
     link.send(0.5, b"b")
     link.send(0.2, b"a")
     assert link.next_delivery() == pytest.approx(0.3)
-    assert link.due(0.31) == [b"a"] and link.due(0.61) == [b"b"]
+    assert link.due(0.31) == [b"a"]
+    assert link.due_with_times(0.61) == [(0.5, b"b")]
+    assert link.stats.delivered == 2 and link.next_delivery() is None
 
 
 def _binomial_ok(count: int, n: int, p: float, z: float = 5.0) -> bool:

@@ -121,7 +121,9 @@ def test_netem_forwarder_over_zenoh_delays_and_drops():
     cfg_a, cfg_b = mesh_configs(ports)
     with Transport(cfg_a) as a, Transport(cfg_b) as b:
         link = Link(DelayModel("constant", 0.03, 0.0, value=0.03), Faults(loss=0.2), seed=4)
-        fwd = Forwarder(a, keys.master_x, keys.master_x_net, link)
+        forwarded: list[float] = []
+        fwd = Forwarder(a, keys.master_x, keys.master_x_net, link,
+                        on_forward=lambda t, data: forwarded.append(t))
         rx = Receiver(key)
         arrivals: list[tuple[float, Message]] = []
         b.subscriber(keys.master_x_net, rx,
@@ -139,7 +141,8 @@ def test_netem_forwarder_over_zenoh_delays_and_drops():
         fwd.close()
     lat = np.array([t - m.t_send for t, m in arrivals])
     assert link.stats.sent == 200
-    assert len(arrivals) == 200 - link.stats.lost == link.stats.delivered
+    assert len(arrivals) == 200 - link.stats.lost == link.stats.delivered == len(forwarded)
+    assert forwarded == sorted(forwarded) and forwarded[0] >= 0.03
     assert 0.02 * 200 < link.stats.lost < 0.4 * 200
     assert lat.min() >= 0.03 - 1e-3           # never early
     assert np.median(lat) < 0.03 + 0.05        # and not absurdly late on a loaded machine
