@@ -36,6 +36,23 @@ def bench_preset(preset: str, duration: float, repeats: int = 3,
             "us_per_robot_step": 1e6 * best / rs, "realtime_factor": duration / best}
 
 
+def versus_pinocchio(scheme: str, duration: float) -> tuple[float, float]:
+    """(Pinocchio loop, engine) µs per robot-step on the same free-motion Panda scenario."""
+    sys.path.insert(0, os.path.dirname(__file__))
+    from pinocchio_loop import simulate_pinocchio
+
+    from smms.scenario import load_scenario
+    from smms.simulate import build_any, run_state
+
+    sc = load_scenario("panda-etc", {"scheme": scheme, "operator": {"kind": "none"},
+                                     "duration": duration,
+                                     "network.backward": {"kind": "constant", "value": 0.08}})
+    pl = simulate_pinocchio(sc)["us_per_robot_step"]
+    run_state(build_any(sc), 10)
+    wall = min(run_state(build_any(sc), sc.n_steps, progress=False) for _ in range(3))
+    return pl, 1e6 * wall / ((sc.N + 1) * sc.n_steps)
+
+
 def compile_seconds() -> float:
     """First run of ``smms run ur5-etc`` (1 s) with an empty Numba cache, in a fresh process."""
     with tempfile.TemporaryDirectory() as d:
@@ -62,6 +79,17 @@ def report(out, quick: bool = False) -> None:
         r = bench_preset(preset, dur)
         out(f"| {preset} | {r['N']} | {r['n']} | {r['us_per_robot_step']:.1f} | "
             f"{r['realtime_factor']:.1f}× |")
+    out()
+    out("Against `benchmarks/pinocchio_loop.py` (the same closed loop in plain Python with every")
+    out("dynamics quantity from Pinocchio per RK4 stage: `aba`, and the Slotine–Li regressor")
+    out("polarized from `computeJointTorqueRegressor`; equal to the engine to 1e-12, tested), on")
+    out("a free-motion Panda team (N = 3, constant delays), one core:")
+    out()
+    out("| scheme | Pinocchio loop µs / robot-step | engine µs / robot-step | ratio |")
+    out("|---|---|---|---|")
+    for scheme in ("etc", "etcom"):
+        pl, en = versus_pinocchio(scheme, 0.2 if quick else 1.0)
+        out(f"| {scheme} | {pl:.0f} | {en:.1f} | {pl / en:.0f}× |")
     if not quick:
         r = bench_preset("panda-etc", 60.0, repeats=1,
                          slave={"q0": [0.2, -0.5, 0.0, -1.9, 0.0, 1.5, 0.8], "count": 10,

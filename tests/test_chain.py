@@ -137,6 +137,9 @@ def test_planar2_generic_equals_closed_form():
                            atol=1e-12, rtol=0)
         assert np.allclose(cm.gravity(th_g, q, G)[0], pl.gravity(th_c, q[None], G)[0],
                            atol=1e-12, rtol=0)
+        assert np.allclose(cm.forward_dynamics(th_g, q, v, r, G)[0],
+                           pl.forward_dynamics(th_c, q[None], v[None], r[None], G)[0],
+                           atol=1e-9, rtol=1e-12)
 
 
 def test_planar2_closed_loop_through_generic_engine():
@@ -245,3 +248,24 @@ def test_per_joint_gains():
     c = load_scenario("ur5-etc", {**base, "gains.kappa": [8.0, 8.0, 6.0, 4.0, 3.0, 3.0]})
     assert c.per_joint_gains and c.kappa_joint[0, 0] == 8.0 and c.kappa[0] == 3.0
     assert simulate(c).summary["status"] == "ok"
+
+
+@pytest.mark.parametrize("scheme", ["etc", "etcom"])
+def test_engine_equals_pinocchio_loop(scheme):
+    """The compiled engine against a plain loop whose dynamics all come from Pinocchio (aba for
+    the plant, the Slotine–Li regressor polarized from computeJointTorqueRegressor;
+    ``benchmarks/pinocchio_loop.py``): same events, states equal to 1e-12 after 0.3 s."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
+    from pinocchio_loop import simulate_pinocchio
+
+    sc = load_scenario("panda-etc", {"scheme": scheme, "operator": {"kind": "none"},
+                                     "duration": 0.3,
+                                     "network.backward": {"kind": "constant", "value": 0.08}})
+    ref = simulate_pinocchio(sc)
+    res = simulate(sc)
+    assert res.summary["control_updates"] == ref["control_updates"]
+    assert res.summary["transmissions"] == ref["transmissions"]
+    assert res.summary["tod_picks"] == ref["tod_picks"]
+    assert np.max(np.abs(res.final_state - ref["final_state"])) < 1e-12
