@@ -1,0 +1,293 @@
+r"""Per-agent access to the simulator's compiled kernels, for processes that own some agents.
+
+A live node (``smms.live``) steps only its own agents and learns everything else from messages.
+:class:`AgentKernels` gives it exactly the functions the simulator runs — planar2's lane kernel
+(:mod:`smms.lanes`) or the robot-generic :mod:`smms.chain_engine` — on the simulator's own
+arrays, built from the same scenario by the same code (:func:`smms.simulate.build_any`), so no
+equation is written twice and a node's agent evolves bit for bit as in ``smms run``.
+
+Per step n (DESIGN §1), a node:
+
+1. sets what its agents received (:meth:`AgentKernels.set_received`: the mean of the slaves'
+   held values for the master, the master's broadcast for a slave);
+2. advances them one RK4 step (:meth:`AgentKernels.step`);
+3. at the step end: :meth:`AgentKernels.step_end` (controller outputs, divergence screen), the
+   communication guards (:meth:`AgentKernels.comm_fires`), and the controller events
+   (:meth:`AgentKernels.control_event`, Algorithm 1) or updates (periodic).
+
+:func:`run_local` drives every agent through this interface in one process with the
+simulator's network bookkeeping replaced by plain Python; it reproduces :func:`smms.simulate`
+exactly (tested), which is what a lockstep live run over a real transport must also do.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from smms import chain_engine as CE
+from smms import engine as E
+from smms import lanes as La
+from smms.lanes import _lane, index
+from smms.scenario import Scenario
+from smms.triggers import comm_trigger, control_trigger
+
+
+@njit(cache=True)
+def _step_planar2(ag, agents, lg, e0, e1, e2, opk, tgt, dt, g, continuous):
+    """RK4 step of the listed agents of planar2's blocked array (the simulator's lane code)."""
+    L = 1 << lg
+    for a in range(agents.shape[0]):
+        _lane(ag, index(lg, agents[a], 0), L, e0, e1, e2, opk, tgt, dt, g, continuous)
+
+
+@njit(cache=True)
+def _step_chain(ch, cst, agp, op, ags, agents, targets, stage, continuous, w, scr):
+    """RK4 step of the listed agents of a serial-chain run (the simulator's agent_step)."""
+    for a in range(agents.shape[0]):
+        k = agents[a]
+        CE.agent_step(ch, cst, agp, op, k, ags.S, ags.tau[k], targets[k], stage, continuous, w,
+                   scr)
+
+
+class AgentKernels:
+    """The compiled per-agent kernels of one scenario (module docstring).
+
+    Parameters
+    ----------
+    sc : Scenario
+    Q : ndarray, optional
+        TOD weights (``network.Q = "certificate"``); the kernels themselves do not use them.
+    """
+
+    def __init__(self, sc: Scenario, Q: np.ndarray | None = None):
+        from smms.simulate import build_any
+
+        self.sc = sc
+        if Q is None and not isinstance(sc.Q, str):
+            Q = sc.Q
+        self.st = build_any(sc, Q=Q if Q is not None else np.ones(sc.N))
+        self.closed_form = sc.closed_form
+        self.n = sc.n
+        self.A = sc.N + 1
+        self.dt = sc.dt
+        self.continuous = sc.scheme == "etcom"
+        self._recv_mean = np.zeros(self.n)
+        self._recv_master = np.zeros(self.n)
+        if self.closed_form:
+            self.lg = int(self.st.icfg[E.I_LANESLOG2])
+        else:
+            self._targets = np.zeros((self.A, self.n))
+
+    # ------------------------------------------------------------------ state
+    def _row(self, k: int, r: int) -> float:
+        return float(self.st.ag[index(self.lg, k, r)])
+
+    def state(self, k: int) -> np.ndarray:
+        """(q, q̇, x, ẋ, θ̂) of agent k as one vector (a copy)."""
+        if self.closed_form:
+            return np.array([self._row(k, La.R_S + c) for c in range(La.NS)])
+        return self.st.ags.S[k].copy()
+
+    def x(self, k: int) -> np.ndarray:
+        """The virtual-system position x_k (what agent k transmits)."""
+        n = self.n
+        return self.state(k)[2 * n:3 * n]
+
+    def dx(self, k: int) -> np.ndarray:
+        n = self.n
+        return self.state(k)[3 * n:4 * n]
+
+    def q(self, k: int) -> np.ndarray:
+        return self.state(k)[:self.n]
+
+    def tau(self, k: int) -> np.ndarray:
+        """The held torque τ(t_k) of agent k."""
+        if self.closed_form:
+            return np.array([self._row(k, La.R_TAU + j) for j in range(self.n)])
+        return self.st.ags.tau[k].copy()
+
+    # ------------------------------------------------------------------ step
+    def initialize(self, agents) -> None:
+        """t = 0: every listed agent computes its first torque (t_0 = 0)."""
+        for k in agents:
+            if self.closed_form:
+                E._controller_update(self.st.ag, self.lg, int(k), self.st.fcfg[E.F_G])
+            else:
+                m = self.st.model
+                CE.step_end_outputs(m.chain, self.st.cst, self.st.agp, int(k), self.st.ags,
+                                    self.st.work)
+                CE.take_update(self.st.ags, int(k))
+
+    def set_received(self, mean_slaves: np.ndarray | None = None,
+                     master: np.ndarray | None = None) -> None:
+        """What the agents hold from the network over the next step: the mean of the slaves'
+        held values (the master's target) and the master's broadcast (a slave adds γ_i)."""
+        if mean_slaves is not None:
+            self._recv_mean[:] = mean_slaves
+        if master is not None:
+            self._recv_master[:] = master
+
+    def step(self, n_step: int, agents) -> None:
+        """Advance the listed agents from step ``n_step`` to ``n_step + 1`` (RK4, held inputs)."""
+        agents = np.asarray(agents, dtype=np.int64)
+        t = n_step * self.dt
+        st = self.st
+        if self.closed_form:
+            if st.icfg[E.I_FORCES]:
+                E._stage_inputs(t, self.dt, st.op, st.icfg[E.I_OPKIND], st.fcfg, st.stage)
+            stage = [tuple(st.stage[j]) for j in range(3)]
+            opk = (st.op[E.OP_K0], st.op[E.OP_K1], st.op[E.OP_B0], st.op[E.OP_B1])
+            tgt = (self._recv_mean[0], self._recv_mean[1], self._recv_master[0],
+                   self._recv_master[1])
+            _step_planar2(st.ag, agents, self.lg, stage[0], stage[1], stage[2], opk, tgt,
+                          self.dt, st.fcfg[E.F_G], self.continuous)
+            return
+        if st.cst.forces:
+            CE.stage_inputs(st.cst, st.op, t, st.scr.stage)
+        for k in agents:
+            if k == 0:
+                self._targets[0] = self._recv_mean
+            else:
+                self._targets[k] = self._recv_master + st.agp.offsets[k]
+        m = st.model
+        _step_chain(m.chain, st.cst, st.agp, st.op, st.ags, agents, self._targets,
+                    st.scr.stage, self.continuous, st.work, st.scr)
+
+    def step_end(self, agents, logging: bool = True) -> str | None:
+        """Step-end outputs of the listed agents (r, Yθ̂, the τ an update would apply, ι's
+        state part) and the divergence screen; returns ``"agent k: quantity"`` if one
+        diverged."""
+        st = self.st
+        divlim = self.sc.data["limits"]["divergence"]
+        for k in agents:
+            k = int(k)
+            if not self.closed_form:
+                m = st.model
+                if self.continuous and not logging:
+                    CE._absum(st.ags, k)
+                else:
+                    CE.step_end_outputs(m.chain, st.cst, st.agp, k, st.ags, st.work)
+            s = self.state(k)
+            if not np.all(np.abs(s) < divlim):
+                return f"agent {k}: state column {int(np.argmax(~(np.abs(s) < divlim)))}"
+        return None
+
+    def comm_fires(self, k: int, ref: np.ndarray, t: float) -> bool:
+        """ι′_k ≥ 0 (Algorithm 2): agent k's x against its last sent / sampled value ``ref``."""
+        d = self.x(k) - ref
+        v = self.dx(k)
+        sc = self.sc
+        p = sc.forward.rate if k == 0 else sc.backward.rate
+        tr = sc.data["trigger"]
+        return comm_trigger(float(d @ d), float(sc.c[k]), p, float(sc.beta[0]),
+                            float(tr["epsilon_c"]), float(tr["nu_c"]), float(v @ v), t) >= 0.0
+
+    def control_event(self, k: int, t: float) -> bool:
+        """Algorithm 1: if ι_k ≥ 0 at this step end, hold the new torque; returns whether."""
+        sc = self.sc
+        dec = math.exp(-float(sc.nu[k]) * t)
+        if self.closed_form:
+            part = self._row(k, La.R_CUR + La.C_IOTA)
+        else:
+            part = float(self.st.ags.iota[k])
+        if control_trigger(part, float(sc.epsilon[k]), dec) >= 0.0:
+            self.take_update(k)
+            return True
+        return False
+
+    def take_update(self, k: int) -> None:
+        """Hold the step-end torque of agent k (a controller event; periodic: every step)."""
+        if self.closed_form:
+            E._take_update(self.st.ag, self.lg, int(k))
+        else:
+            CE.take_update(self.st.ags, int(k))
+
+
+def run_local(sc: Scenario) -> dict:
+    """Every agent through :class:`AgentKernels` in one process, the network as plain Python
+    with the same contract: ``final_state`` (A, ·), ``control_updates``, ``transmissions``,
+    ``tod_picks``. Equal to :func:`smms.simulate.simulate` (tested)."""
+    from smms.network import rr_pick, tod_pick
+
+    if sc.protocol not in ("tod", "rr"):
+        raise NotImplementedError("run_local: protocols tod and rr")
+    kern = AgentKernels(sc)
+    N, n, A, dt = sc.N, sc.n, sc.N + 1, sc.dt
+    every = range(A)
+    init = sc.data["network"]["hold_init"] == "initial"
+    xhat = sc.q0[1:].copy() if init else np.zeros((N, n))
+    recv_hat = xhat.copy()
+    recv_sum = xhat.sum(axis=0)  # kept incrementally, as the engine does
+    recv_m = sc.q0[0].copy() if init else np.zeros(n)
+    fwd: list[tuple[int, np.ndarray]] = []
+    bwd: list[tuple[int, int, np.ndarray]] = []
+    counts = {"fwd": 0, "bwd": 0, "k": 0, "last": 0}
+    picks = np.zeros(N, dtype=int)
+    updates = np.ones(A, dtype=int)
+    xbar = {"m": np.zeros(n), "s": np.zeros((N, n))}
+
+    def master_send(step):
+        xbar["m"] = kern.x(0)
+        fwd.append((step, xbar["m"].copy()))
+        counts["fwd"] += 1
+
+    def slave_instant(step):
+        xs = np.array([kern.x(i + 1) for i in range(N)])
+        eta = xhat - xs
+        i = tod_pick(eta, np.asarray(sc.Q, dtype=float)) if sc.protocol == "tod" else \
+            rr_pick(counts["k"], N)
+        xhat[i] = xs[i]
+        xbar["s"] = xs
+        bwd.append((step, i, xs[i].copy()))
+        picks[i] += 1
+        counts["bwd"] += 1
+        counts["k"] += 1
+        counts["last"] = step
+
+    kern.initialize(every)
+    master_send(0)
+    slave_instant(0)
+    tol = 1e-9
+    for step in range(sc.n_steps):
+        t = step * dt
+        cut_f = math.floor(step - sc.forward(t) / dt + tol)
+        cut_b = math.floor(step - sc.backward(t) / dt + tol)
+        while fwd and fwd[0][0] <= cut_f:
+            recv_m = fwd.pop(0)[1]
+        while bwd and bwd[0][0] <= cut_b:
+            _, i, v = bwd.pop(0)
+            for j in range(n):
+                recv_sum[j] += v[j] - recv_hat[i, j]
+                recv_hat[i, j] = v[j]
+        kern.set_received(mean_slaves=recv_sum / N, master=recv_m)
+        kern.step(step, every)
+        n1 = step + 1
+        t1 = n1 * dt
+        bad = kern.step_end(every, logging=n1 % sc.log_every == 0)
+        if bad:
+            raise RuntimeError(f"diverged at t = {t1:g}: {bad}")
+        if sc.scheme == "etcom":
+            if kern.comm_fires(0, xbar["m"], t1):
+                master_send(n1)
+            fire = sc.data["network"]["heartbeat"] and n1 - counts["last"] >= sc.h_steps
+            fire = fire or any(kern.comm_fires(i + 1, xbar["s"][i], t1) for i in range(N))
+            if fire:
+                slave_instant(n1)
+        elif n1 % sc.h_steps == 0:
+            master_send(n1)
+            slave_instant(n1)
+        if sc.scheme == "etc":
+            for k in every:
+                updates[k] += kern.control_event(k, t1)
+        elif sc.scheme == "periodic":
+            for k in every:
+                kern.take_update(k)
+    if sc.scheme != "etc":
+        updates[:] = sc.n_steps + 1
+    return {"final_state": np.array([kern.state(k) for k in every]),
+            "control_updates": updates.tolist(),
+            "transmissions": {"forward": counts["fwd"], "backward": counts["bwd"]},
+            "tod_picks": picks.tolist()}

@@ -1,0 +1,51 @@
+"""Per-agent kernels (smms.agents): a process that steps some agents through AgentKernels and
+does the network bookkeeping itself reproduces smms.simulate bit for bit (the property a
+lockstep live run relies on)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from smms.agents import AgentKernels, run_local
+from smms.scenario import load_scenario
+from smms.simulate import simulate
+
+
+@pytest.mark.parametrize("preset,over", [
+    ("paper-etc", {}),
+    ("paper-etcom", {}),
+    ("paper-periodic", {}),
+    ("paper-etc-rr", {}),
+    ("e2-teleop", {"duration": 1.0}),
+    ("ur5-etc", {}),
+    ("panda-etcom", {}),
+])
+def test_run_local_equals_simulate(preset, over):
+    """Every agent through AgentKernels: identical events and bit-identical final states."""
+    sc = load_scenario(preset, {"duration": 1.5, **over})
+    a = run_local(sc)
+    e = simulate(sc)
+    assert a["control_updates"] == e.summary["control_updates"]
+    assert a["transmissions"] == e.summary["transmissions"]
+    assert a["tod_picks"] == e.summary["tod_picks"]
+    assert np.array_equal(a["final_state"], e.final_state)
+
+
+def test_agents_step_independently():
+    """Stepping agents one at a time or all together gives the same states (lanes and
+    chains are decoupled within a step)."""
+    for preset in ("paper-etc", "ur5-etc"):
+        sc = load_scenario(preset, {"duration": 0.1})
+        one, all_ = AgentKernels(sc), AgentKernels(sc)
+        A = sc.N + 1
+        for kern in (one, all_):
+            kern.initialize(range(A))
+            kern.set_received(mean_slaves=np.full(sc.n, 0.1), master=np.full(sc.n, -0.2))
+        for step in range(5):
+            for k in range(A):
+                one.step(step, [k])
+            all_.step(step, range(A))
+        for k in range(A):
+            assert np.array_equal(one.state(k), all_.state(k))
+            assert np.array_equal(one.tau(k), all_.tau(k))
