@@ -388,7 +388,7 @@ def build_any(sc: Scenario, Q: np.ndarray | None = None):
 
 
 def simulate(scenario: Scenario, *, progress: bool | None = None,
-             Q: np.ndarray | None = None) -> Result:
+             Q: np.ndarray | None = None, check_step: bool = True) -> Result:
     """Simulate ``scenario`` and return its :class:`~smms.result.Result`.
 
     Parameters
@@ -400,14 +400,19 @@ def simulate(scenario: Scenario, *, progress: bool | None = None,
     Q : ndarray, optional
         TOD weights to use instead of the scenario's; with ``network.Q = "certificate"`` the
         certificate's weights are computed here when not given.
+    check_step : bool
+        Refuse, before any work, a ``dt`` that RK4 cannot integrate
+        (:func:`smms.stiffness.check_step_size`); ``False`` runs anyway (to watch a divergence,
+        which stops the run with time, agent and quantity).
 
     References
     ----------
     Paper Algorithms 1 and 2; DESIGN §1 (discrete-time contract).
     """
-    from smms.stiffness import check_step_size
+    if check_step:
+        from smms.stiffness import check_step_size
 
-    check_step_size(scenario)
+        check_step_size(scenario)
     cert_info = None
     if Q is None and isinstance(scenario.Q, str):
         from smms.certificates import certificate_weights
