@@ -226,6 +226,7 @@ def _coverage_scenarios() -> list[dict]:
                         ("sine", {"bound": 0.05, "period": 2.0}),
                         ("random", {"bound": 0.05, "rate": 0.2})):
         out.append(_set(base, "network.forward", {"kind": kind, **table}))
+    out.append(_set(base, "network.faults", {"loss": 0.1, "reorder": 0.05}))
     chain = copy.deepcopy(base)
     chain["plant"] = {"model": "ur5", "gravity": 9.81, "master": {"q0": [0.0] * 6},
                       "slave": {"count": 3, "q0": [0.1] * 6}}

@@ -66,7 +66,7 @@ _SECTIONS = {
     "trigger": {"sigma": 0.8, "epsilon": 0.05, "nu": 0.2, "c_m": 0.3, "c_s": 0.3,
                 "epsilon_c": 1e-4, "nu_c": 0.2},
     "network": {"protocol": "tod", "h": 0.02, "Q": 1.0, "heartbeat": True, "hold_init": "zero",
-                "forward": None, "backward": None},
+                "forward": None, "backward": None, "faults": None},
     "operator": {"kind": "none", "stiffness": 20.0, "damping": 2.0, "amplitude": None,
                  "frequency": 0.2, "phase": None, "center": None, "t_on": 0.0, "t_off": None,
                  "width": None},
@@ -86,6 +86,10 @@ _DELAY_KIND_KEYS = {
     "trace": {"kind", "file", "bound", "rate"},
 }
 _WALL_KEYS = {"slave", "joint", "position", "side", "stiffness", "damping"}
+#: ``[network.faults]``: per-packet probabilities and the extra hold of a reordered packet (s);
+#: applied by the live runtime's network emulator (``smms live``), not by the simulator
+_FAULT_KEYS = {"loss": 0.0, "duplicate": 0.0, "reorder": 0.0, "corrupt": 0.0,
+               "reorder_delay": 0.005}
 _ARM_KEYS_EXTRA = {"q0", "dq0"}
 _PAYLOAD_KEYS = {"payload_mass", "payload_com"}
 _SLAVE_TABLE_EXTRA = {"count", "q0_spread"}
@@ -580,6 +584,16 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
                                      ss_bwd, base_dir)
     net_out = {"protocol": protocol, "h": h, "Q": q_out, "heartbeat": nsec["heartbeat"],
                "hold_init": hold_init, "forward": fwd_out, "backward": bwd_out}
+    if nsec.get("faults") is not None:
+        ft = _check_keys("network.faults", nsec["faults"], set(_FAULT_KEYS))
+        faults = {}
+        for k, default in _FAULT_KEYS.items():
+            v = _num(f"network.faults.{k}", ft.get(k, default), nonneg=True,
+                     positive=k == "reorder_delay")
+            if k != "reorder_delay" and v > 1.0:
+                _fail(f"network.faults.{k}", f"must be a probability in [0, 1] (got {v:g})")
+            faults[k] = v
+        net_out["faults"] = faults
 
     # ---- operator
     osec = sec["operator"]

@@ -124,6 +124,17 @@ _INFO: dict[str, tuple[dict, str]] = {
                           "Held value before the first arrival: zero or the initial state."),
     "network.forward": ({"type": "object"}, "Master → slaves delay T_m."),
     "network.backward": ({"type": "object"}, "Slaves → master delay T_s."),
+    "network.faults": ({"type": "object"}, "Packet faults of the live runtime's network "
+                       "emulator (smms live; the simulator's channels are lossless)."),
+    "network.faults.loss": ({"type": "number", "minimum": 0, "maximum": 1},
+                            "Probability that a packet is lost."),
+    "network.faults.duplicate": ({"type": "number", "minimum": 0, "maximum": 1},
+                                 "Probability that a packet is delivered twice."),
+    "network.faults.reorder": ({"type": "number", "minimum": 0, "maximum": 1},
+                               "Probability that a packet is held back (reordered)."),
+    "network.faults.corrupt": ({"type": "number", "minimum": 0, "maximum": 1},
+                               "Probability that a packet's bytes are corrupted."),
+    "network.faults.reorder_delay": (_POS, "Extra hold of a reordered packet [s]."),
     # delay tables
     "kind": (_STR, "Delay kind: none, constant, sine, random or trace."),
     "bound": (_NONNEG, "Delay bound d [s]."),
@@ -317,6 +328,8 @@ def scenario_schema() -> dict:
     net["properties"]["protocol"]["enum"] = list(PROTOCOLS)
     for ch in ("forward", "backward"):
         net["properties"][ch] = _delay_table(f"network.{ch}")
+    net["properties"]["faults"] = {**_table("network.faults", S._FAULT_KEYS),
+                                   "description": _INFO["network.faults"][1]}
     walls = top["properties"]["environment"]["properties"]["walls"]
     walls["items"] = {**_table("environment.walls[]", dict.fromkeys(sorted(S._WALL_KEYS))),
                       "required": ["slave", "joint", "position"]}

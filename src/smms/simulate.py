@@ -423,6 +423,11 @@ def simulate(scenario: Scenario, *, progress: bool | None = None,
     wall = run_state(st, scenario.n_steps, progress=progress)
     res = Result.from_state(scenario, st, wall, Q_used=st.Q.copy(), certificate=cert_info)
     res.summary["startup_s"] = startup
+    faults = scenario.data["network"].get("faults") or {}
+    if any(faults.get(k, 0.0) > 0 for k in ("loss", "duplicate", "reorder", "corrupt")):
+        res.summary.setdefault("notes", []).append(
+            "network.faults are applied by the live runtime's network emulator (smms live); "
+            "the simulator's channels are lossless, so this run has no packet faults")
     return res
 
 
