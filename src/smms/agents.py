@@ -65,6 +65,11 @@ class AgentKernels:
     def __init__(self, sc: Scenario, Q: np.ndarray | None = None):
         from smms.simulate import build_any
 
+        tr = sc.data["trigger"]
+        if tr["kind"] != "paper" or tr["comm_kind"] != "paper":
+            raise NotImplementedError(
+                "trigger.kind / trigger.comm_kind: per-agent kernels (live nodes) support the "
+                f"paper's triggers only so far (got {tr['kind']!r} / {tr['comm_kind']!r})")
         self.sc = sc
         if Q is None and not isinstance(sc.Q, str):
             Q = sc.Q
