@@ -204,9 +204,13 @@ def _interrupt(args: list[str], ready: str | None, wait: float, cwd: Path
     appears on stderr (or after ``wait`` s), and collect it (every wait bounded)."""
     import threading
 
+    def own_group_default_sigint() -> None:  # a shell's background job ignores SIGINT
+        os.setsid()
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     p = subprocess.Popen([sys.executable, "-m", "smms.cli", *args], stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True, env=ENV, cwd=cwd,
-                         start_new_session=True)
+                         preexec_fn=own_group_default_sigint)
     err: list[str] = []
     reader = threading.Thread(target=lambda: err.extend(iter(p.stderr.readline, "")),
                               daemon=True)
@@ -251,6 +255,19 @@ def test_ctrl_c_during_a_sweep_says_what_was_kept(tmp_path):
     assert "Traceback" not in cp.stderr and "interrupted:" in cp.stderr
     parts = list((out / "partial").glob("runs-*.jsonl")) if out.exists() else []
     assert parts and not list(out.rglob("*.tmp"))  # finished chunks kept, complete
+
+
+def test_ctrl_c_in_certify_is_one_line(monkeypatch, capsys):
+    import smms.stability
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(smms.stability, "certify", interrupted)
+    code = cli.main(["certify", "paper-etc"])
+    err = capsys.readouterr().err
+    assert code == 130 and "smms: interrupted; nothing was written" in err
+    assert "Traceback" not in err
 
 
 # --------------------------------------------------------------------------- 6 certify
@@ -314,6 +331,25 @@ def test_an_existing_file_that_is_not_a_scenario_names_its_key(tmp_path):
     refused(smms("run", str(f)), "'hello'", "unknown key")
 
 
+def test_no_warnings_around_a_clean_error(monkeypatch, capsys):
+    import warnings
+
+    import smms.scenario
+
+    real = smms.scenario.from_dict
+
+    def noisy(*a, **k):
+        warnings.warn("overflow encountered in multiply", RuntimeWarning, stacklevel=1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(smms.scenario, "from_dict", noisy)
+    assert cli.main(["run", "--set", "network.h=0.0125"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == [ln for ln in err.strip().splitlines()
+                                        if ln.startswith("smms: error:")]
+    assert "overflow" not in err
+
+
 # --------------------------------------------------------------------------- 9 the extra
 def test_sweep_without_dask_names_the_extra(tmp_path, monkeypatch, capsys):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed → ImportError
@@ -338,7 +374,8 @@ LITERALS = st.one_of(
     st.integers(min_value=10**300, max_value=10**400).map(str),
     st.floats(allow_nan=True, allow_infinity=True).map(repr),
     st.sampled_from(["nan", "inf", "-inf", "1e-300", "1e308", "0", "-0.0", "true", "[]", "{}",
-                     '"tod"', "etcom", "[1, 2]", '{kind="random", bound=0.01, rate=0.5}',
+                     '"tod"', "etcom", "rr", "periodic", "0.01", "0.02", "2.0", "[1, 2]",
+                     '{kind="random", bound=0.01, rate=0.5}',
                      "[[1]]", "'", '"', "\n", "1\n2", "a=b", "[1,", "{kind=", "\x00"]),
     st.text(max_size=12),
 )

@@ -149,12 +149,12 @@ def cmd_run(args) -> int:
         target = AtomicDir(args.out, "--out", force=args.force, owned=RUN_FILES)
     sc = _load(args, budget)
     est = guards.check_run(sc, budget)
-    if target is not None:
-        target.need_bytes = est.output_bytes
-        target.check()
-        args.kept = f"nothing was written to {target.final} (an earlier directory there is " \
-                    "unchanged)"
     try:
+        if target is not None:
+            target.need_bytes = est.output_bytes
+            target.check()
+            args.kept = f"nothing was written to {target.final} (an earlier directory there " \
+                        "is unchanged)"
         with _stdout_to_stderr(args.json) as stdout:
             res = simulate(sc, progress=None if not args.json else False)
             if not args.no_certify:
@@ -162,6 +162,7 @@ def cmd_run(args) -> int:
             out = None
             if target is not None:
                 out = target.write(lambda tmp: res.save(tmp, plots=not args.no_plots))
+                args.kept = f"the results are complete in {out}"
             if args.json:
                 _print_json(res.summary, stdout)
     except BaseException:
@@ -224,8 +225,11 @@ def cmd_certify(args) -> int:
     method = args.method
     if method == "auto":
         method = "symmetric" if design.homogeneous else "reduced"
-    guards.check_certify(sc.N, sc.n, method, budget,
-                         solves=1 + SEARCH_SOLVES * len(set(args.max or [])))
+    _, seconds = guards.check_certify(sc.N, sc.n, method, budget,
+                                      solves=1 + SEARCH_SOLVES * len(set(args.max or [])))
+    if seconds > 10:
+        sys.stderr.write(f"smms certify: --method {method} at N = {sc.N}: about "
+                         f"{seconds / 60:.1f} min of solver time (estimate)\n")
     with _stdout_to_stderr(args.json) as stdout:
         cert = certify(design, theorem=theorem, method=args.method)
         d = cert.to_dict()

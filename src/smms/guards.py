@@ -377,26 +377,29 @@ def check_horizon(sc) -> None:
 
 
 # --------------------------------------------------------------------------- certificates
-#: bytes per scalar entry of an LMI once cvxpy has canonicalised it (measured order of
-#: magnitude: coefficient matrices, the solver's copy, its factorisation)
-CERT_BYTES_PER_ENTRY = 400
-#: interior-point flops per iteration ≈ cone dimension³, ~30 iterations, at ~1e9 flop/s
-CERT_FLOPS = 1.0e9
+#: bytes per scalar entry of an LMI once cvxpy has canonicalised it (coefficient matrices,
+#: the solver's copy, its factorisation); calibrated on --method full, N = 20 and 40
+#: (0.3 and 0.8 GB peak on this project's 2-core machine)
+CERT_BYTES_PER_ENTRY = 800
+#: interior-point work ≈ 30 iterations × N cones × side³, at this effective rate (flop/s),
+#: calibrated on the same runs (N = 40: 18 s)
+CERT_FLOPS = 3.0e8
 
 
 def certify_size(N: int, n: int, method: str) -> tuple[float, float]:
     """``(bytes, seconds)`` estimate of one LMI solve of :func:`smms.stability.certify`.
 
     ``full`` and ``scalar`` assemble the paper's matrices literally: per slave one block of
-    side ``(2N + 2)·k`` (``k = n`` for full, 1 for scalar); ``symmetric``/``reduced`` are
-    blocks of side ≤ 6 whose number does not grow faster than N.
+    side ``(2N + 2)·k`` (``k = n`` for full, 1 for scalar); ``reduced`` has a few blocks of
+    side ≤ 6 per slave, ``symmetric`` a fixed handful whatever N (docs/certificates.md).
     """
     if method in ("full", "scalar"):
         k = n if method == "full" else 1
         side = (2 * N + 2) * k
         entries = float(N) * side * side
         return CERT_BYTES_PER_ENTRY * entries, 30 * float(N) * side**3 / CERT_FLOPS
-    return CERT_BYTES_PER_ENTRY * 64.0 * max(N, 1), 30 * 216.0 * max(N, 1) / CERT_FLOPS
+    blocks = max(N, 1) if method == "reduced" else 1
+    return CERT_BYTES_PER_ENTRY * 64.0 * blocks, 30 * 216.0 * blocks / CERT_FLOPS
 
 
 def check_certify(N: int, n: int, method: str, budget: Budget | None = None,
