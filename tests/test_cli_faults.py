@@ -441,3 +441,40 @@ def test_any_toml_document_exits_0_2_or_3(tmp_path, capsys, data):
                              "--max-memory", "2G"], capsys)
     assert code in (0, 2, 3), err
     assert "Traceback" not in err and "internal error" not in err, err
+
+
+# --------------------------------------------------------------------------- the estimates
+@given(v=st.integers(1, 10**6), unit=st.sampled_from(["", "K", "M", "G", "KB", "mb", "g"]))
+def test_parse_size_reads_what_it_is_told(v, unit):
+    from smms.guards import parse_size
+
+    factor = {"": 1, "K": 1024, "M": 1024**2, "G": 1024**3}[unit[:1].upper()]
+    assert parse_size(f"{v}{unit}") == v * factor
+
+
+@pytest.mark.parametrize("bad", ["", "-1G", "0", "4Q", "nanG", "1e999"])
+def test_parse_size_refuses_nonsense(bad):
+    from smms.guards import parse_size
+
+    with pytest.raises(ValueError):
+        parse_size(bad)
+
+
+def test_run_estimate_follows_the_sizes_not_planar2_constants():
+    """Memory grows with N, with the joints n and the parameters p, with the log rows and
+    with the ring buffers (delay bound / dt) — the terms an n-DOF arm changes."""
+    from smms.guards import estimate_run
+    from smms.scenario import load_scenario
+
+    base = estimate_run(load_scenario("e7-many-slaves", {"duration": 1.0}))
+    more = estimate_run(load_scenario("e7-many-slaves", {"duration": 1.0,
+                                                         "plant.slave.count": 1000}))
+    assert more.parts["agents"][0] > 50 * base.parts["agents"][0]
+    longer = estimate_run(load_scenario("e7-many-slaves", {"duration": 10.0}))
+    assert longer.parts["logs"][0] > 5 * base.parts["logs"][0]
+    assert longer.seconds == pytest.approx(10 * base.seconds)
+    delayed = estimate_run(load_scenario("e7-many-slaves", {
+        "duration": 1.0, "network.forward": {"kind": "constant", "value": 0.9}}))
+    assert delayed.parts["ring buffers"][0] > 5 * base.parts["ring buffers"][0]
+    panda = estimate_run(load_scenario("panda-etc", {"duration": 1.0}))
+    assert panda.parts["agents"][0] / 4 > base.parts["agents"][0] / 11  # per agent: n = 7
