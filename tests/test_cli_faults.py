@@ -183,6 +183,17 @@ def test_size_and_overflow_refused_before_allocation(args, key):
         assert "needs about" in msg  # the estimate is given
 
 
+def test_an_address_space_limit_is_the_budget():
+    """Under ``ulimit -v`` the guard refuses before allocating, instead of a MemoryError."""
+    import resource
+
+    cp = subprocess.run([sys.executable, "-m", "smms.cli", "run", "e7-many-slaves", "--set",
+                         "plant.slave.count=3000000", *TINY], capture_output=True, text=True,
+                        env=ENV, timeout=120, preexec_fn=lambda: resource.setrlimit(
+                            resource.RLIMIT_AS, (4 << 30, 4 << 30)))
+    refused(cp, "'plant.slave.count'", "needs about", "available now")
+
+
 @pytest.mark.parametrize("body,key", [
     ('seeds = 1000000000\n', "seeds"),
     ('[vary]\n"trigger.sigma" = { from = 0.5, to = 3.0, num = 1000000000 }\n',

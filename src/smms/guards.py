@@ -108,20 +108,40 @@ def parse_seconds(text: str) -> float:
     return v
 
 
+def _address_space_left() -> int | None:
+    """Room left under an address-space limit (``ulimit -v``, a batch system's), or None."""
+    try:
+        import resource
+
+        soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+        if soft == resource.RLIM_INFINITY:
+            return None
+        with open("/proc/self/statm") as fh:
+            used = int(fh.read().split()[0]) * os.sysconf("SC_PAGE_SIZE")
+        return max(int(soft) - used, 0)
+    except (ImportError, OSError, ValueError, IndexError):
+        return None
+
+
 def available_memory() -> int:
     """Memory available to a new allocation now: ``MemAvailable`` (Linux), else the physical
-    memory, else 8 GB."""
+    memory, else 8 GB; at most the room left under an address-space limit (``ulimit -v``)."""
+    avail = None
     try:
         with open("/proc/meminfo") as fh:
             for line in fh:
                 if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
+                    avail = int(line.split()[1]) * 1024
+                    break
     except (OSError, ValueError, IndexError):
         pass
-    try:
-        return int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (ValueError, OSError, AttributeError):  # pragma: no cover
-        return 8 * 1024**3
+    if avail is None:
+        try:
+            avail = int(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+        except (ValueError, OSError, AttributeError):  # pragma: no cover
+            avail = 8 * 1024**3
+    limit = _address_space_left()
+    return avail if limit is None else min(avail, limit)
 
 
 def _gb(n: float) -> str:
@@ -159,7 +179,7 @@ class Budget:
 
     @property
     def memory_source(self) -> str:
-        return "--max-memory" if self.max_memory is not None else "available on this machine"
+        return "--max-memory" if self.max_memory is not None else "available now"
 
 
 # --------------------------------------------------------------------------- estimates
