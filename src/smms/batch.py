@@ -34,7 +34,7 @@ def run_batch_kernel(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xba
                      xbar_s, recv_m, recv_hat, recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr,
                      bbuf_step, bbuf_slave, bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t,
                      ev_agent, ev_kind, ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx,
-                     log_th, log_tau, log_sync, log_sync_stats, stage, eta):
+                     log_th, log_tau, log_sync, log_sync_stats, trig, stage, eta):
     """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel;
     each run's agent blocks on one thread: ``_stack`` sets ``I_CHUNKS`` to 1)."""
     B = ag.shape[0]
@@ -54,7 +54,7 @@ def run_batch_kernel(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xba
                         st_ctrl[b], st_f[b], st_b[b], ev_t[b], ev_agent[b], ev_kind[b],
                         ev_slave[b], log_idx[b], log_t[b], log_q[b], log_dq[b], log_x[b],
                         log_dx[b], log_th[b], log_tau[b], log_sync[b], log_sync_stats[b],
-                        stage[b], eta[b])
+                        trig[b], stage[b], eta[b])
 
 
 def shape_key(st: EngineState) -> tuple:

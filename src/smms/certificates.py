@@ -229,9 +229,27 @@ def certificate_weights(sc: Scenario) -> tuple[np.ndarray, dict[str, Any]]:
                                               "margin": cert.margin, "method": cert.method}
 
 
+_FAMILY_NOTE = {
+    "dynamic": "between events the static guard may be positive up to η/θ_η",
+    "mixed": "the absolute floor leaves a bounded residual: practical, not asymptotic, "
+             "synchronization",
+    "regularized": "within τ_min of an event the guard is not checked",
+}
+
+
 def certified_status(sc: Scenario) -> dict[str, Any]:
     """``{"certified": bool, "theorem", "status", "margin", "reason"}`` for a run's summary."""
     theorem = theorem_for(sc.scheme)
+    tr = sc.data["trigger"]
+    key, kind = (("trigger.comm_kind", tr["comm_kind"]) if sc.scheme == "etcom"
+                 else ("trigger.kind", tr["kind"]))
+    if sc.scheme != "periodic" and kind != "paper":
+        return {"certified": None, "theorem": theorem, "status": "not covered",
+                "margin": None,
+                "reason": f"{key} = '{kind}' is not covered by Theorem {theorem}: its proof "
+                f"uses the paper's trigger inequality between events, which the {kind} "
+                f"family does not keep ({_FAMILY_NOTE[kind]}); certify the same gains with "
+                f"{key} = 'paper' for the paper's guarantee"}
     if sc.scheme == "etcom" and not sc.data["network"]["heartbeat"]:
         return {"certified": False, "theorem": theorem, "status": "not applicable",
                 "margin": None, "reason": "network.heartbeat = false: the transmission interval "

@@ -52,8 +52,11 @@ from smms.engine import (
     SCHEME_ETC,
     SCHEME_ETCOM,
     SCHEME_PERIODIC,
+    ST_LAST,
     STATUS_DIVERGED,
     STATUS_OVERFLOW,
+    TR_ETA_COMM,
+    TR_ETA_CONTROL,
     _log_event,
     _stat_add,
 )
@@ -79,9 +82,11 @@ from smms.robots.chain import (
     regressor_transpose,
 )
 from smms.triggers import (
+    TK_DYNAMIC,
     comm_trigger,
     control_trigger,
     control_trigger_part,
+    family_event,
     heartbeat_due,
     periodic_due,
 )
@@ -93,11 +98,13 @@ OPK_NONE, OPK_SPRING, OPK_PULSE = 0, 1, 2
 #: Scalars of a run: base step, gravity vectors for Yθ̂ (+g) and the plant (−g), scheme,
 #: protocol, h in steps, log decimation, heartbeat, operator kind and timing, delay kinds of the
 #: forward/backward channels, saturation, external forces on, uniform ν, Algorithm 2 constants
-#: (ε′, ν′, p_m, p_s, β_m), divergence limit, disturbance frequency/decay/phase.
+#: (ε′, ν′, p_m, p_s, β_m), divergence limit, disturbance frequency/decay/phase, and the
+#: trigger families (kinds and parameters of :func:`smms.triggers.family_event`).
 Consts = namedtuple("Consts", [
     "dt", "g0c", "g0p", "scheme", "protocol", "h_steps", "log_every", "heartbeat", "op_kind",
     "op_freq", "op_ton", "op_toff", "dkf", "dkb", "saturate", "forces", "nu_uniform", "eps_c",
-    "nu_c", "p_m", "p_s", "beta_m", "divlim", "d_freq", "d_decay", "d_phase"])
+    "nu_c", "p_m", "p_s", "beta_m", "divlim", "d_freq", "d_decay", "d_phase", "tkind", "ckind",
+    "tpar", "cpar"])
 #: Per-agent constants (leading axis A): θ (A, p), κ and λ per joint (A, n), Γ, α, β, σ, ε, ν,
 #: c, τ_max (A,), formation offsets γ (A, n), walls (A, n, 4: position, side, K, B), disturbance
 #: amplitudes (A, n).
@@ -119,11 +126,12 @@ Network = namedtuple("Network", [
     "recv_sum", "fbuf_step", "fbuf_slave", "fbuf_val", "fptr", "bbuf_step", "bbuf_slave",
     "bbuf_val", "bptr", "picks", "eta"])
 #: Bookkeeping: int state ``ist`` (the ``S_*`` slots of :mod:`smms.engine`), inter-event
-#: statistics (control per agent, forward, backward), the event log and the decimated log.
+#: statistics (control per agent, forward, backward), the event log, the decimated log, and
+#: the trigger families' dynamic variables η (A, 2: control, communication).
 Books = namedtuple("Books", [
     "ist", "st_ctrl", "st_f", "st_b", "ev_t", "ev_agent", "ev_kind", "ev_slave", "log_idx",
     "log_t", "log_q", "log_dq", "log_x", "log_dx", "log_th", "log_tau", "log_sync",
-    "log_sync_stats"])
+    "log_sync_stats", "trig"])
 #: RK4 scratch: k1..k4 and the stage state (4n + p each), stage inputs (3, 2 + 2n: disturbance
 #: envelope, operator on, operator force F (n), reference (n)), the agent's target (n).
 Scratch = namedtuple("Scratch", ["k1", "k2", "k3", "k4", "s", "stage", "target"])
@@ -456,8 +464,8 @@ def check_state(ags, bk, divlim, step):
 
 
 @njit(cache=True)
-def _comm_fires(cst, agp, ags, k, ref, p_rate, t):
-    """ι′_z ≥ 0 for agent k against its last transmitted/sampled value ``ref`` (n,)."""
+def _comm_iota(cst, agp, ags, k, ref, p_rate, t):
+    """ι′_z of agent k against its last transmitted/sampled value ``ref`` (n,)."""
     n = ags.tau.shape[1]
     d2 = 0.0
     v2 = 0.0
@@ -466,7 +474,7 @@ def _comm_fires(cst, agp, ags, k, ref, p_rate, t):
         d2 += d * d
         v = ags.S[k, 3 * n + j]
         v2 += v * v
-    return comm_trigger(d2, agp.c[k], p_rate, cst.beta_m, cst.eps_c, cst.nu_c, v2, t) >= 0.0
+    return comm_trigger(d2, agp.c[k], p_rate, cst.beta_m, cst.eps_c, cst.nu_c, v2, t)
 
 
 # --------------------------------------------------------------------------- the loop
@@ -508,16 +516,22 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
             break
         # ---- step end: transmissions (master first), then controller updates
         if scheme == SCHEME_ETCOM:
-            if _comm_fires(cst, agp, ags, 0, net.xbar_m, cst.p_m, t):
-                if not master_send(ags, net, bk, t, n):
-                    bk.ist[S_STATUS] = STATUS_OVERFLOW
-                    break
+            send, bk.trig[0, TR_ETA_COMM] = family_event(
+                cst.ckind, _comm_iota(cst, agp, ags, 0, net.xbar_m, cst.p_m, t), t,
+                bk.st_f[0, ST_LAST], bk.trig[0, TR_ETA_COMM], cst.cpar, cst.dt)
+            if send and not master_send(ags, net, bk, t, n):
+                bk.ist[S_STATUS] = STATUS_OVERFLOW
+                break
             fire = cst.heartbeat != 0 and heartbeat_due(n, bk.ist[S_LASTSLAVE], cst.h_steps)
-            if not fire:
+            if not fire or cst.ckind == TK_DYNAMIC:  # dynamic: every η advances every step
                 for i in range(1, A):
-                    if _comm_fires(cst, agp, ags, i, net.xbar_s[i - 1], cst.p_s, t):
+                    ev, bk.trig[i, TR_ETA_COMM] = family_event(
+                        cst.ckind, _comm_iota(cst, agp, ags, i, net.xbar_s[i - 1], cst.p_s, t),
+                        t, bk.st_b[0, ST_LAST], bk.trig[i, TR_ETA_COMM], cst.cpar, cst.dt)
+                    if ev:
                         fire = True
-                        break
+                        if cst.ckind != TK_DYNAMIC:
+                            break
             if fire and not slave_instant(ags, net, bk, cst.protocol, t, n):
                 bk.ist[S_STATUS] = STATUS_OVERFLOW
                 break
@@ -531,7 +545,11 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
             for k in range(A):
                 if not cst.nu_uniform:
                     dec = math.exp(-agp.nu[k] * t)
-                if control_trigger(ags.iota[k], agp.epsilon[k], dec) >= 0.0:  # (event_iota1)
+                iota = control_trigger(ags.iota[k], agp.epsilon[k], dec)  # (event_iota1)
+                ev, bk.trig[k, TR_ETA_CONTROL] = family_event(
+                    cst.tkind, iota, t, bk.st_ctrl[k, ST_LAST], bk.trig[k, TR_ETA_CONTROL],
+                    cst.tpar, cst.dt)
+                if ev:
                     take_update(ags, k)
                     _stat_add(bk.st_ctrl, k, t)
                     _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, k,

@@ -122,7 +122,7 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
     Q : ndarray, optional
         TOD weights instead of the scenario's (``network.Q = "certificate"``).
     """
-    from smms.simulate import book_arrays, network_arrays
+    from smms.simulate import book_arrays, network_arrays, trigger_families
 
     model = sc.model
     if not isinstance(model, ChainModel):
@@ -139,6 +139,7 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
     op, opkind, op_freq, op_ton, op_toff = _operator(sc)
     walls, amp = _walls_and_disturbance(sc)
     g = sc.gravity
+    tkind, ckind, tpar, cpar = trigger_families(sc)
     cst = CE.Consts(
         dt=sc.dt, g0c=model.g0(g), g0p=-model.g0(g), scheme=E.SCHEMES.index(sc.scheme),
         protocol=PROTOCOLS.index(sc.protocol), h_steps=sc.h_steps, log_every=sc.log_every,
@@ -150,7 +151,7 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
         nu_c=float(data["trigger"]["nu_c"]), p_m=sc.forward.rate, p_s=sc.backward.rate,
         beta_m=float(sc.beta[0]), divlim=float(data["limits"]["divergence"]),
         d_freq=float(dist["frequency"]), d_decay=float(dist["decay"]),
-        d_phase=float(dist["phase"]))
+        d_phase=float(dist["phase"]), tkind=tkind, ckind=ckind, tpar=tpar, cpar=cpar)
     f = np.ascontiguousarray
     agp = CE.AgentParams(
         theta=f(sc.theta, dtype=float), kappa=f(sc.kappa_joint, dtype=float),

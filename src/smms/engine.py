@@ -67,17 +67,32 @@ from smms.network import (
     tod_pick,
     xorshift_uniform,
 )
-from smms.triggers import comm_trigger, control_trigger, heartbeat_due, periodic_due
+from smms.triggers import (
+    NTP,
+    TK_DYNAMIC,
+    comm_trigger,
+    control_trigger,
+    family_event,
+    heartbeat_due,
+    periodic_due,
+)
 
 __all__ = ["initialize", "run_chunk"]
 # float config
 F_DT, F_G, F_EPSC, F_NUC, F_PM, F_PS, F_BETAM, F_DIVLIM, F_DFREQ, F_DDECAY, F_DPHASE = range(11)
-NFCFG = 11
+# trigger-family parameters (smms.triggers.family_event): control at F_TPAR, communication at
+# F_CPAR, NTP values each (floor, τ_min, λ_η, θ_η)
+F_TPAR = 11
+F_CPAR = F_TPAR + NTP
+NFCFG = F_CPAR + NTP
 # int config (I_LANESLOG2: log2 of the lanes per block; I_CHUNKS: > 1 shares the blocks
 # among that many threads, 0 or 1 keeps them on one)
 (I_SCHEME, I_PROTOCOL, I_HSTEPS, I_LOGEVERY, I_HEARTBEAT, I_OPKIND, I_DKF, I_DKB,
- I_SATURATE, I_NAGENTS, I_FORCES, I_NU_UNIFORM, I_LANESLOG2, I_NBLOCKS, I_CHUNKS) = range(15)
-NICFG = 15
+ I_SATURATE, I_NAGENTS, I_FORCES, I_NU_UNIFORM, I_LANESLOG2, I_NBLOCKS, I_CHUNKS, I_TKIND,
+ I_CKIND) = range(17)
+NICFG = 17
+# trigger-family state per agent (the ``trig`` array, (A, 2)): dynamic variables η
+TR_ETA_CONTROL, TR_ETA_COMM = 0, 1
 SCHEME_ETC, SCHEME_ETCOM, SCHEME_PERIODIC = 0, 1, 2
 SCHEMES = ("etc", "etcom", "periodic")
 # int state
@@ -322,7 +337,7 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
               recv_m, recv_hat, recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr, bbuf_step,
               bbuf_slave, bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t, ev_agent, ev_kind,
               ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx, log_th, log_tau,
-              log_sync, log_sync_stats, stage, eta):
+              log_sync, log_sync_stats, trig, stage, eta):
     """Advance the closed loop from step ``ist[S_STEP]`` to step ``n_end``.
 
     Step 0 must have been prepared by :func:`initialize` (t = 0 events). Returns the status
@@ -353,6 +368,10 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
     dkb = icfg[I_DKB]
     opk = (op[OP_K0], op[OP_K1], op[OP_B0], op[OP_B1])
     nu0 = _get(ag, lg, 0, R_GAIN + G_NU)
+    tkind = icfg[I_TKIND]
+    ckind = icfg[I_CKIND]
+    tpar = fcfg[F_TPAR:F_TPAR + NTP]
+    cpar = fcfg[F_CPAR:F_CPAR + NTP]
     tol = 1e-9
     n = ist[S_STEP]
     while n < n_end:
@@ -404,25 +423,32 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
             v1 = _get(ag, lg, 0, R_S + 7)
             d0 = _get(ag, lg, 0, R_S + 4) - xbar_m[0]
             d1 = _get(ag, lg, 0, R_S + 5) - xbar_m[1]
-            if comm_trigger(d0 * d0 + d1 * d1, _get(ag, lg, 0, R_GAIN + G_C), fcfg[F_PM],
-                            fcfg[F_BETAM], fcfg[F_EPSC], fcfg[F_NUC], v0 * v0 + v1 * v1,
-                            t) >= 0.0:
+            iota_m = comm_trigger(d0 * d0 + d1 * d1, _get(ag, lg, 0, R_GAIN + G_C), fcfg[F_PM],
+                                  fcfg[F_BETAM], fcfg[F_EPSC], fcfg[F_NUC], v0 * v0 + v1 * v1,
+                                  t)
+            send, trig[0, TR_ETA_COMM] = family_event(ckind, iota_m, t, st_f[0, ST_LAST],
+                                                      trig[0, TR_ETA_COMM], cpar, dt)
+            if send:
                 if not _master_send(ag, lg, t, n, ist, xbar_m, fbuf_step, fbuf_slave,
                                     fbuf_val, fptr, st_f, ev_t, ev_agent, ev_kind, ev_slave):
                     ist[S_STATUS] = STATUS_OVERFLOW
                     break
             fire = icfg[I_HEARTBEAT] != 0 and heartbeat_due(n, ist[S_LASTSLAVE], h_steps)
-            if not fire:
+            if not fire or ckind == TK_DYNAMIC:  # dynamic: every η advances every step
                 for i in range(1, A):
                     v0 = _get(ag, lg, i, R_S + 6)
                     v1 = _get(ag, lg, i, R_S + 7)
                     d0 = _get(ag, lg, i, R_S + 4) - xbar_s[i - 1, 0]
                     d1 = _get(ag, lg, i, R_S + 5) - xbar_s[i - 1, 1]
-                    if comm_trigger(d0 * d0 + d1 * d1, _get(ag, lg, i, R_GAIN + G_C),
-                                    fcfg[F_PS], fcfg[F_BETAM], fcfg[F_EPSC], fcfg[F_NUC],
-                                    v0 * v0 + v1 * v1, t) >= 0.0:
+                    iota_s = comm_trigger(d0 * d0 + d1 * d1, _get(ag, lg, i, R_GAIN + G_C),
+                                          fcfg[F_PS], fcfg[F_BETAM], fcfg[F_EPSC], fcfg[F_NUC],
+                                          v0 * v0 + v1 * v1, t)
+                    ev, trig[i, TR_ETA_COMM] = family_event(ckind, iota_s, t, st_b[0, ST_LAST],
+                                                            trig[i, TR_ETA_COMM], cpar, dt)
+                    if ev:
                         fire = True
-                        break
+                        if ckind != TK_DYNAMIC:
+                            break
             if fire:
                 if not _slave_instant(ag, lg, A, t, n, icfg, ist, Q, xhat, xbar_s, eta,
                                       bbuf_step, bbuf_slave, bbuf_val, bptr, picks, st_b, ev_t,
@@ -447,7 +473,9 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
                     dec = math.exp(-_get(ag, lg, k, R_GAIN + G_NU) * t)
                 iota = control_trigger(_get(ag, lg, k, R_CUR + C_IOTA),
                                        _get(ag, lg, k, R_GAIN + G_EPS), dec)  # (event_iota1)
-                if iota >= 0.0:
+                ev, trig[k, TR_ETA_CONTROL] = family_event(tkind, iota, t, st_ctrl[k, ST_LAST],
+                                                           trig[k, TR_ETA_CONTROL], tpar, dt)
+                if ev:
                     _take_update(ag, lg, k)
                     _stat_add(st_ctrl, k, t)
                     _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, k, EV_CONTROL, -1)

@@ -94,6 +94,8 @@ class Result:
         ctrl_ie = [ie(st.st_ctrl[k]) for k in range(A)]
         summary: dict[str, Any] = {
             "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
+            "triggers": {"control": sc.data["trigger"]["kind"],
+                         "communication": sc.data["trigger"]["comm_kind"]},
             "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
             "log_dt_effective": sc.log_every * sc.dt,
             "status": ("ok", "diverged", "overflow")[status],

@@ -39,6 +39,7 @@ import numpy as np
 from smms.network import DELAY_KINDS, PROTOCOLS, DelayModel, load_trace, random_walk_knots
 from smms.robots import get_model
 from smms.robots.base import model_names
+from smms.triggers import TRIGGER_KINDS
 
 SCHEMES = ("etc", "etcom", "periodic")
 DEFAULT_PRESET = "paper-etc"
@@ -64,7 +65,11 @@ _SECTIONS = {
     "gains": {"kappa": 5.0, "lam": 1.5, "Gamma": 1.0, "alpha_m": 8.0, "alpha_s": 8.0,
               "beta_m": 4.0, "beta_s": 4.0, "theta0": "zero"},
     "trigger": {"sigma": 0.8, "epsilon": 0.05, "nu": 0.2, "c_m": 0.3, "c_s": 0.3,
-                "epsilon_c": 1e-4, "nu_c": 0.2},
+                "epsilon_c": 1e-4, "nu_c": 0.2,
+                # trigger families (smms.triggers.family_event; docs/semantics.md)
+                "kind": "paper", "comm_kind": "paper", "floor": 0.05, "tau_min": 0.002,
+                "lambda_eta": 1.0, "theta_eta": 1.0, "floor_c": 1e-3, "tau_min_c": 0.005,
+                "lambda_eta_c": 1.0, "theta_eta_c": 1.0},
     "network": {"protocol": "tod", "h": 0.02, "Q": 1.0, "heartbeat": True, "hold_init": "zero",
                 "forward": None, "backward": None, "faults": None},
     "operator": {"kind": "none", "stiffness": 20.0, "damping": 2.0, "amplitude": None,
@@ -561,6 +566,12 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     nu_c = _num("trigger.nu_c", tsec["nu_c"], positive=True)
     trig_out = {"sigma": _compact(sigma), "epsilon": _compact(epsilon), "nu": _compact(nu),
                 "c_m": c_m, "c_s": _compact(c_s), "epsilon_c": eps_c, "nu_c": nu_c}
+    trig_out["kind"] = _choice("trigger.kind", tsec["kind"], TRIGGER_KINDS)
+    trig_out["comm_kind"] = _choice("trigger.comm_kind", tsec["comm_kind"], TRIGGER_KINDS)
+    for k in ("floor", "tau_min", "floor_c", "tau_min_c"):
+        trig_out[k] = _num(f"trigger.{k}", tsec[k], nonneg=True)
+    for k in ("lambda_eta", "theta_eta", "lambda_eta_c", "theta_eta_c"):
+        trig_out[k] = _num(f"trigger.{k}", tsec[k], positive=True)
 
     # ---- network
     nsec = {**_SECTIONS["network"], **sec["network"]}

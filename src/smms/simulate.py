@@ -70,6 +70,7 @@ class EngineState:
     log_tau: np.ndarray
     log_sync: np.ndarray
     log_sync_stats: np.ndarray
+    trig: np.ndarray
     stage: np.ndarray
     eta: np.ndarray
 
@@ -184,6 +185,9 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
     fcfg[E.F_DFREQ] = dist["frequency"]
     fcfg[E.F_DDECAY] = dist["decay"]
     fcfg[E.F_DPHASE] = dist["phase"]
+    tkind, ckind, tpar, cpar = trigger_families(sc)
+    fcfg[E.F_TPAR:E.F_TPAR + len(tpar)] = tpar
+    fcfg[E.F_CPAR:E.F_CPAR + len(cpar)] = cpar
     op, opkind = _operator_array(data["operator"])
     walls = data["environment"].get("walls", [])
     wallp = _wall_disturbance_array(walls, dist, A)
@@ -203,6 +207,8 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
     icfg[E.I_LANESLOG2] = lanes.bit_length() - 1
     icfg[E.I_NBLOCKS] = La.n_blocks(A, lanes)
     icfg[E.I_CHUNKS] = chunks
+    icfg[E.I_TKIND] = tkind
+    icfg[E.I_CKIND] = ckind
     net = network_arrays(sc, Q)
     books = book_arrays(sc)
     cols = {La.R_S + c: S0[:, c] for c in range(La.NS)}
@@ -271,7 +277,20 @@ def book_arrays(sc: Scenario) -> dict[str, np.ndarray]:
         log_dq=np.full((L, la, n), np.nan), log_x=np.full((L, la, n), np.nan),
         log_dx=np.full((L, la, n), np.nan), log_th=np.full((L, la, sc.p), np.nan),
         log_tau=np.full((L, la, n), np.nan), log_sync=np.full((L, n_sync), np.nan),
-        log_sync_stats=np.full((L, 2), np.nan))
+        log_sync_stats=np.full((L, 2), np.nan), trig=np.zeros((A, 2)))
+
+
+def trigger_families(sc: Scenario) -> tuple[int, int, np.ndarray, np.ndarray]:
+    """(control kind, communication kind, control parameters, communication parameters) for
+    :func:`smms.triggers.family_event`: (floor, τ_min, λ_η, θ_η) each; the communication
+    floor is given as a distance (rad) and used squared, as ι′ compares squared norms."""
+    from smms.triggers import TRIGGER_KINDS
+
+    tr = sc.data["trigger"]
+    tpar = np.array([tr["floor"], tr["tau_min"], tr["lambda_eta"], tr["theta_eta"]])
+    cpar = np.array([tr["floor_c"] ** 2, tr["tau_min_c"], tr["lambda_eta_c"],
+                     tr["theta_eta_c"]])
+    return (TRIGGER_KINDS.index(tr["kind"]), TRIGGER_KINDS.index(tr["comm_kind"]), tpar, cpar)
 
 
 def _operator_array(op: dict) -> tuple[np.ndarray, int]:

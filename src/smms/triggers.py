@@ -73,3 +73,48 @@ def periodic_due(step, h_steps):
 def heartbeat_due(step, last_step, h_steps):
     """True when h has passed since the last slave-side instant (keeps Assumption 2)."""
     return step - last_step >= h_steps
+
+
+# --------------------------------------------------------------------------- trigger families
+#: ``trigger.kind`` (control trigger ι, Algorithm 1) and ``trigger.comm_kind`` (communication
+#: triggers ι′, Algorithm 2); see ``docs/semantics.md`` for the equations and references
+TRIGGER_KINDS = ("paper", "dynamic", "mixed", "regularized")
+TK_PAPER, TK_DYNAMIC, TK_MIXED, TK_REGULARIZED = range(4)
+#: parameter columns of one family (control or communication)
+TP_FLOOR, TP_TAU_MIN, TP_LAMBDA, TP_THETA = range(4)
+NTP = 4
+
+
+@njit(cache=True, inline="always")
+def family_event(kind, iota, t, t_last, eta, par, dt):
+    """One step-end check of a trigger family; returns ``(event, η after the step)``.
+
+    ``iota`` is the paper's static guard (ι_z of eq. (eq:event_iota1) or ι′_z of eq.
+    (eq:event_iota2), an event when ≥ 0), ``t_last`` the time of the last event on this agent
+    and channel, ``eta`` the dynamic variable, ``par`` = (floor, τ_min, λ_η, θ_η):
+
+    * ``paper``: ι ≥ 0;
+    * ``mixed``: ι − floor ≥ 0 (an absolute floor: events stop once the guard stays below it;
+      practical synchronization);
+    * ``regularized``: ι ≥ 0 and t − t_last ≥ τ_min (time regularization: every inter-event
+      time ≥ τ_min);
+    * ``dynamic`` (Girard 2015): with g = −ι (≥ 0 while the static guard is quiet), an event
+      when η + θ_η g ≤ 0, and η̇ = −λ_η η + g integrated by explicit Euler over the step
+      (η clamped at 0; η(0) = 0), so events wait until the accumulated slack is used up.
+
+    References
+    ----------
+    A. Girard, "Dynamic triggering mechanisms for event-triggered control", IEEE TAC 60(7),
+    2015; D. P. Borgers and W. P. M. H. Heemels, "Event-separation properties of
+    event-triggered control systems", IEEE TAC 59(10), 2014 (time regularization).
+    """
+    if kind == TK_PAPER:
+        return iota >= 0.0, eta
+    if kind == TK_MIXED:
+        return iota - par[TP_FLOOR] >= 0.0, eta
+    if kind == TK_REGULARIZED:
+        return iota >= 0.0 and t - t_last >= par[TP_TAU_MIN] - 1e-12, eta
+    g = -iota
+    event = eta + par[TP_THETA] * g <= 0.0
+    nxt = eta + dt * (-par[TP_LAMBDA] * eta + g)
+    return event, nxt if nxt > 0.0 else 0.0
