@@ -216,7 +216,7 @@ def test_encode_validates_fields():
         encode(Message(Kind.HEARTBEAT, 2**32, 0, 0.0), KEY)
     with pytest.raises(ValueError, match="1-D"):
         encode(Message(Kind.MASTER, 0, 0, 0.0, np.zeros((2, 2))), KEY)
-    with pytest.raises(ValueError, match=r"SLAVE fields \(step, slave\): out of range"):
+    with pytest.raises(ValueError, match=r"SLAVE fields \(step, slave, flags\): out of range"):
         encode(Message(Kind.SLAVE, 0, 0, 0.0, np.zeros(2), slave=2**40), KEY)
 
 

@@ -200,6 +200,7 @@ class LockstepCoordinator:
                 st.received = max(st.received, msg.received)
             elif msg.command == Command.RECEIVED:
                 st.received = max(st.received, msg.received)
+                st.sent = max(st.sent, msg.sent)
             self._cv.notify_all()
 
     def _wait(self, cond: Callable[[], bool], what: Callable[[], str],
@@ -295,15 +296,20 @@ class LockstepNode:
         self._thread.start()
         return self
 
-    def note_received(self, count: int = 1) -> None:
-        """Count accepted data messages (thread-safe); reports late arrivals."""
+    def note_received(self, count: int = 1, sent: int = 0) -> None:
+        """Count data packets that reached this node (thread-safe); reports late arrivals.
+
+        ``sent`` counts deliveries this node published in reaction, outside its step (the
+        netem forwarding a packet that is due in the phase it arrived in); both counters go
+        up in one report, so the coordinator never sees a false balance."""
         with self._cv:
             self.received += count
+            self.sent += sent
             late = self.done_step >= 0 and self.done_step >= self._requested
-            rec = self.received
+            rec, snt = self.received, self.sent
         if late:
             self._pub.send(Kind.CONTROL, command=int(Command.RECEIVED), step=self.done_step,
-                           received=rec)
+                           received=rec, sent=snt)
 
     def _on_ctl(self, msg: Message, key: str) -> None:
         if msg.kind != Kind.CONTROL:
@@ -359,5 +365,67 @@ class LockstepNode:
         return not self._thread.is_alive()
 
 
+# --------------------------------------------------------------------------- real-time start
+def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
+                   timeout: float = 60.0, lead: float = 0.5, settle: float = 0.3) -> float:
+    """Coordinator side of a real-time start: wait for ``HELLO`` from every node in
+    ``nodes`` (at most ``timeout`` s; :class:`LockstepTimeout` names the silent ones), then
+    publish ``START`` with the run's epoch t0 = now + ``lead`` (wall clock, seconds) as the
+    message's ``t_send``, three times. Returns t0."""
+    seen: set[int] = set()
+    cv = threading.Condition()
+    want = {int(i) for i in nodes}
+
+    def on_ctl(msg: Message, _key: str) -> None:
+        if msg.kind == Kind.CONTROL and msg.command == Command.HELLO:
+            with cv:
+                seen.add(int(msg.sender))
+                cv.notify_all()
+
+    rx = Receiver(key)
+    sub = transport.subscriber(keys.ctl("done"), rx, callback=on_ctl)
+    pub = transport.publisher(keys.ctl("step"), Sender(key, SENDER_COORDINATOR))
+    try:
+        with cv:
+            if not cv.wait_for(lambda: want <= seen, timeout):
+                raise LockstepTimeout(f"real-time start: no HELLO within {timeout} s from "
+                                      f"nodes {sorted(want - seen)}")
+        time.sleep(settle)
+        t0 = time.time() + lead
+        for _ in range(3):
+            pub.send(Kind.CONTROL, command=int(Command.START), t_send=t0)
+            time.sleep(0.02)
+        return t0
+    finally:
+        sub.undeclare()
+
+
+def await_start(transport, keys, key: SessionKey, node_id: int, *, timeout: float = 60.0,
+                hello_every: float = 0.1, stop: threading.Event | None = None) -> float | None:
+    """Node side of a real-time start: send ``HELLO`` every ``hello_every`` s until a
+    ``START`` arrives; returns its epoch t0, or None on ``timeout`` or ``stop``."""
+    got: list[float] = []
+    ev = threading.Event()
+
+    def on_ctl(msg: Message, _key: str) -> None:
+        if msg.kind == Kind.CONTROL and msg.command == Command.START:
+            got.append(float(msg.t_send))
+            ev.set()
+
+    rx = Receiver(key)
+    sub = transport.subscriber(keys.ctl("step"), rx, callback=on_ctl)
+    pub = transport.publisher(keys.ctl("done"), Sender(key, int(node_id)))
+    deadline = time.monotonic() + timeout
+    try:
+        while not ev.is_set():
+            if time.monotonic() > deadline or (stop is not None and stop.is_set()):
+                return None
+            pub.send(Kind.CONTROL, command=int(Command.HELLO))
+            ev.wait(hello_every)
+        return got[0]
+    finally:
+        sub.undeclare()
+
+
 __all__ = ["LockstepCoordinator", "LockstepNode", "LockstepStats", "LockstepTimeout",
-           "LoopStats", "RealtimeLoop"]
+           "LoopStats", "RealtimeLoop", "announce_start", "await_start"]

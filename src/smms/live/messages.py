@@ -7,7 +7,7 @@ Layout (little-endian; byte offsets):
 offset  size   field       meaning
 ======  =====  ==========  ===============================================================
 0       4      magic       ``b"SMMS"``
-4       1      version     :data:`VERSION` (1)
+4       1      version     :data:`VERSION` (2)
 5       1      kind        :class:`Kind`
 6       2      n           dimension of x (u16); 0 for kinds without x
 8       4      sender      sender id (u32): master 0, slave i → i, service ids ≥ 0xFFFF0000
@@ -48,7 +48,7 @@ from pathlib import Path
 import numpy as np
 
 MAGIC = b"SMMS"
-VERSION = 1
+VERSION = 2  # 2: SLAVE carries flags (bit 0: the slave's communication trigger fired)
 HEADER = struct.Struct("<4sBBHIQdI")
 HEADER_SIZE = HEADER.size  # 32
 MAC_SIZE = 32
@@ -80,12 +80,13 @@ class Command(IntEnum):
     DONE = 3  # node → coordinator: step done; ``sent`` deliveries so far, ``received`` so far
     RECEIVED = 4  # node → coordinator: ``received`` grew after DONE
     STOP = 5  # coordinator → nodes: stop
+    START = 6  # coordinator → nodes: real-time run starts at wall-clock t_send (epoch s)
 
 
 #: the typed fields after x, per kind: (name, struct code)
 KIND_FIELDS: dict[Kind, tuple[tuple[str, str], ...]] = {
     Kind.MASTER: (("step", "q"),),
-    Kind.SLAVE: (("step", "q"), ("slave", "i")),
+    Kind.SLAVE: (("step", "q"), ("slave", "i"), ("flags", "B")),
     Kind.PICK: (("step", "q"), ("slave", "i"), ("instant", "q")),
     Kind.HEARTBEAT: (("step", "q"),),
     Kind.CONTROL: (("step", "q"), ("command", "B"), ("sent", "Q"), ("received", "Q")),
@@ -120,8 +121,9 @@ class Message:
         Send time in seconds.
     x : ndarray
         The value, float64 of length ``n`` (empty for heartbeat and control).
-    step, slave, instant, command, sent, received : int
-        Typed fields; only those of :data:`KIND_FIELDS` [kind] travel on the wire, the others
+    step, slave, instant, command, sent, received, flags : int
+        Typed fields (``flags`` of a SLAVE report: bit 0 = ι′_si ≥ 0 at ``step``); only
+        those of :data:`KIND_FIELDS` [kind] travel on the wire, the others
         decode to their defaults.
     """
 
@@ -136,6 +138,11 @@ class Message:
     command: int = 0
     sent: int = 0
     received: int = 0
+    flags: int = 0
+
+
+#: ``flags`` bit of a SLAVE report: the slave's communication trigger fired (Algorithm 2)
+FLAG_FIRED = 1
 
 
 class SessionKey:

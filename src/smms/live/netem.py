@@ -279,13 +279,17 @@ class LockstepForwarder:
     """The netem as a lockstep node: releases packets on the virtual timeline.
 
     Convention (documented in docs/live.md): base step n of length ``dt`` maps to two lockstep
-    steps — ``2n``, the delivery phase, in which this node releases every packet due at
-    t_n = n·dt, and ``2n + 1``, the compute phase, in which the robot nodes step from t_n to
-    t_{n+1} and send with ``t_send`` = t_{n+1} (an instant is the step-end time). A packet is
+    steps — ``first_delivery + 2n``, the delivery phase, in which this node releases every
+    packet due at t_n = n·dt, and ``first_delivery + 2n + 1``, the compute phase, in which the
+    robot nodes step from t_n to t_{n+1} and send with ``t_send`` = t_{n+1} (an instant is the
+    step-end time). Lockstep steps before ``first_delivery`` release nothing. A packet is
     placed on the timeline at its header's ``t_send`` (:func:`smms.live.messages.peek`; a
     packet without a readable header is placed at the current time, and still forwarded, so
-    the receiver rejects it). Links should use ``tol = 1e-9·dt`` to reproduce the engine's
-    step cutoff.
+    the receiver rejects it). A packet that arrives *during* a delivery phase, after this
+    node's release, and is already due (the gateway's pick of instant n on a link whose delay
+    T(t_n) is 0) is forwarded at once and its deliveries are reported with the arrival
+    (:meth:`smms.live.clock.LockstepNode.note_received`), so zero delays keep the engine's
+    step. Links should use ``tol = 1e-9·dt`` to reproduce the engine's step cutoff.
 
     Parameters
     ----------
@@ -296,18 +300,30 @@ class LockstepForwarder:
     routes : sequence of Route
     dt : float
         Base step in seconds.
+    first_delivery : int
+        Lockstep step of base step 0's delivery phase.
+    on_packet, on_forward : callable, optional
+        ``on_packet(route, t, data, copies)`` after a packet entered a link (``copies`` = 0
+        when it was lost) and ``on_forward(route, t, data)`` after each release, for
+        recording.
     """
 
-    def __init__(self, transport, keys, key, node_id: int, routes, dt: float) -> None:
+    def __init__(self, transport, keys, key, node_id: int, routes, dt: float, *,
+                 first_delivery: int = 0,
+                 on_packet: Callable[[Route, float, bytes, int], None] | None = None,
+                 on_forward: Callable[[Route, float, bytes], None] | None = None) -> None:
         from smms.live.clock import LockstepNode
 
         if not dt > 0:
             raise ValueError(f"dt = {dt}: must be > 0")
         self.routes = list(routes)
         self.dt = float(dt)
+        self.first_delivery = int(first_delivery)
+        self.on_packet, self.on_forward = on_packet, on_forward
         self._lock = threading.Lock()
         self._now = 0.0
-        self._pubs = [transport.raw_publisher(r.dst) for r in self.routes]
+        self._in_delivery = False
+        self._pubs = {id(r): transport.raw_publisher(r.dst) for r in self.routes}
         self.node = LockstepNode(transport, keys, key, node_id, self._on_step)
         for r in self.routes:
             transport.subscribe_raw(r.src, lambda data, r=r: self._on_packet(r, data))
@@ -318,21 +334,42 @@ class LockstepForwarder:
         h = peek(data)
         with self._lock:
             t = h.t_send if h is not None and math.isfinite(h.t_send) else self._now
-            route.link.send(t, data)
-        self.node.note_received()
+            copies = route.link.send(t, data)
+            out = route.link.due(self._now) if self._in_delivery else []
+            now = self._now
+            pub = self._pubs[id(route)]
+            for d in out:
+                pub.put(d)
+        if self.on_packet is not None:
+            self.on_packet(route, now, data, copies)
+        if self.on_forward is not None:
+            for d in out:
+                self.on_forward(route, now, d)
+        self.node.note_received(1, sent=len(out) * route.fanout)
 
     def _on_step(self, k: int) -> int:
-        if k % 2:
-            return 0
-        t = (k // 2) * self.dt
-        sent = 0
-        for r, pub in zip(self.routes, self._pubs, strict=True):
+        j = k - self.first_delivery
+        if j < 0 or j % 2:
             with self._lock:
-                self._now = t
+                self._in_delivery = False
+            return 0
+        t = (j // 2) * self.dt
+        sent = 0
+        released = []
+        with self._lock:
+            self._now = t
+            for r in self.routes:
                 out = r.link.due(t)
-            for data in out:
-                pub.put(data)
-            sent += len(out) * r.fanout
+                pub = self._pubs[id(r)]
+                for data in out:
+                    pub.put(data)
+                released.append((r, out))
+                sent += len(out) * r.fanout
+            self._in_delivery = True
+        if self.on_forward is not None:
+            for r, out in released:
+                for d in out:
+                    self.on_forward(r, t, d)
         return sent
 
     def start(self) -> LockstepForwarder:

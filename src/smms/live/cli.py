@@ -1,0 +1,279 @@
+r"""Command line of the live runtime: ``smms live`` (every node on this machine) and ``smms node``
+(one node, e.g. on another machine).
+
+``add_live_commands(subparsers)`` registers both on the main parser's subparsers;
+``python -m smms.live`` runs the same commands today.
+
+Exit codes follow ``smms run``: 0 ok, 1 error, 2 usage, 3 diverged, 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+
+def _parse_slaves(text: str) -> tuple[int, ...]:
+    """``"1,2"`` or ``"1-3"`` → (1, 2, 3)."""
+    out: list[int] = []
+    try:
+        for part in text.split(","):
+            if "-" in part:
+                a, b = part.split("-", 1)
+                out += list(range(int(a), int(b) + 1))
+            elif part.strip():
+                out.append(int(part))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--slaves {text!r}: use 1,2,3 or 1-3") from None
+    if not out or min(out) < 1:
+        raise argparse.ArgumentTypeError(f"--slaves {text!r}: slaves are numbered from 1")
+    return tuple(sorted(set(out)))
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: not a number") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be > 0")
+    return v
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a dotted scenario key (repeatable)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="virtual clock: reproduces smms run of the same scenario")
+    p.add_argument("--absent-after", type=_positive, default=0.1, metavar="S",
+                   help="gateway: a slave silent this long is absent (real time; default 0.1)")
+    p.add_argument("--timeout", type=_positive, default=60.0, metavar="S",
+                   help="longest wait for a node or the clock (default 60)")
+    p.add_argument("--no-record", action="store_true", help="write no MCAP recordings")
+
+
+def add_live_commands(subparsers) -> None:
+    """Register ``live`` and ``node`` on the main parser's subparsers."""
+    lv = subparsers.add_parser(
+        "live", help="run a scenario as networked processes over Zenoh on this machine")
+    lv.add_argument("scenario", nargs="?", default=None, help="preset name or TOML path")
+    _common(lv)
+    lv.add_argument("--out", default=None, metavar="DIR",
+                    help="write the results (as smms run) and nodes/ (MCAP, reports, logs) "
+                         "into this new directory")
+    lv.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    lv.add_argument("--no-plots", action="store_true", help="do not write figures with --out")
+    lv.add_argument("--duration", type=_positive, default=None, metavar="S",
+                    help="run length in seconds (the scenario's duration key)")
+    lv.add_argument("--slaves-per-process", type=int, default=1, metavar="K",
+                    help="group K slaves in one process (default 1)")
+    lv.add_argument("--run", default=None, metavar="NAME",
+                    help="run name in the key expressions (default live<pid>)")
+    lv.set_defaults(func=cmd_live)
+
+    nd = subparsers.add_parser("node", help="run one node of a live run (multi-machine use)")
+    nd.add_argument("role", choices=("master", "slave", "gateway", "netem", "coordinator"))
+    nd.add_argument("scenario", nargs="?", default=None, help="preset name or TOML path")
+    _common(nd)
+    nd.add_argument("--run", required=True, metavar="NAME", help="run name (same on every node)")
+    nd.add_argument("--key-file", default=None, metavar="FILE",
+                    help="session key file (hex, mode 0600); default $SMMS_KEY")
+    nd.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
+                    help="Zenoh endpoint to listen on (repeatable; default none for client "
+                         "mode, tcp/127.0.0.1:7447 otherwise)")
+    nd.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                    help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
+    nd.add_argument("--mode", default="peer", choices=("peer", "client", "router"))
+    nd.add_argument("--gossip", action="store_true", help="gossip scouting over links")
+    nd.add_argument("--slaves", type=_parse_slaves, default=(), metavar="LIST",
+                    help="slaves of a slave node: 1,2 or 1-3")
+    nd.add_argument("--slave-processes", type=int, default=None, metavar="P",
+                    help="number of slave processes in the run (lockstep fanout; default N)")
+    nd.add_argument("--slaves-per-process", type=int, default=1, metavar="K",
+                    help="coordinator: the slave grouping of the run (default 1)")
+    nd.add_argument("--out", default=".", metavar="DIR",
+                    help="directory for this node's .mcap, .json (default .)")
+    nd.add_argument("--t0", type=float, default=None, metavar="EPOCH",
+                    help="join a running real-time run started at this wall-clock time")
+    nd.add_argument("--tag", default="", metavar="TAG",
+                    help="suffix of the output files (a restarted incarnation)")
+    nd.set_defaults(func=cmd_node)
+
+
+def _err(msg: str) -> int:
+    sys.stderr.write(f"smms: error: {msg}\n")
+    return EXIT_ERROR
+
+
+def cmd_node(args) -> int:
+    """``smms node ROLE``: one node in this process until the run ends."""
+    from smms.live.messages import load_key
+    from smms.live.nodes import NodeSpec, run_node
+    from smms.live.transport import TransportConfig, loopback
+    from smms.scenario import ScenarioError
+
+    try:
+        key = load_key(args.key_file)
+        listen = tuple(args.listen) if args.listen is not None else \
+            (() if args.mode == "client" else (loopback(7447),))
+        tcfg = TransportConfig(listen=listen, connect=tuple(args.connect), mode=args.mode,
+                               gossip=args.gossip)
+        if args.role == "coordinator":
+            return _coordinate(args, key, tcfg)
+        if args.role == "slave" and not args.slaves:
+            return _err("--slaves: a slave node needs its slave indices (e.g. --slaves 2)")
+        from smms.live.nodes import load_spec_scenario
+
+        spec = NodeSpec(role=args.role, scenario=args.scenario or "paper-etc",
+                        overrides=list(args.set), run=args.run, out=Path(args.out),
+                        slaves=tuple(args.slaves), slave_processes=args.slave_processes or 0,
+                        lockstep=args.lockstep, t0=args.t0, absent_after=args.absent_after,
+                        tag=args.tag, record=not args.no_record, timeout=args.timeout)
+        if not spec.slave_processes:
+            spec.slave_processes = load_spec_scenario(spec).N
+        sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
+                         f"{key.fingerprint()}\n")
+        return run_node(spec, key, tcfg)
+    except (ValueError, ScenarioError, RuntimeError) as exc:
+        return _err(str(exc))
+
+
+def _coordinate(args, key, tcfg) -> int:
+    """The clock of a multi-machine run: lockstep steps, or the real-time START."""
+    import time
+
+    from smms.live.clock import LockstepCoordinator, announce_start
+    from smms.live.nodes import lockstep_steps, node_id, node_name
+    from smms.live.run import slave_groups
+    from smms.live.transport import Keys, Transport
+    from smms.scenario import load_scenario
+
+    sc = load_scenario(args.scenario, list(args.set))
+    groups = slave_groups(sc.N, args.slaves_per_process)
+    ids = [node_id(r) for r in ("netem", "gateway", "master")] + \
+        [node_id("slave", g) for g in groups]
+    names = ["netem", "gateway", "master"] + [node_name("slave", g) for g in groups]
+    keys = Keys(args.run)
+    with Transport(tcfg) as tr:
+        sys.stderr.write(f"smms coordinator: run {args.run}, waiting for {', '.join(names)}\n")
+        if args.lockstep:
+            st = LockstepCoordinator(tr, keys, key, ids, timeout=args.timeout,
+                                     settle=0.3).run(lockstep_steps(sc.n_steps))
+            sys.stderr.write(f"smms coordinator: {st.steps} lockstep steps in "
+                             f"{st.wall_time_s:.1f} s\n")
+        else:
+            t0 = announce_start(tr, keys, key, ids, timeout=args.timeout)
+            sys.stderr.write(f"smms coordinator: started at epoch {t0:.3f}\n")
+            while time.time() < t0 + sc.duration + 0.5:
+                time.sleep(0.1)
+    return EXIT_OK
+
+
+def cmd_live(args) -> int:
+    """``smms live``: every node as a process on this machine; prints the summary."""
+    from smms.live.run import LiveRun
+    from smms.result import json_safe
+    from smms.scenario import ScenarioError
+
+    overrides = list(args.set)
+    if args.duration is not None:
+        overrides.append(f"duration={args.duration!r}")
+    out = Path(args.out) if args.out else None
+    if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
+        return _err(f"--out {out}: exists and is not an empty directory")
+    nodes_dir = (out / "nodes") if out is not None else \
+        Path(tempfile.mkdtemp(prefix="smms-live-"))
+    try:
+        live = LiveRun(args.scenario or "paper-etc", overrides, lockstep=args.lockstep,
+                       nodes_dir=nodes_dir, slaves_per_process=args.slaves_per_process,
+                       absent_after=args.absent_after, run=args.run,
+                       record=not args.no_record, timeout=args.timeout)
+    except (ValueError, ScenarioError) as exc:
+        return _err(str(exc))
+    if not args.json:
+        sys.stderr.write(f"smms live: {len(live.specs)} node processes "
+                         f"({', '.join(live.specs)}), "
+                         f"{'lockstep' if live.lockstep else 'real time'}, run "
+                         f"{live.run_name}, key fingerprint {live.key.fingerprint()}\n")
+    try:
+        live.start()
+        try:
+            live.run_clock()
+        except KeyboardInterrupt:
+            live.interrupt()
+        live.wait()
+    except KeyboardInterrupt:
+        live.interrupt()
+        live.close()
+    except Exception as exc:  # noqa: BLE001 - every failure is reported with the node logs
+        live.close()
+        return _err(f"live run failed: {exc} (node logs in {nodes_dir})")
+    try:
+        res = live.result()
+    except ValueError as exc:
+        return _err(f"{exc} (node logs in {nodes_dir})")
+    if out is not None:
+        res.save(out, plots=not args.no_plots)
+    if args.json:
+        sys.stdout.write(json.dumps(json_safe(res.summary), allow_nan=False) + "\n")
+    else:
+        print(human_summary(res.summary))
+        print(f"recordings {nodes_dir}")
+        if out is not None:
+            print(f"wrote      {out}")
+    st = res.summary["status"]
+    return {"ok": EXIT_OK, "diverged": EXIT_DIVERGED,
+            "interrupted": EXIT_INTERRUPTED}.get(st, EXIT_ERROR)
+
+
+def _f(v, spec: str = ".4g") -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def human_summary(s: dict) -> str:
+    """A few lines: the run's outcome, then per node timing and per channel traffic."""
+    lv = s["live"]
+    lines = [
+        f"{s['name']}: {s['scheme']}/{s['protocol']}, N = {s['N']}, {lv['mode']}, "
+        f"status {s['status']}, {s['steps']} steps",
+        f"sync error initial {_f(s['sync_error_initial'])}, final {_f(s['final_sync_error'])} "
+        f"rad; RMS {_f(s['sync_error_rms'])}",
+        f"controller updates {s['control_updates']}; transmissions forward "
+        f"{s['transmissions']['forward']}, backward {s['transmissions']['backward']}; "
+        f"TOD picks {s['tod_picks']}",
+        "node        steps  work p50/p99/max (µs)     late p99 (µs)  misses",
+    ]
+    for name, nd in lv["nodes"].items():
+        lp = nd["loop"]
+        if lp:
+            lines.append(f"{name:<11} {nd['steps']:>5}  {lp['work_p50'] * 1e6:7.0f} "
+                         f"{lp['work_p99'] * 1e6:7.0f} {lp['work_max'] * 1e6:8.0f}   "
+                         f"{lp['late_p99'] * 1e6:10.0f}  {lp['deadline_misses']} "
+                         f"({100 * lp['miss_fraction']:.2f} %)")
+        else:
+            lines.append(f"{name:<11} {nd['steps']:>5}  (event-driven or lockstep)")
+    lines.append("channel                         sent  recv  rejected  latency p50/p99 (ms)")
+    for key, ch in sorted(lv["channels"].items()):
+        lat = ch["latency"]
+        rej = sum(ch["rejected"].values())
+        short = key.split("/", 2)[-1]
+        lines.append(f"{short:<30} {ch['sent']:>5} {ch['received']:>5} {rej:>9}  "
+                     + (f"{lat['p50'] * 1e3:.3f} / {lat['p99'] * 1e3:.3f}" if lat else "-"))
+    if lv.get("links"):
+        lines.append("netem " + "; ".join(f"{d}: {v}" for d, v in lv["links"].items()))
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m smms.live {live,node} …``."""
+    p = argparse.ArgumentParser(prog="python -m smms.live",
+                                description="smms live runtime (Zenoh nodes)")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    add_live_commands(sub)
+    args = p.parse_args(argv)
+    return int(args.func(args))

@@ -1,0 +1,495 @@
+r"""``smms live``: start every node of a run as a process on this machine, drive the clock, and
+merge the nodes' reports into the result ``smms run`` would write, plus timing and network
+statistics.
+
+Processes (``python -m smms.live node ROLE …``): ``netem``, ``gateway``, ``master``, and one
+``slave`` process per ``K`` slaves (``slaves_per_process``), each in a full mesh of Zenoh peers
+on loopback (every session listens on its own ``tcp/127.0.0.1:PORT`` and connects to every
+other; nothing listens beyond 127.0.0.1). This process is the coordinator (the lockstep clock,
+or the real-time ``START``). The session key is generated per run and handed to the children
+in a 0600 file inside a private temporary directory (never on a command line, in the
+environment or in a log); only its fingerprint is printed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smms.live.messages import SessionKey, generate_key, write_key
+from smms.live.nodes import lockstep_steps, node_id, node_name, read_reports
+from smms.live.transport import Keys, Transport, TransportConfig, free_port, loopback
+
+
+def slave_groups(N: int, per_process: int) -> list[tuple[int, ...]]:  # noqa: N803
+    """1-based slaves grouped ``per_process`` to a process."""
+    if int(per_process) < 1:
+        raise ValueError(f"--slaves-per-process {per_process}: must be ≥ 1")
+    return [tuple(range(i, min(i + per_process, N + 1))) for i in range(1, N + 1, per_process)]
+
+
+def warm_kernels(sc) -> None:
+    """Compile (or load) the per-agent kernels once in this process, so the node processes
+    never race to write Numba's cache."""
+    from smms.agents import AgentKernels
+
+    Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)
+    k = AgentKernels(sc, Q=Q)
+    every = range(sc.N + 1)
+    k.initialize(every)
+    k.step(0, every)
+    k.step_end(every)
+    k.comm_fires(0, np.zeros(sc.n), sc.dt)
+    k.control_event(0, sc.dt)
+
+
+def child_env() -> dict[str, str]:
+    """This process's environment for a node child: without ``SMMS_KEY`` (the key travels in
+    a file), and with the Numba cache *base* so the child finds the kernels this process
+    compiled (``smms/__init__`` sets ``NUMBA_CACHE_DIR`` to the keyed directory itself; a
+    child that inherited it would nest a fresh, empty cache inside it and recompile)."""
+    env = {k: v for k, v in os.environ.items() if k != "SMMS_KEY"}
+    cache = env.get("SMMS_NUMBA_CACHE")
+    if cache and env.get("NUMBA_CACHE_DIR") == cache:
+        env.pop("NUMBA_CACHE_DIR")
+        env["SMMS_CACHE_DIR"] = str(Path(cache).parent)
+    return env
+
+
+class LiveRun:
+    """One live run on this machine (context manager; :meth:`close` stops every process).
+
+    Parameters
+    ----------
+    scenario : str
+        Preset name or TOML path.
+    overrides : sequence of str
+        ``--set KEY=VALUE``.
+    lockstep : bool
+        Virtual clock (reproduces ``smms run``) instead of real time.
+    nodes_dir : Path
+        Where the nodes write their ``.mcap`` and ``.json`` files.
+    slaves_per_process : int
+    absent_after : float
+        Gateway absence timeout (real time), seconds.
+    run : str, optional
+        Run name (default ``live<pid>``).
+    record : bool
+        MCAP recordings.
+    timeout : float
+        Seconds any wait may take (start, clock progress, shutdown).
+    extra_lockstep_nodes : sequence of int
+        Sender ids of further lockstep participants (a test's packet injector).
+    """
+
+    def __init__(self, scenario: str, overrides: Sequence[str] = (), *, lockstep: bool = False,
+                 nodes_dir: str | Path, slaves_per_process: int = 1, absent_after: float = 0.1,
+                 run: str | None = None, record: bool = True, timeout: float = 60.0,
+                 extra_lockstep_nodes: Sequence[int] = ()) -> None:
+        from smms.scenario import load_scenario
+
+        self.scenario = str(scenario)
+        self.overrides = list(overrides)
+        self.sc = load_scenario(self.scenario, self.overrides)
+        self.lockstep = bool(lockstep)
+        self.nodes_dir = Path(nodes_dir)
+        self.groups = slave_groups(self.sc.N, slaves_per_process)
+        self.absent_after = float(absent_after)
+        self.run_name = run or f"live{os.getpid()}"
+        self.keys = Keys(self.run_name)
+        self.record = bool(record)
+        self.timeout = float(timeout)
+        self.extra = [int(i) for i in extra_lockstep_nodes]
+        self.key: SessionKey = generate_key()
+        self._keydir = Path(tempfile.mkdtemp(prefix="smms-key-"))  # 0700
+        self.key_file = write_key(self._keydir / "session.key", self.key)
+        self.specs: dict[str, tuple[str, tuple[int, ...]]] = {"netem": ("netem", ()),
+                                                             "gateway": ("gateway", ()),
+                                                             "master": ("master", ())}
+        for g in self.groups:
+            self.specs[node_name("slave", g)] = ("slave", g)
+        names = ["coordinator", *self.specs]
+        self.ports = {name: free_port() for name in names}
+        self.procs: dict[str, subprocess.Popen] = {}
+        self.tags: dict[str, int] = {}
+        self.t0: float | None = None
+        self.tr: Transport | None = None
+        self.wall_time = 0.0
+        self.startup_s = 0.0
+        self.interrupted = False
+
+    # ------------------------------------------------------------------ processes
+    def transport_config(self, name: str) -> TransportConfig:
+        """Full mesh: listen on the node's own loopback port, connect to every other."""
+        return TransportConfig(listen=(loopback(self.ports[name]),),
+                               connect=tuple(loopback(p) for n, p in self.ports.items()
+                                             if n != name))
+
+    def command(self, name: str, *, t0: float | None = None, tag: str = "") -> list[str]:
+        """The child's argument vector (no secret on it: the key is a file path)."""
+        role, slaves = self.specs[name]
+        cfg = self.transport_config(name)
+        cmd = [sys.executable, "-m", "smms.live", "node", role, self.scenario,
+               "--run", self.run_name, "--key-file", str(self.key_file),
+               "--out", str(self.nodes_dir), "--slave-processes", str(len(self.groups)),
+               "--absent-after", repr(self.absent_after), "--timeout", repr(self.timeout)]
+        for s in self.overrides:
+            cmd += ["--set", s]
+        for ep in cfg.listen:
+            cmd += ["--listen", ep]
+        for ep in cfg.connect:
+            cmd += ["--connect", ep]
+        if slaves:
+            cmd += ["--slaves", ",".join(map(str, slaves))]
+        if self.lockstep:
+            cmd.append("--lockstep")
+        if t0 is not None:
+            cmd += ["--t0", repr(t0)]
+        if tag:
+            cmd += ["--tag", tag]
+        if not self.record:
+            cmd.append("--no-record")
+        return cmd
+
+    def _spawn(self, name: str, **kw) -> subprocess.Popen:
+        tag = kw.get("tag", "")
+        log = open(self.nodes_dir / f"{name}{'.' + tag if tag else ''}.log", "wb")  # noqa: SIM115
+        env = child_env()
+        p = subprocess.Popen(self.command(name, **kw), stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, env=env)
+        log.close()
+        self.procs[name] = p
+        return p
+
+    def start(self) -> LiveRun:
+        """Warm the kernels, open the coordinator's session and start every node."""
+        self.nodes_dir.mkdir(parents=True, exist_ok=True)
+        t = time.perf_counter()
+        warm_kernels(self.sc)
+        self.startup_s = time.perf_counter() - t
+        self.tr = Transport(self.transport_config("coordinator"))
+        for name in self.specs:
+            self._spawn(name)
+        return self
+
+    def node_ids(self) -> list[int]:
+        return [node_id(role, sl) for role, sl in self.specs.values()]
+
+    def kill(self, name: str) -> None:
+        """SIGKILL one node's process (a crash: it writes nothing more)."""
+        p = self.procs[name]
+        p.kill()
+        p.wait(10)
+
+    def restart(self, name: str) -> None:
+        """Start a new incarnation of a killed real-time node; it joins at the current step."""
+        if self.lockstep:
+            raise ValueError("restart: only real-time runs let a node rejoin")
+        if self.t0 is None:
+            raise ValueError("restart: the run has not started")
+        self.tags[name] = self.tags.get(name, 0) + 1
+        self._spawn(name, t0=self.t0, tag=f"r{self.tags[name]}")
+
+    def _check_alive(self) -> None:
+        for name, p in self.procs.items():
+            if p.poll() is not None and p.returncode != 0:
+                log = self.nodes_dir / f"{name}.log"
+                tail = log.read_text(errors="replace")[-2000:] if log.exists() else ""
+                raise RuntimeError(f"live node {name} exited with code {p.returncode}:\n{tail}")
+
+    # ------------------------------------------------------------------ clock
+    def run_clock(self) -> None:
+        """Drive the run to its end: the lockstep clock, or START and the real-time wait."""
+        from smms.live.clock import LockstepCoordinator, announce_start
+
+        t_start = time.monotonic()
+        ids = self.node_ids()
+        if self.lockstep:
+            coord = LockstepCoordinator(self.tr, self.keys, self.key, ids + self.extra,
+                                        timeout=self.timeout, settle=0.3)
+            self.coordinator = coord
+            coord.run(lockstep_steps(self.sc.n_steps))
+        else:
+            self.t0 = announce_start(self.tr, self.keys, self.key, ids, timeout=self.timeout)
+            end = self.t0 + self.sc.duration
+            while time.time() < end:
+                time.sleep(min(0.1, max(end - time.time(), 0.0)))
+        self.wall_time = time.monotonic() - t_start
+
+    def wait(self, timeout: float | None = None) -> None:
+        """Wait for every node to exit (bounded); a node that does not is stopped."""
+        deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
+        for p in self.procs.values():
+            try:
+                p.wait(max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                pass
+        self.close()
+
+    def interrupt(self) -> None:
+        """Ctrl-C: SIGINT to every node (they flush their recordings and reports)."""
+        self.interrupted = True
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+
+    def close(self) -> None:
+        """Stop every process still running (SIGINT, then SIGKILL after 10 s), close the
+        session and delete the key file."""
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10.0
+        for p in self.procs.values():
+            try:
+                p.wait(max(deadline - time.monotonic(), 0.1))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+        if self.tr is not None:
+            self.tr.close()
+            self.tr = None
+        shutil.rmtree(self._keydir, ignore_errors=True)
+
+    def __enter__(self) -> LiveRun:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ result
+    def result(self):
+        """The merged :class:`smms.result.Result` of the node reports."""
+        res = merge_reports(self.sc, read_reports(self.nodes_dir),
+                            mode="lockstep" if self.lockstep else "realtime",
+                            wall_time=self.wall_time, interrupted=self.interrupted,
+                            key_fingerprint=self.key.fingerprint(), nodes_dir=self.nodes_dir)
+        res.summary["startup_s"] = self.startup_s
+        return res
+
+
+# --------------------------------------------------------------------------- merge
+def _ie(times: Sequence[float]) -> dict[str, Any]:
+    c = len(times)
+    if c < 2:
+        return {"count": c, "min": None, "mean": None, "max": None}
+    d = np.diff(np.asarray(times, dtype=float))
+    return {"count": c, "min": float(d.min()), "mean": float(d.sum() / (c - 1)),
+            "max": float(d.max())}
+
+
+def _rows_by_step(rep: dict, k: int) -> dict[int, list[float]]:
+    out: dict[int, list[float]] = {}
+    for r in [*rep.get("incarnations", []), rep]:
+        steps = r.get("log_steps", [])
+        rows = r.get("log_rows", {}).get(str(k), [])
+        out.update(zip(steps, rows, strict=False))
+    return out
+
+
+def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_time: float,
+                  interrupted: bool = False, key_fingerprint: str | None = None,
+                  nodes_dir: Path | None = None):
+    """A :class:`smms.result.Result` with every field of ``smms run --json`` built from the
+    node reports as :meth:`smms.result.Result.from_state` builds it from the engine, plus
+    ``summary["live"]``: mode, per-node loop timing (p50/p99/max, deadline misses), per
+    channel packets sent/received/rejected and one-way latency, netem link counters, per
+    kind totals.
+
+    Raises
+    ------
+    ValueError
+        If the master's report is missing (the run produced nothing to merge).
+    """
+    from smms.result import EVENT_KINDS, Result, final_sync_errors, settling_time
+
+    if "master" not in reports:
+        raise ValueError("live run: no report from the master node (see its log)")
+    N, n, A = sc.N, sc.n, sc.N + 1
+    width = 4 * n + sc.p
+    agent_rep: dict[int, dict] = {}
+    for rep in reports.values():
+        for k in rep.get("agents", []):
+            agent_rep[int(k)] = rep
+    S = np.full((A, width), np.nan)
+    for k, rep in agent_rep.items():
+        S[k] = rep["final_state"][str(k)]
+    master = reports["master"]
+    gw = reports.get("gateway", {})
+    steps = int(master["steps"])
+    log_steps = list(master["log_steps"])
+    L = len(log_steps)
+    full = np.full((L, A, width + n), np.nan)
+    for k, rep in agent_rep.items():
+        rows = _rows_by_step(rep, k)
+        for r, st in enumerate(log_steps):
+            if st in rows:
+                full[r, k] = rows[st]
+    t = np.asarray(log_steps, dtype=float) * sc.dt
+    q = full[:, :, :n]
+    err = np.linalg.norm(q[:, :1, :] - (q[:, 1:, :] - sc.offsets[None, 1:, :]), axis=2) \
+        if L else np.zeros((0, N))
+    sync_max = np.nanmax(err, axis=1) if L else np.zeros(0)
+    sync_ms = np.nanmean(err ** 2, axis=1) if L else np.zeros(0)
+    la = np.asarray(sc.log_agents, dtype=np.int64)
+    sel = full[:, la, :]
+
+    ctrl = [int(agent_rep[k]["control_updates"][str(k)]) if k in agent_rep else 0
+            for k in range(A)]
+    etc = sc.scheme == "etc"
+    ev: list[tuple[float, int, int, int]] = []
+    ctrl_ie = []
+    for k in range(A):
+        times = agent_rep[k]["control_times"][str(k)] if k in agent_rep else []
+        if etc:
+            ev += [(tt, k, 0, -1) for tt in times]
+            ctrl_ie.append(_ie(times))
+        else:
+            c = ctrl[k]
+            ctrl_ie.append({"count": c, "min": sc.dt if c > 1 else None,
+                            "mean": sc.dt if c > 1 else None, "max": sc.dt if c > 1 else None})
+    fwd_t = master.get("forward_times", [])
+    ev += [(tt, 0, 1, -1) for tt in fwd_t]
+    inst = gw.get("instants", [])
+    for tt, _step, picked in inst:
+        p = picked[0] + 1 if len(picked) == 1 else -2
+        ev += [(tt, p if p > 0 else -1, 2, p)]
+    ev.sort(key=lambda e: (e[0], e[2]))
+    events = {"t": np.array([e[0] for e in ev], dtype=float),
+              "agent": np.array([e[1] for e in ev], dtype=np.int64),
+              "kind": np.array([e[2] for e in ev], dtype=np.int64),
+              "slave": np.array([e[3] for e in ev], dtype=np.int64)}
+    fwd, bwd = len(fwd_t), len(inst)
+    periodic = steps // sc.h_steps + 1
+    errs = final_sync_errors(S, sc.offsets)
+    statuses = {name: r.get("status") for name, r in reports.items()}
+    if any(s == "diverged" for s in statuses.values()):
+        status = "diverged"
+    elif interrupted or any(s == "interrupted" for s in statuses.values()):
+        status = "interrupted"
+    elif any(s == "error" for s in statuses.values()):
+        status = "error"
+    else:
+        status = "ok"
+    picks = gw.get("picks", [0] * N)
+    summary: dict[str, Any] = {
+        "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
+        "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
+        "log_dt_effective": sc.log_every * sc.dt,
+        "status": status, "t_end": steps * sc.dt, "steps": steps,
+        "final_sync_error": float(np.nanmax(errs)) if N else 0.0,
+        "sync_error_rms": float(math.sqrt(np.nanmean(sync_ms))) if L else None,
+        "sync_error_max": float(np.nanmax(sync_max)) if L else None,
+        "sync_error_initial": float(sync_max[0]) if L else None,
+        "settling_time": settling_time(t, sync_max),
+        "control_updates": ctrl, "control_updates_total": int(sum(ctrl)),
+        "transmissions": {"forward": fwd, "backward": bwd},
+        "periodic_transmissions": periodic,
+        "transmissions_saved_pct": {"forward": 100.0 * (1 - fwd / periodic),
+                                    "backward": 100.0 * (1 - bwd / periodic)},
+        "control_updates_saved_pct": 100.0 * (1 - sum(ctrl) / (A * (steps + 1))),
+        "tod_picks": [int(v) for v in picks],
+        "min_inter_event": {"control": [d["min"] for d in ctrl_ie],
+                            "forward": _ie(fwd_t)["min"],
+                            "backward": _ie([i[0] for i in inst])["min"]},
+        "inter_event": {"control": ctrl_ie, "forward": _ie(fwd_t),
+                        "backward": _ie([i[0] for i in inst])},
+        "theta_error_final": np.linalg.norm(S[:, 4 * n:] - sc.theta, axis=1).tolist(),
+        "Q": gw.get("Q"), "events_logged": len(ev), "events_total": len(ev),
+        "events_truncated": False, "wall_time_s": wall_time,
+        "robot_steps_per_s": A * steps / wall_time if wall_time > 0 else None,
+    }
+    trig = sc.data["trigger"]
+    if "kind" in trig:  # the trigger families of the engine (the nodes run "paper")
+        summary["triggers"] = {"control": trig["kind"],
+                               "communication": trig.get("comm_kind", "paper")}
+    if gw.get("certificate") is not None:
+        summary["certificate"] = gw["certificate"]
+    errors = {name: r["error"] for name, r in reports.items() if r.get("error")}
+    if status == "diverged":
+        msg = next(v for name, v in errors.items() if statuses[name] == "diverged")
+        summary["divergence"] = {"time": steps * sc.dt, "agent": None, "quantity": None,
+                                 "message": msg}
+    summary["live"] = live_stats(reports, mode=mode, key_fingerprint=key_fingerprint,
+                                 nodes_dir=nodes_dir, errors=errors)
+    assert EVENT_KINDS == ("control", "forward", "backward")
+    extra = {}
+    if {"net_err_max", "net_err_mean"} <= {f.name for f in dataclasses.fields(Result)}:
+        # the network-induced error |x̂_i − x_si| at the log rows (x̂ after the instant)
+        xh = dict((int(st), v) for st, v in gw.get("xhat_log", []))
+        net = np.full((L, N), np.nan)
+        for r, st in enumerate(log_steps):
+            if st in xh:
+                d = np.asarray(xh[st]).reshape(N, n) - full[r, 1:, 2 * n:3 * n]
+                net[r] = np.linalg.norm(d, axis=1)
+        nmax = np.nanmax(net, axis=1) if L else np.zeros(0)
+        nmean = np.nanmean(net, axis=1) if L else np.zeros(0)
+        extra = {"net_err_max": nmax, "net_err_mean": nmean}
+        summary["network_error"] = {
+            "max": float(np.nanmax(nmax)) if L else None,
+            "mean": float(np.nanmean(nmean)) if L else None,
+            "rms_of_max": float(math.sqrt(np.nanmean(nmax ** 2))) if L else None,
+            "final_max": float(nmax[-1]) if L else None}
+    return Result(scenario=sc, t=t, q=sel[:, :, :n].copy(), dq=sel[:, :, n:2 * n].copy(),
+                  x=sel[:, :, 2 * n:3 * n].copy(), dx=sel[:, :, 3 * n:4 * n].copy(),
+                  theta_hat=sel[:, :, 4 * n:width].copy(), tau=sel[:, :, width:].copy(),
+                  log_agents=la, sync=err[:, :min(N, 64)].copy(), sync_max=sync_max,
+                  sync_ms=sync_ms, events=events, summary=summary, theta=sc.theta.copy(),
+                  offsets=sc.offsets.copy(), final_state=S, **extra)
+
+
+def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
+               key_fingerprint: str | None = None, nodes_dir: Path | None = None,
+               errors: dict[str, str] | None = None) -> dict[str, Any]:
+    """The timing and network part of a live summary (see :func:`merge_reports`)."""
+    nodes = {}
+    channels: dict[str, dict[str, Any]] = {}
+    rejected_total: dict[str, int] = {}
+    for name, r in sorted(reports.items()):
+        loop = r.get("loop")
+        nodes[name] = {"role": r["role"], "status": r["status"], "steps": r["steps"],
+                       "start_step": r.get("start_step", 0),
+                       "incarnations": 1 + len(r.get("incarnations", [])),
+                       "loop": loop, "receiver": r.get("receiver"),
+                       "mcap": r.get("mcap"), "mcap_counts": r.get("mcap_counts")}
+        for key, c in r.get("channels", {}).items():
+            ch = channels.setdefault(key, {"sent": 0, "received": 0, "rejected": {},
+                                           "latency": None, "receivers": []})
+            ch["sent"] += c["sent"]
+            ch["received"] += c["received"]
+            for why, v in c["rejected"].items():
+                ch["rejected"][why] = ch["rejected"].get(why, 0) + v
+                rejected_total[why] = rejected_total.get(why, 0) + v
+            if c["received"]:
+                ch["receivers"].append({"node": name, **c["latency"]})
+    for ch in channels.values():  # the worst receiver's latency is the channel's
+        lat = [x for x in ch["receivers"] if x["count"]]
+        if lat:
+            ch["latency"] = {"p50": max(x["p50"] for x in lat),
+                             "p99": max(x["p99"] for x in lat),
+                             "max": max(x["max"] for x in lat)}
+    robots = [v["loop"] for v in nodes.values() if v["loop"]]
+    netem = reports.get("netem", {})
+    out: dict[str, Any] = {
+        "mode": mode, "nodes": nodes, "channels": channels,
+        "rejected": rejected_total, "links": netem.get("links"), "faults": netem.get("faults"),
+        "deadline_misses": sum(v["deadline_misses"] for v in robots) if robots else None,
+        "loop_p99_max": max(v["work_p99"] for v in robots) if robots else None,
+        "key_fingerprint": key_fingerprint,
+        "recordings": str(nodes_dir) if nodes_dir is not None else None,
+    }
+    if errors:
+        out["errors"] = errors
+    return out
