@@ -242,3 +242,18 @@ def test_sine_delay_within_bound_and_rate(bound, period, phase):
     assert np.all(T >= -1e-15) and np.all(T <= bound + 1e-12)
     assert np.max(np.abs(np.diff(T) / np.diff(t))) <= dm.rate * (1 + 1e-6)
     assert dm.rate == pytest.approx(np.pi * bound / period)
+
+
+@pytest.mark.parametrize("preset", ["paper-etc", "ur5-etc"])
+def test_network_error_logged(preset):
+    """|x̂_i − x_si| is logged: zero after every instant when every slave transmits every step
+    (protocol all, h = dt), positive under TOD at h = 20 ms; summary fields present."""
+    sc = load_scenario(preset, {"duration": 0.3, "network.protocol": "all", "network.h": 0.001,
+                                "log_dt": 0.01})
+    res = simulate(sc)
+    assert np.all(res.net_err_max[1:] == 0.0) and np.all(res.net_err_mean[1:] == 0.0)
+    res = simulate(load_scenario(preset, {"duration": 0.3}))
+    assert np.all(res.net_err_mean[1:] <= res.net_err_max[1:] + 1e-15)
+    assert res.net_err_max[1:].max() > 0
+    ne = res.summary["network_error"]
+    assert ne["max"] >= ne["rms_of_max"] >= 0 and ne["final_max"] == res.net_err_max[-1]

@@ -409,7 +409,7 @@ def agent_target(agp, net, k, out):
 
 # --------------------------------------------------------------------------- bookkeeping
 @njit(cache=True)
-def log_row(row, t, agp, ags, bk, saturate):
+def log_row(row, t, agp, ags, net, bk, saturate):
     """One decimated log row: full states of the logged agents (applied torque, after
     saturation), sync errors |q_m − (q_si − γ_i)| of every slave."""
     n = ags.tau.shape[1]
@@ -444,6 +444,20 @@ def log_row(row, t, agp, ags, bk, saturate):
             bk.log_sync[row, i - 1] = math.sqrt(e2)
     bk.log_sync_stats[row, 0] = math.sqrt(mx)
     bk.log_sync_stats[row, 1] = ms / (A - 1)
+    # the network-induced error |x̂_i − x_si| (what TOD weighs, eq. (greatest_error))
+    nmx = 0.0
+    nsum = 0.0
+    for i in range(1, A):
+        e2 = 0.0
+        for j in range(n):
+            e = net.xhat[i - 1, j] - ags.S[i, 2 * n + j]
+            e2 += e * e
+        d = math.sqrt(e2)
+        nsum += d
+        if d > nmx:
+            nmx = d
+    bk.log_sync_stats[row, 2] = nmx
+    bk.log_sync_stats[row, 3] = nsum / (A - 1)
 
 
 @njit(cache=True)
@@ -568,7 +582,7 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
                         ags.tau[k, j] = ags.tau_end[k, j]
             row = bk.ist[S_LOGROW]
             if row < bk.log_t.shape[0]:
-                log_row(row, t, agp, ags, bk, cst.saturate != 0)
+                log_row(row, t, agp, ags, net, bk, cst.saturate != 0)
                 bk.ist[S_LOGROW] = row + 1
     return bk.ist[S_STATUS]
 
@@ -597,7 +611,7 @@ def initialize(ch, cst, agp, ags, net, bk, w):
     if not (master_send(ags, net, bk, 0.0, 0)
             and slave_instant(ags, net, bk, cst.protocol, 0.0, 0)):
         bk.ist[S_STATUS] = STATUS_OVERFLOW
-    log_row(0, 0.0, agp, ags, bk, cst.saturate != 0)
+    log_row(0, 0.0, agp, ags, net, bk, cst.saturate != 0)
     bk.ist[S_LOGROW] = 1
     return bk.ist[S_STATUS]
 

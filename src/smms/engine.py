@@ -270,8 +270,9 @@ def _master_send(ag, lg, t, step, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val, 
 
 @njit(cache=True)
 def _log_row(row, t, ag, lg, A, saturate, log_idx, log_t, log_q, log_dq, log_x, log_dx,
-             log_th, log_tau, log_sync, log_sync_stats):
-    """Write one decimated log row: full states of the logged agents, sync errors of all.
+             log_th, log_tau, log_sync, log_sync_stats, xhat):
+    """Write one decimated log row: full states of the logged agents, sync errors of all
+    (max and mean square over slaves), and the network-induced error |x̂_i − x_si| (max, mean).
     The logged torque is the applied one (after saturation, before external forces)."""
     log_t[row] = t
     for a in range(log_idx.shape[0]):
@@ -304,6 +305,18 @@ def _log_row(row, t, ag, lg, A, saturate, log_idx, log_t, log_q, log_dq, log_x, 
             log_sync[row, i] = math.sqrt(e2)
     log_sync_stats[row, 0] = math.sqrt(mx)
     log_sync_stats[row, 1] = ms / N
+    # the network-induced error |x̂_i − x_si| (what TOD weighs, eq. (greatest_error))
+    nmx = 0.0
+    nsum = 0.0
+    for i in range(N):
+        d0 = xhat[i, 0] - _get(ag, lg, i + 1, R_S + 4)
+        d1 = xhat[i, 1] - _get(ag, lg, i + 1, R_S + 5)
+        d = math.sqrt(d0 * d0 + d1 * d1)
+        nsum += d
+        if d > nmx:
+            nmx = d
+    log_sync_stats[row, 2] = nmx
+    log_sync_stats[row, 3] = nsum / N
 
 
 @njit(cache=True)
@@ -495,7 +508,7 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
             row = ist[S_LOGROW]
             if row < log_t.shape[0]:
                 _log_row(row, t, ag, lg, A, saturate, log_idx, log_t, log_q, log_dq, log_x,
-                         log_dx, log_th, log_tau, log_sync, log_sync_stats)
+                         log_dx, log_th, log_tau, log_sync, log_sync_stats, xhat)
                 ist[S_LOGROW] = row + 1
     return ist[S_STATUS]
 
@@ -524,6 +537,6 @@ def initialize(ag, fcfg, icfg, ist, xbar_m, xhat, xbar_s, fbuf_step, fbuf_slave,
                           ev_slave):
         ist[S_STATUS] = STATUS_OVERFLOW
     _log_row(0, 0.0, ag, lg, A, icfg[I_SATURATE] != 0, log_idx, log_t, log_q, log_dq, log_x,
-             log_dx, log_th, log_tau, log_sync, log_sync_stats)
+             log_dx, log_th, log_tau, log_sync, log_sync_stats, xhat)
     ist[S_LOGROW] = 1
     return ist[S_STATUS]

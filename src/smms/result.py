@@ -10,6 +10,8 @@ field             shape            meaning
 ``sync``          (L, min(N, 64))  |q_m − (q_si − γ_i)| of the first slaves
 ``sync_max``      (L,)             max over all slaves of the same
 ``sync_ms``       (L,)             mean over all slaves of its square
+``net_err_max``   (L,)             network-induced error max_i |x̂_i − x_si| (what TOD weighs)
+``net_err_mean``  (L,)             mean over slaves of the same
 ``events``        dict of (E,)     ``t``, ``agent``, ``kind`` (0 control, 1 forward,
                                    2 backward), ``slave`` (picked slave, −2 all, −1 n/a)
 ================  ===============  ==============================================================
@@ -56,6 +58,8 @@ class Result:
     theta: np.ndarray  # true parameters (A, p)
     offsets: np.ndarray  # (A, n)
     final_state: np.ndarray = field(repr=False, default=None)
+    net_err_max: np.ndarray = field(repr=False, default=None)
+    net_err_mean: np.ndarray = field(repr=False, default=None)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -77,6 +81,8 @@ class Result:
         ok_rows = slice(0, rows)
         sync_ms = st.log_sync_stats[ok_rows, 1].copy()
         sync_max = st.log_sync_stats[ok_rows, 0].copy()
+        net_max = st.log_sync_stats[ok_rows, 2].copy()
+        net_mean = st.log_sync_stats[ok_rows, 3].copy()
         t = st.log_t[ok_rows].copy()
         periodic = steps // sc.h_steps + 1
         ctrl = st.st_ctrl[:, E.ST_COUNT].astype(int).tolist()
@@ -105,6 +111,11 @@ class Result:
             "sync_error_max": float(np.nanmax(sync_max)) if rows else None,
             "sync_error_initial": float(sync_max[0]) if rows else None,
             "settling_time": settling_time(t, sync_max),
+            "network_error": {
+                "max": float(np.nanmax(net_max)) if rows else None,
+                "mean": float(np.nanmean(net_mean)) if rows else None,
+                "rms_of_max": float(math.sqrt(np.nanmean(net_max ** 2))) if rows else None,
+                "final_max": float(net_max[-1]) if rows else None},
             "control_updates": ctrl,
             "control_updates_total": int(sum(ctrl)),
             "transmissions": {"forward": fwd, "backward": bwd},
@@ -148,7 +159,8 @@ class Result:
             theta_hat=st.log_th[ok_rows].copy(), tau=st.log_tau[ok_rows].copy(),
             log_agents=st.log_idx.copy(), sync=st.log_sync[ok_rows].copy(), sync_max=sync_max,
             sync_ms=sync_ms, events=events, summary=summary, theta=sc.theta.copy(),
-            offsets=sc.offsets.copy(), final_state=S,
+            offsets=sc.offsets.copy(), final_state=S, net_err_max=net_max,
+            net_err_mean=net_mean,
         )
 
     # ------------------------------------------------------------------ views
@@ -188,7 +200,8 @@ class Result:
             out / "result.npz", t=self.t, q=self.q, dq=self.dq, x=self.x, dx=self.dx,
             theta_hat=self.theta_hat, tau=self.tau, log_agents=self.log_agents, sync=self.sync,
             sync_max=self.sync_max, sync_ms=self.sync_ms, theta=self.theta, offsets=self.offsets,
-            final_state=self.final_state,
+            final_state=self.final_state, net_err_max=self.net_err_max,
+            net_err_mean=self.net_err_mean,
             **{f"events_{k}": v for k, v in self.events.items()})
         self.scenario.save(out / "scenario.toml")
         if plots:
@@ -211,7 +224,9 @@ class Result:
                    theta_hat=z["theta_hat"], tau=z["tau"], log_agents=z["log_agents"],
                    sync=z["sync"], sync_max=z["sync_max"], sync_ms=z["sync_ms"], events=events,
                    summary=summary, theta=z["theta"], offsets=z["offsets"],
-                   final_state=z["final_state"])
+                   final_state=z["final_state"],
+                   net_err_max=z["net_err_max"] if "net_err_max" in z.files else None,
+                   net_err_mean=z["net_err_mean"] if "net_err_mean" in z.files else None)
 
 
 def final_sync_errors(S: np.ndarray, offsets: np.ndarray) -> np.ndarray:

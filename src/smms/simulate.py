@@ -277,7 +277,7 @@ def book_arrays(sc: Scenario) -> dict[str, np.ndarray]:
         log_dq=np.full((L, la, n), np.nan), log_x=np.full((L, la, n), np.nan),
         log_dx=np.full((L, la, n), np.nan), log_th=np.full((L, la, sc.p), np.nan),
         log_tau=np.full((L, la, n), np.nan), log_sync=np.full((L, n_sync), np.nan),
-        log_sync_stats=np.full((L, 2), np.nan), trig=np.zeros((A, 2)))
+        log_sync_stats=np.full((L, 4), np.nan), trig=np.zeros((A, 2)))
 
 
 def trigger_families(sc: Scenario) -> tuple[int, int, np.ndarray, np.ndarray]:
