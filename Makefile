@@ -22,7 +22,16 @@ $(VENV)/.stamp-test: pyproject.toml | $(VENV)/bin/python
 run: $(VENV)/.stamp-run
 	$(VENV)/bin/smms run --out $(OUT)
 
-test: $(VENV)/.stamp-test
+# the browser tests drive Debian's chromium (Playwright's own browser download cannot work
+# offline); installed here when missing and possible (root + apt), else those tests skip
+CHROMIUM ?= /usr/bin/chromium
+$(CHROMIUM):
+	@if command -v apt-get >/dev/null 2>&1 && [ "$$(id -u)" = 0 ]; then \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) \
+	  >/dev/null 2>&1 || echo "chromium could not be installed: browser tests will skip"; \
+	else echo "chromium missing (needs root + apt): browser tests will skip"; fi
+
+test: $(VENV)/.stamp-test | $(CHROMIUM)
 	$(PY) -m pytest -rs -q
 
 bench: $(VENV)/.stamp-test
