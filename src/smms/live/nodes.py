@@ -67,6 +67,7 @@ from smms.live.messages import (
 from smms.live.transport import Keys, Transport, TransportConfig
 
 ROLES = ("master", "slave", "gateway", "netem")
+LINGER = 0.3  # s a real-time node stays subscribed after its last step
 
 
 def lockstep_steps(n_steps: int) -> int:
@@ -435,6 +436,7 @@ class Node:
         self.loop = RealtimeLoop(self.dt, self.realtime_step)
         st = self.loop.run(self.n_steps + 1 - start)
         self.loop_stats = st.as_dict()
+        self.stop_event.wait(LINGER)  # late packets of the others are still counted
         if self.stop_event.is_set() and self.status == "ok":
             self.status = "interrupted"
 
@@ -478,6 +480,21 @@ def _json_safe(obj):
 STATE_FIELDS = ("q", "dq", "x", "dx", "theta_hat", "tau")
 
 
+def _warm_robot(kern, agents: list[int]) -> None:
+    """Call every kernel a node uses once on a throwaway copy, so that loading the compiled
+    code (≈ 2 s here) happens before the clock starts, not in the first steps."""
+    kern.initialize(agents)
+    kern.set_received(mean_slaves=np.zeros(kern.n), master=np.zeros(kern.n))
+    kern.step(0, agents)
+    kern.step_end(agents)
+    for k in agents:
+        kern.comm_fires(k, np.zeros(kern.n), kern.dt)
+        kern.control_event(k, kern.dt)
+        kern.take_update(k)
+        kern.state(k)
+        kern.tau(k)
+
+
 class _RobotNode(Node):
     """A node that owns some agents (``agents``: 0 = master, i = slave i)."""
 
@@ -498,6 +515,7 @@ class _RobotNode(Node):
             raise ValueError(f"--slaves {bad}: the scenario has slaves 1..{sc.N}")
         Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)
         self.kern = AgentKernels(sc, Q=Q)
+        _warm_robot(AgentKernels(sc, Q=Q), self.agents)
         self.n = sc.n
         self.updates = {k: 1 for k in self.agents}  # t = 0 counts (as the engine)
         self.control_t: dict[int, list[float]] = {k: [0.0] for k in self.agents}
@@ -523,6 +541,8 @@ class _RobotNode(Node):
         self.log_steps.append(step)
         t = step * self.dt
         for k in self.agents:
+            if self.sc.scheme == "etcom" and step > 0:
+                self.kern.take_update(k)  # the logged torque is the applied (continuous) one
             d = self._state_dict(k)
             self.log_rows[k].append(np.concatenate([d[f] for f in STATE_FIELDS]).tolist())
             r = self.agent_rec[k]
@@ -740,6 +760,10 @@ class GatewayNode(Node):
                           absent_after=math.inf if spec.lockstep else spec.absent_after,
                           hold_init=sc.q0[1:].copy() if init else None)
         self.Q = np.asarray(Q, dtype=float)
+        warm = Gateway(sc.N, sc.n, sc.protocol, Q=self.Q, rng_state=rng)
+        for i in range(sc.N):  # load the compiled picks before the clock starts
+            warm.update(i, np.zeros(sc.n), 0.0)
+        warm.instant(0.0)
         self.pending: dict[int, Message] = {}
         self.fired = False
         self.lock = threading.Lock()
@@ -895,7 +919,7 @@ class NetemNode(Node):
             self.forwarders.append(Forwarder(
                 self.tr, r.src, r.dst, r.link, clock=time.time, t0=self.t0,
                 on_forward=lambda t, d, r=r: self._on_forward(r, t, d)))
-        end = self.t0 + (self.n_steps + 1) * self.dt + 0.2
+        end = self.t0 + (self.n_steps + 1) * self.dt + LINGER
         while time.time() < end and not self.stop_event.wait(0.05):
             pass
         for f in self.forwarders:

@@ -282,12 +282,16 @@ class LiveRun:
 
 # --------------------------------------------------------------------------- merge
 def _ie(times: Sequence[float]) -> dict[str, Any]:
+    """Inter-event statistics as the engine accumulates them (sequential sum of t − last)."""
     c = len(times)
     if c < 2:
         return {"count": c, "min": None, "mean": None, "max": None}
-    d = np.diff(np.asarray(times, dtype=float))
-    return {"count": c, "min": float(d.min()), "mean": float(d.sum() / (c - 1)),
-            "max": float(d.max())}
+    lo, hi, total = math.inf, -math.inf, 0.0
+    last = float(times[0])
+    for t in times[1:]:
+        d = float(t) - last
+        lo, hi, total, last = min(lo, d), max(hi, d), total + d, float(t)
+    return {"count": c, "min": lo, "mean": total / (c - 1), "max": hi}
 
 
 def _rows_by_step(rep: dict, k: int) -> dict[int, list[float]]:
@@ -339,10 +343,10 @@ def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_tim
                 full[r, k] = rows[st]
     t = np.asarray(log_steps, dtype=float) * sc.dt
     q = full[:, :, :n]
-    err = np.linalg.norm(q[:, :1, :] - (q[:, 1:, :] - sc.offsets[None, 1:, :]), axis=2) \
-        if L else np.zeros((0, N))
-    sync_max = np.nanmax(err, axis=1) if L else np.zeros(0)
-    sync_ms = np.nanmean(err ** 2, axis=1) if L else np.zeros(0)
+    e2 = ((q[:, :1, :] - (q[:, 1:, :] - sc.offsets[None, 1:, :])) ** 2).sum(axis=2)
+    err = np.sqrt(e2)  # as the engine's log: sqrt of the summed squares, mean of e2 / N
+    sync_max = np.sqrt(np.nanmax(e2, axis=1)) if L else np.zeros(0)
+    sync_ms = np.nansum(e2, axis=1) / np.sum(np.isfinite(e2), axis=1) if L else np.zeros(0)
     la = np.asarray(sc.log_agents, dtype=np.int64)
     sel = full[:, la, :]
 
@@ -356,10 +360,8 @@ def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_tim
         if etc:
             ev += [(tt, k, 0, -1) for tt in times]
             ctrl_ie.append(_ie(times))
-        else:
-            c = ctrl[k]
-            ctrl_ie.append({"count": c, "min": sc.dt if c > 1 else None,
-                            "mean": sc.dt if c > 1 else None, "max": sc.dt if c > 1 else None})
+        else:  # an update at every step end (t = n·dt, as the engine's clock)
+            ctrl_ie.append(_ie([j * sc.dt for j in range(ctrl[k])]))
     fwd_t = master.get("forward_times", [])
     ev += [(tt, 0, 1, -1) for tt in fwd_t]
     inst = gw.get("instants", [])
