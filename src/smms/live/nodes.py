@@ -549,6 +549,16 @@ class _RobotNode(Node):
             if r is not None:
                 r.state(t, d)
 
+    def initialize(self) -> None:
+        """t = 0: every own agent computes its first torque (a control event under ``etc``,
+        recorded as the engine logs it)."""
+        self.kern.initialize(self.agents)
+        if self.sc.scheme == "etc":
+            for k in self.agents:
+                r = self.agent_rec[k]
+                if r is not None:
+                    r.event(0.0, "control", agent=k)
+
     def advance(self, n: int) -> int:
         """RK4 step n → n + 1 of the own agents and the step-end screen (run_local order)."""
         self.kern.step(n, self.agents)
@@ -628,7 +638,7 @@ class MasterNode(_RobotNode):
         return f
 
     def init_phase(self) -> int:
-        self.kern.initialize([0])
+        self.initialize()
         self.log(0)
         return self._send(0)
 
@@ -699,14 +709,14 @@ class SlaveNode(_RobotNode):
         return f
 
     def init_phase(self) -> int:
-        self.kern.initialize(self.agents)
+        self.initialize()
         self.log(0)
         return sum(self._report_x(k, 0, False) for k in self.agents)
 
     def join_phase(self, n: int) -> None:
         """A restarted slave joins at step n: a fresh robot at its initial state (the same
         kernels), reporting from step n on."""
-        self.kern.initialize(self.agents)
+        self.initialize()
         for k in self.agents:
             self._report_x(k, n, False)
 

@@ -129,6 +129,8 @@ class LiveRun:
         self.wall_time = 0.0
         self.startup_s = 0.0
         self.interrupted = False
+        self.coordinator = None
+        self.lockstep_stats = None
 
     # ------------------------------------------------------------------ processes
     def transport_config(self, name: str) -> TransportConfig:
@@ -212,7 +214,7 @@ class LiveRun:
     # ------------------------------------------------------------------ clock
     def run_clock(self) -> None:
         """Drive the run to its end: the lockstep clock, or START and the real-time wait."""
-        from smms.live.clock import LockstepCoordinator, announce_start
+        from smms.live.clock import LockstepCoordinator
 
         t_start = time.monotonic()
         ids = self.node_ids()
@@ -220,13 +222,28 @@ class LiveRun:
             coord = LockstepCoordinator(self.tr, self.keys, self.key, ids + self.extra,
                                         timeout=self.timeout, settle=0.3)
             self.coordinator = coord
-            coord.run(lockstep_steps(self.sc.n_steps))
+            self.lockstep_stats = coord.run(lockstep_steps(self.sc.n_steps))
         else:
-            self.t0 = announce_start(self.tr, self.keys, self.key, ids, timeout=self.timeout)
-            end = self.t0 + self.sc.duration
-            while time.time() < end:
-                time.sleep(min(0.1, max(end - time.time(), 0.0)))
+            self.start_realtime()
+            self.finish_realtime()
         self.wall_time = time.monotonic() - t_start
+
+    def start_realtime(self) -> float:
+        """Wait for every node's HELLO and publish START; returns the epoch t0."""
+        from smms.live.clock import announce_start
+
+        self.t0 = announce_start(self.tr, self.keys, self.key, self.node_ids(),
+                                 timeout=self.timeout)
+        sys.stderr.write(f"smms live: started (t0 = {self.t0:.3f})\n")
+        sys.stderr.flush()
+        return self.t0
+
+    def finish_realtime(self) -> None:
+        """Sleep until the run's end (t0 + duration)."""
+        end = self.t0 + self.sc.duration
+        while time.time() < end:
+            time.sleep(min(0.1, max(end - time.time(), 0.0)))
+        self.wall_time = self.sc.duration
 
     def wait(self, timeout: float | None = None) -> None:
         """Wait for every node to exit (bounded); a node that does not is stopped."""
