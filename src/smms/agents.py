@@ -172,7 +172,7 @@ class AgentKernels:
             if not self.closed_form:
                 m = st.model
                 if self.continuous and not logging:
-                    CE._absum(st.ags, k)
+                    CE.state_abs_sum(st.ags, k)
                 else:
                     CE.step_end_outputs(m.chain, st.cst, st.agp, k, st.ags, st.work)
             s = self.state(k)

@@ -15,7 +15,7 @@ X_i                  ``E[i]``, ``r[i]``          parent → link i: ω' = E ω, 
 S_i                  ``axis[i]``, ``jtype[i]``   (u, 0) revolute, (0, u) prismatic
 v_i, v_r,i, a_r,i    ``v``, ``vr``, ``ar``       J q̇, J b, J a + J̇ b (+ base acceleration)
 ψ_i                  ``psi``                     J r (the adaptation law's weights)
-B(I, v)              :func:`_christoffel_force`  ½ (v ×* I + (I v) ×̄ − I v ×)
+B(I, v)              :func:`christoffel_force`  ½ (v ×* I + (I v) ×̄ − I v ×)
 ===================  ==========================  ============================================
 
 Sign convention (as :mod:`smms.robots.planar2`, DESIGN §1, property P6 of the paper)::
@@ -31,7 +31,7 @@ with C the **Christoffel** matrix (Ṁ − 2C skew, property P2) and G the gravi
 skew-symmetry of Ṁ − 2C by finite differences).
 
 ``Yᵀ r`` needs no Y: link i's block is the gradient of ψ_iᵀ f_i(θ_i) in θ_i, and f_i is linear
-in θ_i, so it is a handful of bilinear forms of the link's motion vectors (:func:`_grad_bilinear`).
+in θ_i, so it is a handful of bilinear forms of the link's motion vectors (:func:`grad_bilinear`).
 
 References
 ----------
@@ -51,6 +51,17 @@ from typing import Any
 
 import numpy as np
 from numba import njit
+
+from smms.robots.spatial import (
+    christoffel_force,
+    grad_bilinear,
+    inertia_times,
+    mcross,
+    tup6,
+    xforce,
+    xforce_add,
+    xmotion,
+)
 
 NPL = 10  #: dynamic parameters per link
 REVOLUTE, PRISMATIC = 0, 1
@@ -97,117 +108,6 @@ def theta_of(desc) -> np.ndarray:
     th = np.asarray(desc.inertia, dtype=float).reshape(-1)
     arm = np.asarray(desc.armature, dtype=float)
     return np.concatenate([th, arm]) if np.any(arm != 0) else th.copy()
-
-
-# --------------------------------------------------------------------------- spatial algebra
-@njit(cache=True, inline="always")
-def _cross3(a0, a1, a2, b0, b1, b2):
-    return a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0
-
-
-@njit(cache=True, inline="always")
-def _xmotion(E, r, i, m, out, k):  # noqa: N803
-    """out[k] = X_i m (m a 6-tuple in the parent's coordinates)."""
-    w0, w1, w2 = m[0], m[1], m[2]
-    c0, c1, c2 = _cross3(r[i, 0], r[i, 1], r[i, 2], w0, w1, w2)
-    u0 = m[3] - c0
-    u1 = m[4] - c1
-    u2 = m[5] - c2
-    for a in range(3):
-        out[k, a] = E[i, a, 0] * w0 + E[i, a, 1] * w1 + E[i, a, 2] * w2
-        out[k, 3 + a] = E[i, a, 0] * u0 + E[i, a, 1] * u1 + E[i, a, 2] * u2
-
-
-@njit(cache=True, inline="always")
-def _xforce(E, r, i, f):  # noqa: N803
-    """X_iᵀ f as a 6-tuple (f a force 6-tuple in link i's coordinates → its parent's)."""
-    g0 = E[i, 0, 0] * f[3] + E[i, 1, 0] * f[4] + E[i, 2, 0] * f[5]
-    g1 = E[i, 0, 1] * f[3] + E[i, 1, 1] * f[4] + E[i, 2, 1] * f[5]
-    g2 = E[i, 0, 2] * f[3] + E[i, 1, 2] * f[4] + E[i, 2, 2] * f[5]
-    n0 = E[i, 0, 0] * f[0] + E[i, 1, 0] * f[1] + E[i, 2, 0] * f[2]
-    n1 = E[i, 0, 1] * f[0] + E[i, 1, 1] * f[1] + E[i, 2, 1] * f[2]
-    n2 = E[i, 0, 2] * f[0] + E[i, 1, 2] * f[1] + E[i, 2, 2] * f[2]
-    c0, c1, c2 = _cross3(r[i, 0], r[i, 1], r[i, 2], g0, g1, g2)
-    return n0 + c0, n1 + c1, n2 + c2, g0, g1, g2
-
-
-@njit(cache=True, inline="always")
-def _xforce_add(E, r, i, f, out, k):  # noqa: N803
-    """out[k] += X_iᵀ f (f a force 6-tuple in link i's coordinates, the sum in its parent's)."""
-    g = _xforce(E, r, i, f)
-    for c in range(6):
-        out[k, c] += g[c]
-
-
-@njit(cache=True, inline="always")
-def _inertia_times(th, o, m0, m1, m2, m3, m4, m5):
-    """I(θ_link) m for the link whose 10 parameters start at th[o]: (Ī ω + h × v, m v − h × ω)."""
-    ms = th[o]
-    h0, h1, h2 = th[o + 1], th[o + 2], th[o + 3]
-    ixx, ixy, iyy, ixz, iyz, izz = th[o + 4], th[o + 5], th[o + 6], th[o + 7], th[o + 8], th[o + 9]
-    a0, a1, a2 = _cross3(h0, h1, h2, m3, m4, m5)
-    b0, b1, b2 = _cross3(h0, h1, h2, m0, m1, m2)
-    return (ixx * m0 + ixy * m1 + ixz * m2 + a0,
-            ixy * m0 + iyy * m1 + iyz * m2 + a1,
-            ixz * m0 + iyz * m1 + izz * m2 + a2,
-            ms * m3 - b0, ms * m4 - b1, ms * m5 - b2)
-
-
-@njit(cache=True, inline="always")
-def _mcross(a, b):
-    """Motion cross product a × b of two 6-tuples."""
-    c0, c1, c2 = _cross3(a[0], a[1], a[2], b[0], b[1], b[2])
-    d0, d1, d2 = _cross3(a[0], a[1], a[2], b[3], b[4], b[5])
-    e0, e1, e2 = _cross3(a[3], a[4], a[5], b[0], b[1], b[2])
-    return c0, c1, c2, d0 + e0, d1 + e1, d2 + e2
-
-
-@njit(cache=True, inline="always")
-def _fcross(v, f):
-    """Force cross product v ×* f of 6-tuples: (ω × n + v × f, ω × f)."""
-    c0, c1, c2 = _cross3(v[0], v[1], v[2], f[0], f[1], f[2])
-    d0, d1, d2 = _cross3(v[3], v[4], v[5], f[3], f[4], f[5])
-    e0, e1, e2 = _cross3(v[0], v[1], v[2], f[3], f[4], f[5])
-    return c0 + d0, c1 + d1, c2 + d2, e0, e1, e2
-
-
-@njit(cache=True, inline="always")
-def _tup(a, k):
-    return a[k, 0], a[k, 1], a[k, 2], a[k, 3], a[k, 4], a[k, 5]
-
-
-@njit(cache=True, inline="always")
-def _christoffel_force(th, o, ar, v, vr):
-    """f = I a_r + B(I, v) v_r with the Christoffel-consistent body factorization
-    B(I, v) = ½ (v ×* I + (I v) ×̄ − I v ×), where (f ×̄) w = w ×* f (Echeandia & Wensing
-    2021, eq. for the Christoffel factorization); B(I, v) v = v ×* I v."""
-    ia = _inertia_times(th, o, ar[0], ar[1], ar[2], ar[3], ar[4], ar[5])
-    ivr = _inertia_times(th, o, vr[0], vr[1], vr[2], vr[3], vr[4], vr[5])
-    iv = _inertia_times(th, o, v[0], v[1], v[2], v[3], v[4], v[5])
-    vxvr = _mcross(v, vr)
-    ivxvr = _inertia_times(th, o, vxvr[0], vxvr[1], vxvr[2], vxvr[3], vxvr[4], vxvr[5])
-    t1 = _fcross(v, ivr)
-    t2 = _fcross(vr, iv)
-    return (ia[0] + 0.5 * (t1[0] + t2[0] - ivxvr[0]), ia[1] + 0.5 * (t1[1] + t2[1] - ivxvr[1]),
-            ia[2] + 0.5 * (t1[2] + t2[2] - ivxvr[2]), ia[3] + 0.5 * (t1[3] + t2[3] - ivxvr[3]),
-            ia[4] + 0.5 * (t1[4] + t2[4] - ivxvr[4]), ia[5] + 0.5 * (t1[5] + t2[5] - ivxvr[5]))
-
-
-@njit(cache=True, inline="always")
-def _grad_bilinear(a, b, s, out, o):
-    """out[o:o+10] += s · ∂(aᵀ I(θ) b)/∂θ for one link (a, b motion 6-tuples)."""
-    out[o] += s * (a[3] * b[3] + a[4] * b[4] + a[5] * b[5])
-    c0, c1, c2 = _cross3(b[3], b[4], b[5], a[0], a[1], a[2])
-    d0, d1, d2 = _cross3(a[3], a[4], a[5], b[0], b[1], b[2])
-    out[o + 1] += s * (c0 + d0)
-    out[o + 2] += s * (c1 + d1)
-    out[o + 3] += s * (c2 + d2)
-    out[o + 4] += s * (a[0] * b[0])
-    out[o + 5] += s * (a[0] * b[1] + a[1] * b[0])
-    out[o + 6] += s * (a[1] * b[1])
-    out[o + 7] += s * (a[0] * b[2] + a[2] * b[0])
-    out[o + 8] += s * (a[1] * b[2] + a[2] * b[1])
-    out[o + 9] += s * (a[2] * b[2])
 
 
 # --------------------------------------------------------------------------- kinematics
@@ -273,7 +173,7 @@ def _joint_motion(ch, i, s):
 @njit(cache=True, inline="always")
 def _add_sx(ch, i, v, out, k, s):
     """out[k] += v_i × (S_i s)."""
-    c = _mcross(_tup(v, i), _joint_motion(ch, i, s))
+    c = mcross(tup6(v, i), _joint_motion(ch, i, s))
     for a in range(6):
         out[k, a] += c[a]
 
@@ -290,19 +190,19 @@ def forward_pass(ch, w, dq, a, b, r, g0, plant_g0, with_plant):
     basep = (0.0, 0.0, 0.0, plant_g0[0], plant_g0[1], plant_g0[2])
     for i in range(n):
         if i == 0:
-            _xmotion(w.E, w.r, i, zero, w.v, i)
-            _xmotion(w.E, w.r, i, zero, w.vr, i)
-            _xmotion(w.E, w.r, i, base, w.ar, i)
-            _xmotion(w.E, w.r, i, zero, w.psi, i)
+            xmotion(w.E, w.r, i, zero, w.v, i)
+            xmotion(w.E, w.r, i, zero, w.vr, i)
+            xmotion(w.E, w.r, i, base, w.ar, i)
+            xmotion(w.E, w.r, i, zero, w.psi, i)
             if with_plant:
-                _xmotion(w.E, w.r, i, basep, w.arp, i)
+                xmotion(w.E, w.r, i, basep, w.arp, i)
         else:
-            _xmotion(w.E, w.r, i, _tup(w.v, i - 1), w.v, i)
-            _xmotion(w.E, w.r, i, _tup(w.vr, i - 1), w.vr, i)
-            _xmotion(w.E, w.r, i, _tup(w.ar, i - 1), w.ar, i)
-            _xmotion(w.E, w.r, i, _tup(w.psi, i - 1), w.psi, i)
+            xmotion(w.E, w.r, i, tup6(w.v, i - 1), w.v, i)
+            xmotion(w.E, w.r, i, tup6(w.vr, i - 1), w.vr, i)
+            xmotion(w.E, w.r, i, tup6(w.ar, i - 1), w.ar, i)
+            xmotion(w.E, w.r, i, tup6(w.psi, i - 1), w.psi, i)
             if with_plant:
-                _xmotion(w.E, w.r, i, _tup(w.arp, i - 1), w.arp, i)
+                xmotion(w.E, w.r, i, tup6(w.arp, i - 1), w.arp, i)
         _add_joint(ch, i, w.v, i, dq[i])
         _add_joint(ch, i, w.vr, i, b[i])
         _add_joint(ch, i, w.psi, i, r[i])
@@ -318,13 +218,13 @@ def backward_pass(ch, w, th, ar, vr, f, a, out):
     Slotine–Li torque M a + C b (+ gravity term) after :func:`forward_pass`."""
     n = out.shape[0]
     for i in range(n):
-        fi = _christoffel_force(th, NPL * i, _tup(ar, i), _tup(w.v, i), _tup(vr, i))
+        fi = christoffel_force(th, NPL * i, tup6(ar, i), tup6(w.v, i), tup6(vr, i))
         for c in range(6):
             f[i, c] = fi[c]
     for i in range(n - 1, -1, -1):
-        out[i] = _project(ch, i, _tup(f, i))
+        out[i] = _project(ch, i, tup6(f, i))
         if i > 0:
-            _xforce_add(w.E, w.r, i, _tup(f, i), f, i - 1)
+            xforce_add(w.E, w.r, i, tup6(f, i), f, i - 1)
     if ch.armature != 0:
         for j in range(n):
             out[j] += th[NPL * n + j] * a[j]
@@ -340,13 +240,13 @@ def regressor_transpose(ch, w, a, r, out):
         out[k] = 0.0
     for i in range(n):
         o = NPL * i
-        psi = _tup(w.psi, i)
-        v = _tup(w.v, i)
-        vr = _tup(w.vr, i)
-        _grad_bilinear(psi, _tup(w.ar, i), 1.0, out, o)
-        _grad_bilinear(_mcross(v, psi), vr, -0.5, out, o)
-        _grad_bilinear(_mcross(vr, psi), v, -0.5, out, o)
-        _grad_bilinear(psi, _mcross(v, vr), -0.5, out, o)
+        psi = tup6(w.psi, i)
+        v = tup6(w.v, i)
+        vr = tup6(w.vr, i)
+        grad_bilinear(psi, tup6(w.ar, i), 1.0, out, o)
+        grad_bilinear(mcross(v, psi), vr, -0.5, out, o)
+        grad_bilinear(mcross(vr, psi), v, -0.5, out, o)
+        grad_bilinear(psi, mcross(v, vr), -0.5, out, o)
     if ch.armature != 0:
         for j in range(n):
             out[NPL * n + j] = r[j] * a[j]
@@ -365,11 +265,11 @@ def mass_matrix(ch, w, th, M):  # noqa: N803
         _inertia_to_parent(w.E, w.r, i, Ic, i, i - 1)
     for i in range(n):
         sv = _joint_motion(ch, i, 1.0)
-        F = _inertia_times(Ic[i], 0, sv[0], sv[1], sv[2], sv[3], sv[4], sv[5])
+        F = inertia_times(Ic[i], 0, sv[0], sv[1], sv[2], sv[3], sv[4], sv[5])
         M[i, i] = _project(ch, i, F)
         j = i
         while j > 0:
-            F = _xforce(w.E, w.r, j, F)
+            F = xforce(w.E, w.r, j, F)
             j -= 1
             M[i, j] = M[j, i] = _project(ch, j, F)
     if ch.armature != 0:

@@ -1,0 +1,214 @@
+r"""One agent of the robot-generic engine: its RK4 step and its step-end outputs.
+
+The per-agent half of :mod:`smms.chain_engine` (which owns the loop, the network and the
+bookkeeping): the simulator calls these functions for every agent, a live node
+(:mod:`smms.agents`) for its own. State row of agent k: ``q | q̇ | x | ẋ | θ̂`` (n, n, n, n, p).
+
+References
+----------
+Paper eqs. (1)-(2) (plants), (virtual_m_c), (virtual_si_c) (virtual systems), (tol_c),
+(tol_event) (controllers, adaptation), (eq:event_iota1) (the control trigger's state part).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from smms.lanes import _wall_1
+from smms.observers import observer_accel
+from smms.robots.chain import (
+    backward_pass,
+    cholesky_solve,
+    forward_pass,
+    kinematics,
+    mass_matrix,
+    regressor_transpose,
+)
+from smms.triggers import control_trigger_part
+
+OPK_NONE, OPK_SPRING, OPK_PULSE = 0, 1, 2
+
+
+@njit(cache=True, inline="always")
+def state_slices(S, k, n):  # noqa: N803
+    """Views (q, q̇, x, ẋ, θ̂) of agent k's state row."""
+    row = S[k]
+    return row[0:n], row[n:2 * n], row[2 * n:3 * n], row[3 * n:4 * n], row[4 * n:]
+
+
+# --------------------------------------------------------------------------- one agent
+@njit(cache=True)
+def _controller_args(q, dq, x, dx, lam, w):
+    """Fill w.a = λ(q̇ − ẋ), w.b = λ e and w.rr = r = q̇ + λ e (eqs. (errors_v), (s_variable))."""
+    for j in range(q.shape[0]):
+        e = q[j] - x[j]
+        w.a[j] = lam[j] * (dq[j] - dx[j])
+        w.b[j] = lam[j] * e
+        w.rr[j] = dq[j] + w.b[j]
+
+
+@njit(cache=True)
+def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w, out):
+    """dS/dt of agent k at state ``s`` (4n + p) into ``out``: plant (eqs. (1)-(2), τ + f + d),
+    virtual system ((virtual_m_c) / (virtual_si_c)), adaptation θ̂̇ = Γ Yᵀ r ((tol_c)).
+
+    ``held_tau`` is τ(t_k) (eq. (tol_c)), used unless ``continuous`` (eq. (tol_event));
+    ``target`` the agent's virtual-system target; ``stage[j]`` the time-only inputs of this
+    RK4 stage (disturbance envelope, operator on, F (n), reference (n)).
+    """
+    n = held_tau.shape[0]
+    p = agp.theta.shape[1]
+    q = s[0:n]
+    dq = s[n:2 * n]
+    x = s[2 * n:3 * n]
+    dx = s[3 * n:4 * n]
+    lam = agp.lam[k]
+    kap = agp.kappa[k]
+    _controller_args(q, dq, x, dx, lam, w)
+    kinematics(ch, q, w)
+    forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, True)
+    if continuous:
+        backward_pass(ch, w, s[4 * n:4 * n + p], w.ar, w.vr, w.fc, w.a, w.u)  # Y θ̂
+        for i in range(n):
+            w.u[i] = -kap[i] * w.rr[i] - w.u[i]
+    else:
+        for i in range(n):
+            w.u[i] = held_tau[i]
+    # adaptation law θ̂̇ = Γ Yᵀ r, from the controller's forward pass
+    th_rate = out[4 * n:4 * n + p]
+    regressor_transpose(ch, w, w.a, w.rr, th_rate)
+    gam = agp.Gamma[k]
+    for c in range(p):
+        th_rate[c] *= gam
+    # applied torque: saturated τ plus walls, disturbance and (master) the operator
+    lim = agp.tau_max[k]
+    on = stage[j, 1] if k == 0 else 0.0
+    for i in range(n):
+        wl = agp.walls[k, i]
+        f = agp.dist_amp[k, i] * stage[j, 0] + _wall_1(q[i], dq[i], wl[0], wl[1], wl[2], wl[3])
+        if on != 0.0:
+            f += on * (stage[j, 2 + i] + op.K[i] * (stage[j, 2 + n + i] - q[i])
+                       - op.B[i] * dq[i])
+        w.y[i] = min(max(w.u[i], -lim), lim) + f
+    # the plant: C q̇ + G (b = q̇, true θ), then M q̈ = u − C q̇ − G
+    th = agp.theta[k]
+    backward_pass(ch, w, th, w.arp, w.v, w.fp, w.zero, w.qdd)
+    mass_matrix(ch, w, th, w.M)
+    for i in range(n):
+        w.qdd[i] = w.y[i] - w.qdd[i]
+    cholesky_solve(w.M, w.L, w.qdd, out[n:2 * n])
+    al = agp.alpha[k]
+    be = agp.beta[k]
+    for i in range(n):
+        out[i] = dq[i]
+        out[2 * n + i] = dx[i]
+        out[3 * n + i] = observer_accel(x[i], dx[i], q[i], target[i], al, kap[i], be)
+
+
+@njit(cache=True)
+def agent_step(ch, cst, agp, op, k, S, held_tau, target, stage, continuous, w, scr):  # noqa: N803
+    """One classic RK4 step of agent k's row ``S[k]`` (in place), inputs held over the step."""
+    row = S[k]
+    m = row.shape[0]
+    dt = cst.dt
+    half = 0.5 * dt
+    agent_rhs(ch, cst, agp, op, k, row, held_tau, target, stage, 0, continuous, w, scr.k1)
+    for c in range(m):
+        scr.s[c] = row[c] + half * scr.k1[c]
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, continuous, w, scr.k2)
+    for c in range(m):
+        scr.s[c] = row[c] + half * scr.k2[c]
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, continuous, w, scr.k3)
+    for c in range(m):
+        scr.s[c] = row[c] + dt * scr.k3[c]
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 2, continuous, w, scr.k4)
+    sixth = dt / 6.0
+    for c in range(m):
+        row[c] = row[c] + sixth * (scr.k1[c] + 2.0 * scr.k2[c] + 2.0 * scr.k3[c] + scr.k4[c])
+
+
+@njit(cache=True)
+def step_end_outputs(ch, cst, agp, k, ags, w):
+    """Agent k's step-end quantities: r, Yθ̂, the τ an update would apply (eq. (tol_c)), the
+    state part of ι_z with the per-joint generalization ‖K ε_z‖ of κ|ε_z| (eq.
+    (eq:event_iota1)), and Σ|S| (divergence screen)."""
+    n = ags.tau.shape[1]
+    p = agp.theta.shape[1]
+    q, dq, x, dx, th_hat = state_slices(ags.S, k, n)
+    kap = agp.kappa[k]
+    _controller_args(q, dq, x, dx, agp.lam[k], w)
+    kinematics(ch, q, w)
+    forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, False)
+    backward_pass(ch, w, th_hat, w.ar, w.vr, w.fc, w.a, w.u)
+    rho2 = 0.0
+    keps2 = 0.0
+    r2 = 0.0
+    for i in range(n):
+        r = w.rr[i]
+        y = w.u[i]
+        ags.r_end[k, i] = r
+        ags.y_end[k, i] = y
+        ags.tau_end[k, i] = -kap[i] * r - y
+        d = y - ags.yk[k, i]
+        rho2 += d * d
+        e = kap[i] * (r - ags.rk[k, i])
+        keps2 += e * e
+        r2 += r * r
+    ags.iota[k] = control_trigger_part(math.sqrt(rho2), math.sqrt(keps2), math.sqrt(r2), 1.0,
+                                       agp.sigma[k])
+    acc = 0.0
+    row = ags.S[k]
+    for c in range(4 * n + p):
+        acc += abs(row[c])
+    ags.absum[k] = acc
+
+
+@njit(cache=True, inline="always")
+def take_update(ags, k):
+    """A controller event of agent k (eq. (event1)): hold the step-end τ, store Yθ̂(t_k) and
+    r(t_k) that ρ_z and ε_z are measured from."""
+    for i in range(ags.tau.shape[1]):
+        ags.tau[k, i] = ags.tau_end[k, i]
+        ags.yk[k, i] = ags.y_end[k, i]
+        ags.rk[k, i] = ags.r_end[k, i]
+
+
+# --------------------------------------------------------------------------- time-only inputs
+@njit(cache=True)
+def stage_inputs(cst, op, t, stage):
+    """The time-only inputs at the stage times t, t + dt/2, t + dt: disturbance envelope
+    e^{−decay τ} sin(2π f τ + φ), and the operator: on (0/1), force F (pulse), reference
+    (spring: centre + amplitude sin(2π f (τ − t_on) + phase), active t_on ≤ τ ≤ t_off)."""
+    n = op.K.shape[0]
+    for j in range(3):
+        tj = t + 0.5 * cst.dt * j
+        stage[j, 0] = math.exp(-cst.d_decay * tj) * math.sin(
+            2.0 * math.pi * cst.d_freq * tj + cst.d_phase)
+        active = cst.op_kind != OPK_NONE and cst.op_ton <= tj <= cst.op_toff
+        stage[j, 1] = 1.0 if active else 0.0
+        for i in range(n):
+            stage[j, 2 + i] = 0.0
+            stage[j, 2 + n + i] = 0.0
+        if not active:
+            continue
+        if cst.op_kind == OPK_SPRING:
+            wt = 2.0 * math.pi * cst.op_freq * (tj - cst.op_ton)
+            for i in range(n):
+                stage[j, 2 + n + i] = op.center[i] + op.amp[i] * math.sin(wt + op.phase[i])
+        else:
+            sn = math.sin(math.pi * (tj - cst.op_ton) / (cst.op_toff - cst.op_ton))
+            for i in range(n):
+                stage[j, 2 + i] = op.amp[i] * sn * sn
+
+
+@njit(cache=True, inline="always")
+def state_abs_sum(ags, k):
+    """Σ|S| of agent k into ``ags.absum`` (the divergence screen, without the controller
+    outputs)."""
+    acc = 0.0
+    row = ags.S[k]
+    for c in range(row.shape[0]):
+        acc += abs(row[c])
+    ags.absum[k] = acc
