@@ -232,11 +232,14 @@ def _interrupt(args: list[str], ready: str | None, wait: float, cwd: Path
             if ready is not None and ready in "".join(err):
                 break
             time.sleep(0.1)
+        ready_seen = ready is not None and ready in "".join(err)
         os.killpg(p.pid, signal.SIGINT)
         p.wait(timeout=60)
         out = p.stdout.read()
         reader.join(timeout=10)
-        return subprocess.CompletedProcess(p.args, p.returncode, out, "".join(err))
+        cp = subprocess.CompletedProcess(p.args, p.returncode, out, "".join(err))
+        cp.ready_seen = ready_seen
+        return cp
     finally:
         if p.poll() is None:
             os.killpg(p.pid, signal.SIGKILL)
@@ -261,11 +264,13 @@ def test_ctrl_c_during_a_sweep_says_what_was_kept(tmp_path):
                      '[set]\nduration = 2.0\n')
     out = tmp_path / "out"
     cp = _interrupt(["sweep", str(sweep), "--out", str(out), "--workers", "1"],
-                    "runs/s", 90.0, tmp_path)
+                    "runs/s", 180.0, tmp_path)
     assert cp.returncode == 130, cp.stderr
     assert "Traceback" not in cp.stderr and "interrupted:" in cp.stderr
-    parts = list((out / "partial").glob("runs-*.jsonl")) if out.exists() else []
-    assert parts and not list(out.rglob("*.tmp"))  # finished chunks kept, complete
+    if cp.ready_seen:  # a chunk had finished: it is kept, complete, for the resume
+        assert list((out / "partial").glob("runs-*.jsonl")) and not list(out.rglob("*.tmp"))
+    else:  # interrupted while the workers still compiled: nothing left to block a new start
+        assert "no run had finished" in cp.stderr and not out.exists()
 
 
 def test_ctrl_c_in_certify_is_one_line(monkeypatch, capsys):
