@@ -176,10 +176,15 @@ def _coordinate(args, key, tcfg) -> int:
 
 def cmd_live(args) -> int:
     """``smms live``: every node as a process on this machine; prints the summary."""
+    import signal
+
     from smms.live.run import LiveRun
     from smms.result import json_safe
     from smms.scenario import ScenarioError
 
+    # Ctrl-C must stop the run even when this process was started with SIGINT ignored
+    # (a background job); the handler raises KeyboardInterrupt, handled below
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     overrides = list(args.set)
     if args.duration is not None:
         overrides.append(f"duration={args.duration!r}")

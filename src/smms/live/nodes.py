@@ -414,10 +414,6 @@ class Node:
                 raise TimeoutError(f"real time: no START within {self.spec.timeout} s")
             self.t0 = t0
         self.start_step = max(0, math.ceil((time.time() - self.t0) / self.dt - 1e-9))
-        if self.start_step == 0:
-            self.init_phase()
-        else:
-            self.join_phase(self.start_step)
         self.run_wall(self.start_step)
 
     def join_phase(self, n: int) -> None:
@@ -433,6 +429,10 @@ class Node:
         if self.stop_event.is_set():
             self.status = "interrupted"
             return
+        if start == 0:  # t = 0 happens at t0, not when START arrived
+            self.init_phase()
+        else:
+            self.join_phase(start)
         self.loop = RealtimeLoop(self.dt, self.realtime_step)
         st = self.loop.run(self.n_steps + 1 - start)
         self.loop_stats = st.as_dict()

@@ -1,0 +1,311 @@
+"""The live nodes as processes over Zenoh (smms.live.nodes / run / cli): lockstep equals
+``smms run`` bit for bit (etc, etcom, with attack traffic on every key), a real-time lossy run
+whose sync error falls, a slave killed and restarted, Ctrl-C, and the MCAP files read back.
+
+Every test starts and stops its own processes (LiveRun.close in a finally), bounds every wait,
+and listens on 127.0.0.1 only. Durations are short: this machine has 2 shared cores."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
+pytest.importorskip("mcap", reason="mcap is not installed (the 'live' extra)")
+
+from smms.live.clock import LockstepNode  # noqa: E402
+from smms.live.messages import (  # noqa: E402
+    Kind,
+    Message,
+    Sender,
+    SessionKey,
+    decode,
+    encode,
+)
+from smms.live.nodes import read_reports  # noqa: E402
+from smms.live.recording import iter_records, read_counts, write_result_mcap  # noqa: E402
+from smms.live.run import LiveRun  # noqa: E402
+from smms.live.transport import Transport, TransportConfig, loopback  # noqa: E402
+from smms.scenario import load_scenario  # noqa: E402
+from smms.simulate import simulate  # noqa: E402
+
+TIMEOUT = 40.0
+
+
+def _same_as_run(res, preset: str, over: dict) -> None:
+    """The live result equals smms run's: events, transmissions, picks, every state bit."""
+    e = simulate(load_scenario(preset, over))
+    s = res.summary
+    assert s["status"] == "ok"
+    for f in ("control_updates", "transmissions", "tod_picks", "final_sync_error",
+              "sync_error_rms", "min_inter_event", "theta_error_final", "steps"):
+        assert s[f] == e.summary[f], f
+    assert np.array_equal(res.final_state, e.final_state)
+    assert np.array_equal(res.q, e.q) and np.array_equal(res.sync_max, e.sync_max)
+
+
+def _lockstep(tmp_path, preset: str, over: dict, **kw):
+    sets = [f"{k}={v!r}" for k, v in over.items()]
+    live = LiveRun(preset, sets, lockstep=True, nodes_dir=tmp_path / "nodes",
+                   timeout=TIMEOUT, **kw)
+    return live
+
+
+def test_lockstep_etc_equals_smms_run_and_mcap(tmp_path):
+    """paper-etc (N = 3, sine delays both ways) as six processes on the lockstep clock."""
+    over = {"duration": 0.5}
+    live = _lockstep(tmp_path, "paper-etc", over)
+    try:
+        live.start()
+        live.run_clock()
+        live.wait(TIMEOUT)
+    finally:
+        live.close()
+    res = live.result()
+    _same_as_run(res, "paper-etc", over)
+    s = res.summary
+    assert s["live"]["mode"] == "lockstep" and s["live"]["rejected"] == {}
+    assert set(s["live"]["nodes"]) == {"master", "slave1", "slave2", "slave3", "gateway",
+                                       "netem"}
+    # MCAP read back: one file per node, counts that match the run
+    nd = tmp_path / "nodes"
+    c = read_counts(nd / "master.mcap")
+    fwd, bwd = s["transmissions"]["forward"], s["transmissions"]["backward"]
+    assert c["/master/tx"] == fwd
+    assert c["/master/state"] == len(res.t)
+    assert c["/master/events"] == s["control_updates"][0] + fwd
+    g = read_counts(nd / "gateway.mcap")
+    assert g["/gateway/tx"] == bwd == sum(s["tod_picks"])
+    assert g["/gateway/rx"] == 3 * (s["steps"] // load_scenario("paper-etc", over).h_steps + 1)
+    links = s["live"]["links"]
+    assert c["/master/rx"] == links["backward"]["delivered"]
+    for i in (1, 2, 3):
+        ci = read_counts(nd / f"slave{i}.mcap")
+        assert ci[f"/slave{i}/rx"] == links["forward"]["delivered"] + bwd
+        assert ci[f"/slave{i}/events"] == s["control_updates"][i]
+    lat = [r["latency"] for _, _, r in iter_records(nd / "master.mcap", ["/master/rx"])]
+    assert min(lat) > 0  # the backward delay is positive
+    # the offline layout has the same topics for the same nodes
+    off = write_result_mcap(simulate(load_scenario("paper-etc", over)), tmp_path / "off.mcap")
+    oc = read_counts(off)
+    assert oc["/master/tx"] == c["/master/tx"] and oc["/gateway/tx"] == g["/gateway/tx"]
+    assert oc["/master/events"] == c["/master/events"]
+    assert oc["/master/state"] == c["/master/state"]
+
+
+class Injector:
+    """A lockstep participant that publishes bad packets on every key of the run: forged
+    (another key), replayed (real packets captured earlier), malformed, truncated and
+    random bytes. It declares its deliveries to the clock like any node."""
+
+    def __init__(self, tr: Transport, live: LiveRun, node_id: int, every: int) -> None:
+        k = live.keys
+        N = live.sc.N
+        P = len(live.groups)
+        self.fanout = {k.master_x: 1, k.master_x_net: P, k.gw_pick: 1 + P, k.gw_pick_net: 1,
+                       **{k.slave_x(i): 1 for i in range(1, N + 1)}}
+        self.control = [k.ctl("step"), k.ctl("done"), k.heartbeat("master")]
+        self.tr, self.every, self.key = tr, every, live.key
+        # packets without a readable header go through the link's delay from "now": stop
+        # 0.1 s (> the largest delay) before the end so that every one is released
+        self.last = 2 * (live.sc.n_steps - 100)
+        self.forger = Sender(SessionKey(b"f" * 32), 0, start_seq=10**15)
+        self.captured: dict[str, bytes] = {}
+        self.rng = np.random.default_rng(3)
+        self.injected = {"data": 0, "control": 0}
+        self.per_key = dict.fromkeys(self.fanout, 0)
+        self.lock = threading.Lock()
+        for key in self.fanout:
+            tr.subscribe_raw(key, lambda d, key=key: self._capture(key, d))
+        self.node = LockstepNode(tr, live.keys, live.key, node_id, self.on_step)
+
+    def _capture(self, key: str, data: bytes) -> None:
+        if isinstance(decode(data, self.key), Message):  # authentic (not our own injections)
+            with self.lock:
+                self.captured.setdefault(key, data)  # the first real packet, replayed later
+
+    def packets(self, key: str) -> list[bytes]:
+        # t_send = 0: the netem releases every injected packet at its next delivery phase
+        forged = encode(self.forger.message(Kind.MASTER, np.array([9.0, 9.0]), t_send=0.0),
+                        self.forger.key)
+        with self.lock:
+            replay = self.captured.get(key)
+        out = [forged, forged[:20], forged[:-1] + bytes([forged[-1] ^ 1]),
+               b"SMMS\x09\x01" + bytes(40), bytes(self.rng.integers(0, 256, 64, dtype=np.uint8))]
+        if replay is not None:
+            out.append(replay)
+        return out
+
+    def on_step(self, k: int) -> int:
+        if k == 0 or k % self.every or k > self.last:
+            return 0
+        sent = 0
+        for key, f in self.fanout.items():
+            for pkt in self.packets(key):
+                self.tr.put_raw(key, pkt)
+                sent += f
+                self.injected["data"] += 1
+                self.per_key[key] += 1
+        for key in self.control:
+            for pkt in self.packets(key)[:5]:
+                self.tr.put_raw(key, pkt)
+                self.injected["control"] += 1
+        return sent
+
+
+def test_lockstep_etcom_with_attack_traffic_equals_smms_run(tmp_path):
+    """paper-etcom on the lockstep clock while forged, replayed, malformed, truncated and
+    random packets arrive on every key: all rejected and counted, the run still equals
+    smms run bit for bit."""
+    over = {"duration": 0.4}
+    inj_id = 0xFFFF0100
+    live = _lockstep(tmp_path, "paper-etcom", over, extra_lockstep_nodes=[inj_id])
+    try:
+        live.start()
+        tr = Transport(TransportConfig(listen=(), connect=tuple(
+            loopback(p) for p in live.ports.values())))
+        try:
+            inj = Injector(tr, live, inj_id, every=97)
+            inj.node.start()
+            live.run_clock()
+            live.wait(TIMEOUT)
+        finally:
+            tr.close()
+    finally:
+        live.close()
+    res = live.result()
+    _same_as_run(res, "paper-etcom", over)
+    assert inj.injected["data"] > 50 and inj.injected["control"] > 50
+    rej = res.summary["live"]["rejected"]
+    assert rej.get("forged", 0) > 0 and rej.get("truncated", 0) > 0
+    assert rej.get("bad_version", 0) > 0 and rej.get("replayed", 0) > 0
+    # every injected data packet was rejected by each node that decoded it: directly, and
+    # downstream of the netem (which forwards bytes without decoding)
+    k, P = live.keys, len(live.groups)
+    n = inj.per_key
+    expect = 3 * n[k.master_x] + P * n[k.master_x_net] + (P + 1) * n[k.gw_pick] + \
+        n[k.gw_pick_net] + sum(n[k.slave_x(i)] for i in (1, 2, 3))
+    reps = read_reports(tmp_path / "nodes")
+    got = sum(v for r in reps.values() for why, v in r["receiver"].items() if why != "accepted")
+    per_key = {}
+    for r in reps.values():
+        for key, c in r["channels"].items():
+            per_key[key] = per_key.get(key, 0) + sum(c["rejected"].values())
+    assert got == expect, {k.split("/", 2)[-1]: v for k, v in per_key.items()}
+    assert live.coordinator.receiver.total_rejected > 0  # control-key packets
+
+
+def test_realtime_lossy_run_sync_error_falls(tmp_path):
+    """Real time at 1 kHz with 10 % loss (and duplicates, reordering, corruption) on both
+    links: nodes start, the sync error falls, the summary has timing and network fields."""
+    sets = ["duration=2.0", "network.faults.loss=0.1", "network.faults.duplicate=0.05",
+            "network.faults.reorder=0.05", "network.faults.corrupt=0.05"]
+    live = LiveRun("paper-etc", sets, nodes_dir=tmp_path / "nodes", timeout=TIMEOUT)
+    try:
+        live.start()
+        live.run_clock()
+        live.wait(TIMEOUT)
+    finally:
+        live.close()
+    res = live.result()
+    s = res.summary
+    assert s["status"] == "ok"
+    assert s["final_sync_error"] < 0.8 * s["sync_error_initial"]
+    lv = s["live"]
+    assert lv["mode"] == "realtime"
+    for name in ("master", "slave1", "slave2", "slave3", "gateway"):
+        loop = lv["nodes"][name]["loop"]
+        assert loop["steps"] > 0 and loop["work_p50"] <= loop["work_p99"] <= loop["work_max"]
+        assert 0 <= loop["deadline_misses"] <= loop["steps"]
+    assert lv["links"]["forward"]["lost"] + lv["links"]["backward"]["lost"] > 0
+    assert lv["rejected"].get("replayed", 0) + lv["rejected"].get("forged", 0) > 0
+    ch = lv["channels"][live.keys.gw_pick_net]
+    assert ch["received"] > 0 and ch["latency"]["p50"] > 0.0
+    for key in (live.keys.master_x, live.keys.gw_pick):
+        assert lv["channels"][key]["sent"] > 0
+    assert s["transmissions"]["forward"] > 0 and s["transmissions"]["backward"] > 0
+
+
+def test_kill_and_restart_a_slave(tmp_path):
+    """Kill slave 2 mid-run: the master and the other slaves keep running, the gateway marks
+    it absent, TOD skips it; a restarted slave 2 rejoins."""
+    live = LiveRun("paper-etc", ["duration=6.0"], nodes_dir=tmp_path / "nodes",
+                   absent_after=0.1, timeout=TIMEOUT)
+    try:
+        live.start()
+        t0 = live.start_realtime()
+        while time.time() < t0 + 1.0:
+            time.sleep(0.05)
+        live.kill("slave2")
+        while time.time() < t0 + 1.3:
+            time.sleep(0.05)
+        live.restart("slave2")
+        live.finish_realtime()
+        live.wait(TIMEOUT)
+    finally:
+        live.close()
+    reps = read_reports(tmp_path / "nodes")
+    assert reps["slave2"]["tag"] == "r1" and reps["slave2"]["start_step"] > 1300
+    for name in ("master", "slave1", "slave3", "gateway"):
+        assert reps[name]["status"] == "ok" and reps[name]["steps"] >= 6000
+    gw = reps["gateway"]
+    ev = [(t, kind) for t, i, kind in gw["events"] if i == 1]
+    kinds = [k for _, k in ev]
+    assert kinds[:3] == ["rejoin", "absent", "rejoin"], ev
+    t_absent, t_back = ev[1][0], ev[2][0]
+    assert 1.0 < t_absent < 1.5 and t_back > t_absent
+    during = [picked for t, _, picked in gw["instants"] if t_absent < t < t_back]
+    assert during and all(1 not in p for p in during)
+    after = [picked for t, _, picked in gw["instants"] if t > t_back]
+    assert any(1 in p for p in after)
+    res = live.result()
+    assert res.summary["live"]["nodes"]["slave2"]["start_step"] > 0
+
+
+def test_ctrl_c_stops_every_node_and_flushes(tmp_path):
+    """SIGINT to ``python -m smms.live live``: every node stops, reports and MCAP files are
+    complete, the summary says interrupted (exit code 130)."""
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "smms.live", "live", "paper-etc", "--duration",
+                          "30", "--out", str(out), "--no-plots", "--json", "--timeout", "40"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    started = threading.Event()
+    err: list[bytes] = []
+
+    def read_err() -> None:
+        for line in p.stderr:
+            err.append(line)
+            if b"started" in line:
+                started.set()
+
+    threading.Thread(target=read_err, daemon=True).start()
+    try:
+        assert started.wait(TIMEOUT), b"".join(err).decode()[-2000:]
+        time.sleep(1.0)
+        p.send_signal(signal.SIGINT)
+        stdout, _ = p.communicate(timeout=TIMEOUT)
+        stderr = b"".join(err)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(5)
+    assert p.returncode == 130, stderr.decode()[-2000:]
+    summary = json.loads(stdout)
+    assert summary["status"] == "interrupted"
+    reps = read_reports(out / "nodes")
+    assert len(reps) == 6 and all(r["status"] == "interrupted" for r in reps.values())
+    for r in reps.values():
+        with pytest.raises(ProcessLookupError):
+            os.kill(r["pid"], 0)
+        for f in r["mcap"].values():
+            assert sum(read_counts(f).values()) > 0
+    assert 0 < summary["steps"] < 30000
+    assert (out / "summary.json").exists()
