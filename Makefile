@@ -20,7 +20,7 @@ $(VENV)/.stamp-test: pyproject.toml | $(VENV)/bin/python
 	touch $@ $(VENV)/.stamp-run
 
 run: $(VENV)/.stamp-run
-	$(VENV)/bin/smms run --out $(OUT)
+	$(VENV)/bin/smms run --out $(OUT) --force
 
 # the browser tests drive Debian's chromium (Playwright's own browser download cannot work
 # offline); installed here when missing and possible (root + apt), else those tests skip
@@ -44,10 +44,10 @@ lint: $(VENV)/.stamp-test
 	$(PY) -m ruff check src tests benchmarks examples
 
 reproduce: $(VENV)/.stamp-test
-	$(VENV)/bin/smms reproduce --out report
+	$(VENV)/bin/smms reproduce --out report --force
 
 reproduce-quick: $(VENV)/.stamp-test
-	$(VENV)/bin/smms reproduce --quick --out report-quick
+	$(VENV)/bin/smms reproduce --quick --out report-quick --force
 
 clean:
 	rm -rf out report report-quick sweep-out .pytest_cache

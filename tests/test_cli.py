@@ -98,3 +98,27 @@ def test_json_stays_strict_when_a_run_goes_non_finite():
               "--no-certify", check=False)
     s = json.loads(cp.stdout, parse_constant=lambda c: pytest.fail(f"non-strict JSON: {c}"))
     assert s["status"] == "diverged"
+
+
+def test_schema_command_validates_presets():
+    """`smms schema` prints a JSON Schema that every shipped preset satisfies (jsonschema)."""
+    import tomllib
+
+    jsonschema = pytest.importorskip("jsonschema", reason="the 'test' extra has jsonschema")
+    from smms.scenario import preset_names, preset_path
+
+    cp = subprocess.run([sys.executable, "-m", "smms.cli", "schema"], capture_output=True,
+                        text=True, timeout=120)
+    assert cp.returncode == 0, cp.stderr
+    schema = json.loads(cp.stdout)
+    validator = jsonschema.Draft202012Validator(schema)
+    for name in preset_names():
+        validator.validate(tomllib.loads(preset_path(name).read_text()))
+    assert not validator.is_valid({"plant": {"model": "planar2"}, "bogus": 1})
+
+
+def test_certify_names_an_uncovered_trigger_family():
+    cp = subprocess.run([sys.executable, "-m", "smms.cli", "certify", "paper-etc", "--set",
+                         "trigger.kind=dynamic"], capture_output=True, text=True, timeout=300)
+    assert cp.returncode == 0, cp.stderr
+    assert "not covered by Theorem 1" in cp.stdout

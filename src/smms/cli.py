@@ -90,7 +90,8 @@ def _human_summary(s: dict) -> str:
     ]
     if "certified" in s:
         c = s["certified"]
-        lines.append(f"certified  {c['certified']} (Theorem {c['theorem']}, {c['status']}"
+        verdict = "not covered" if c["certified"] is None else c["certified"]
+        lines.append(f"certified  {verdict} (Theorem {c['theorem']}, {c['status']}"
                      + (f", margin {_fmt(c['margin'], '.3g')}" if c.get("margin") is not None
                         else "") + (f"; {c['reason']}" if c.get("reason") else "") + ")")
     ratio = (s["sync_error_initial"] / s["final_sync_error"]
@@ -207,13 +208,19 @@ def _human_cert(d: dict) -> str:
                        ("max_c", "largest certified c")):
         if key in d:
             lines += _human_search(label, d[key])
+    if d.get("note"):
+        lines.append(f"  note: {d['note']}")
     return "\n".join(lines)
 
 
 def cmd_certify(args) -> int:
     from smms import guards
-    from smms.certificates import design_from_scenario, theorem_for
-    from smms.stability import certify, max_c, max_delay, max_h
+    from smms.certificates import (
+        certify_scenario,
+        design_from_scenario,
+        search_scenario,
+        theorem_for,
+    )
 
     budget = _budget(args)
     sc = _load(args, budget)
@@ -231,16 +238,17 @@ def cmd_certify(args) -> int:
         sys.stderr.write(f"smms certify: --method {method} at N = {sc.N}: about "
                          f"{seconds / 60:.1f} min of solver time (estimate)\n")
     with _stdout_to_stderr(args.json) as stdout:
-        cert = certify(design, theorem=theorem, method=args.method)
+        # every distinct joint design is certified (per-joint gains), the binding one reported
+        cert = certify_scenario(sc, theorem, method=args.method)
         d = cert.to_dict()
         for what in dict.fromkeys(args.max or []):
-            if what == "h":
-                d["max_h"] = max_h(design, theorem=theorem, method=args.method).to_dict()
-            elif what == "delay":
-                d["max_delay"] = max_delay(design, theorem=theorem, method=args.method).to_dict()
-            elif what == "c":
-                d["max_c"] = max_c(design, method=args.method).to_dict()
+            d[f"max_{what}"] = search_scenario(sc, what, theorem, method=args.method).to_dict()
         d["scenario"] = sc.name
+        tr = sc.data["trigger"]
+        kind = tr["comm_kind"] if sc.scheme == "etcom" else tr["kind"]
+        if sc.scheme != "periodic" and kind != "paper":
+            d["note"] = (f"the scenario's trigger family '{kind}' is not covered by Theorem "
+                         f"{theorem}: this certifies its gains with the paper's trigger")
         if args.json:
             _print_json(d, stdout)
     if not args.json:
@@ -414,7 +422,23 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="short runs, few seeds (CI)")
     rp.add_argument("--only", default=None, help="comma-separated experiment ids, e.g. E3,E4")
     rp.set_defaults(func=cmd_reproduce)
+
+    sc = sub.add_parser("schema", help="print the JSON Schema of scenario files")
+    sc.set_defaults(func=cmd_schema)
+
+    from smms.live.cli import add_live_commands
+
+    add_live_commands(sub)
     return p
+
+
+def cmd_schema(args) -> int:
+    """``smms schema``: the JSON Schema (draft 2020-12) of scenario files, generated from the
+    validator's own tables (:func:`smms.schema.scenario_schema`)."""
+    from smms.schema import scenario_schema
+
+    sys.stdout.write(json.dumps(scenario_schema(), indent=2, ensure_ascii=False) + "\n")
+    return 0
 
 
 def _error(msg: str) -> None:
