@@ -1,0 +1,265 @@
+r"""The console's local web server (stdlib ``http.server`` + Server-Sent Events).
+
+==========================  ======  ==============================================================
+path                        method  answer
+==========================  ======  ==============================================================
+``/``                       GET     the page (``static/index.html``)
+``/static/<file>``          GET     the page's assets (shipped in the package; no CDN)
+``/api/meta``               GET     ``feed.meta()`` plus ``commands`` (true when actions go out)
+``/api/series``             GET     ``feed.series()`` (a replay's time line; 404 for live)
+``/api/events``             GET     ``text/event-stream``: ``feed.snapshot()`` every ``period``
+                                    s (``event: snapshot``), a ``ping`` comment otherwise
+``/api/command``            POST    a JSON command → ``commands.send`` (docs/console.md);
+                                    400 with the reason if invalid, 409 without a sink
+==========================  ======  ==============================================================
+
+Every request must carry the access token (``?token=…`` or the ``X-Smms-Token`` header) and a
+``Host`` of this server's loopback address (against DNS rebinding); anything else gets 403,
+pages, data and events alike. The server listens on 127.0.0.1 only.
+"""
+
+from __future__ import annotations
+
+import hmac
+import json
+import secrets
+import threading
+from http import HTTPStatus
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from importlib import resources
+from typing import Any
+from urllib.parse import parse_qs, urlsplit
+
+from smms.console.feeds import Feed
+
+CONTENT_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
+                 ".css": "text/css; charset=utf-8", ".png": "image/png",
+                 ".txt": "text/plain; charset=utf-8"}
+CSP = ("default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
+       "connect-src 'self'; frame-ancestors 'none'")
+
+
+def static_files() -> dict[str, bytes]:
+    """The page's assets by file name (read once from the package's ``static/``)."""
+    root = resources.files("smms.console") / "static"
+    return {p.name: p.read_bytes() for p in root.iterdir()
+            if p.is_file() and p.name.rsplit(".", 1)[-1] in ("html", "js", "css", "png", "txt")}
+
+
+class ConsoleServer:
+    """Serves the console page for one :class:`~smms.console.feeds.Feed` (module table).
+
+    Parameters
+    ----------
+    feed : Feed
+    commands : object with ``send(dict) -> dict``, optional
+        Where the operator's actions go (:class:`smms.console.commands.Commands`); None for a
+        replay (the page hides the live controls).
+    port : int
+        0 picks a free port.
+    token : str, optional
+        Access token (default: 32 random URL-safe bytes).
+    period : float
+        Seconds between two snapshots on the event stream.
+
+    Examples
+    --------
+    >>> srv = ConsoleServer(ReplayFeed(Result.load("out/run"))).start()  # doctest: +SKIP
+    >>> print(srv.url)                                                     # doctest: +SKIP
+    """
+
+    host = "127.0.0.1"
+
+    def __init__(self, feed: Feed, commands: Any = None, *, port: int = 0,
+                 token: str | None = None, period: float = 0.1) -> None:
+        self.feed = feed
+        self.commands = commands
+        self.token = token or secrets.token_urlsafe(32)
+        if not all(ch.isalnum() or ch in "-_" for ch in self.token):
+            raise ValueError("console token: use letters, digits, '-' and '_' only")
+        self.period = float(period)
+        self.files = static_files()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._cache: dict[str, bytes] = {}
+        handler = type("Handler", (_Handler,), {"console": self})
+        self.httpd = ThreadingHTTPServer((self.host, int(port)), handler)
+        self.httpd.daemon_threads = True
+        self.port = int(self.httpd.server_address[1])
+
+    @property
+    def url(self) -> str:
+        """The page's address with the token."""
+        return f"http://{self.host}:{self.port}/?token={self.token}"
+
+    def start(self) -> ConsoleServer:
+        """Serve on a daemon thread; returns self."""
+        self._thread = threading.Thread(target=self.httpd.serve_forever, name="smms-console",
+                                        kwargs={"poll_interval": 0.1}, daemon=True)
+        self._thread.start()
+        return self
+
+    def serve_forever(self) -> None:
+        """Serve on this thread until :meth:`stop` (or KeyboardInterrupt)."""
+        self.httpd.serve_forever(poll_interval=0.1)
+
+    def stop(self) -> None:
+        """Stop serving, end the event streams, close the socket (idempotent)."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self.httpd.shutdown()
+        self.httpd.server_close()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def __enter__(self) -> ConsoleServer:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ data
+    def json_of(self, what: str) -> bytes | None:
+        """The body of ``/api/<what>`` (meta and series are cached: they do not change)."""
+        if what in self._cache:
+            return self._cache[what]
+        if what == "meta":
+            obj = dict(self.feed.meta())
+            obj["commands"] = self.commands is not None
+        elif what == "series":
+            obj = self.feed.series()
+            if obj is None:
+                return None
+        else:
+            return None
+        data = json.dumps(obj, separators=(",", ":"), allow_nan=False).encode()
+        self._cache[what] = data
+        return data
+
+
+class _Handler(BaseHTTPRequestHandler):
+    console: ConsoleServer
+    server_version = "smms-console"
+    sys_version = ""
+    protocol_version = "HTTP/1.1"
+
+    def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
+        pass  # quiet: the CLI prints the URL, requests are not logged
+
+    # ------------------------------------------------------------------ helpers
+    def _send(self, status: int, body: bytes, ctype: str = "text/plain; charset=utf-8") -> None:
+        self.send_response(status)
+        self.send_header("Content-Type", ctype)
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("Referrer-Policy", "no-referrer")
+        self.send_header("Content-Security-Policy", CSP)
+        self.end_headers()
+        if self.command != "HEAD":
+            self.wfile.write(body)
+
+    def _authorized(self) -> tuple[bool, str, dict[str, list[str]]]:
+        parts = urlsplit(self.path)
+        query = parse_qs(parts.query)
+        c = self.console
+        host = (self.headers.get("Host") or "").strip()
+        if host not in (f"{c.host}:{c.port}", f"localhost:{c.port}"):
+            return False, parts.path, query
+        given = (query.get("token") or [""])[0] or self.headers.get("X-Smms-Token", "")
+        ok = hmac.compare_digest(given.encode(), c.token.encode())
+        return ok, parts.path, query
+
+    def _forbidden(self) -> None:
+        self._send(HTTPStatus.FORBIDDEN,
+                   b"<!doctype html><title>403</title><p>403 Forbidden: this console needs the "
+                   b"access token of the URL that smms printed.</p>", "text/html; charset=utf-8")
+
+    # ------------------------------------------------------------------ verbs
+    def do_GET(self) -> None:  # noqa: N802 - stdlib name
+        ok, path, _ = self._authorized()
+        if not ok:
+            self._forbidden()
+            return
+        c = self.console
+        if path in ("/", "/index.html"):
+            page = c.files["index.html"].replace(b"__QUERY__", f"?token={c.token}".encode())
+            self._send(HTTPStatus.OK, page, CONTENT_TYPES[".html"])
+        elif path.startswith("/static/"):
+            name = path[len("/static/"):]
+            data = c.files.get(name)
+            if data is None:
+                self._send(HTTPStatus.NOT_FOUND, b"not found")
+            else:
+                self._send(HTTPStatus.OK, data, CONTENT_TYPES["." + name.rsplit(".", 1)[-1]])
+        elif path in ("/api/meta", "/api/series"):
+            data = c.json_of(path[len("/api/"):])
+            if data is None:
+                self._send(HTTPStatus.NOT_FOUND, b"no series: a live feed streams /api/events")
+            else:
+                self._send(HTTPStatus.OK, data, "application/json")
+        elif path == "/api/events":
+            self._events()
+        else:
+            self._send(HTTPStatus.NOT_FOUND, b"not found")
+
+    do_HEAD = do_GET
+
+    def do_POST(self) -> None:  # noqa: N802 - stdlib name
+        ok, path, _ = self._authorized()
+        if not ok:
+            self._forbidden()
+            return
+        if path != "/api/command":
+            self._send(HTTPStatus.NOT_FOUND, b"not found")
+            return
+        from smms.console.commands import CommandError
+
+        try:
+            length = int(self.headers.get("Content-Length") or 0)
+        except ValueError:
+            length = -1
+        if not 0 < length <= 65536:
+            self._send(HTTPStatus.BAD_REQUEST, b"a JSON body of at most 64 KiB is needed")
+            return
+        body = self.rfile.read(length)
+        c = self.console
+        if c.commands is None:
+            self._send(HTTPStatus.CONFLICT, b"this console has no command sink (a replay)")
+            return
+        try:
+            sent = c.commands.send(json.loads(body))
+        except (ValueError, CommandError) as exc:  # JSONDecodeError is a ValueError
+            self._send(HTTPStatus.BAD_REQUEST, str(exc).encode())
+            return
+        self._send(HTTPStatus.OK, json.dumps(sent).encode(), "application/json")
+
+    def _events(self) -> None:
+        c = self.console
+        self.send_response(HTTPStatus.OK)
+        self.send_header("Content-Type", "text/event-stream")
+        self.send_header("Cache-Control", "no-store")
+        self.send_header("X-Content-Type-Options", "nosniff")
+        self.send_header("Connection", "close")
+        self.end_headers()
+        self.close_connection = True
+        try:
+            self.wfile.write(f"event: hello\ndata: {json.dumps({'mode': c.feed.mode})}\n\n"
+                             .encode())
+            self.wfile.flush()
+            idle = 0.0
+            while not c._stop.wait(c.period):
+                snap = c.feed.snapshot()
+                if snap is not None:
+                    data = json.dumps(snap, separators=(",", ":"), allow_nan=False)
+                    self.wfile.write(f"event: snapshot\ndata: {data}\n\n".encode())
+                    self.wfile.flush()
+                else:
+                    idle += c.period
+                    if idle >= 5.0:
+                        idle = 0.0
+                        self.wfile.write(b": ping\n\n")
+                        self.wfile.flush()
+        except (BrokenPipeError, ConnectionResetError, OSError):
+            return
