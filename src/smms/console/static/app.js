@@ -273,6 +273,7 @@ function setupReplay() {
 // ------------------------------------------------------------------ live
 function setupLive() {
   $("sync-caption").innerHTML = "sync error of the virtual systems |x<sub>m</sub> − (x<sub>si</sub> − γ<sub>i</sub>)| (log scale)";
+  $("rates-caption").textContent = "rates (Hz, last second): slave reports (blue), forward sends (red), backward picks (green)";
   $("neterr-caption").textContent = "one-way latency (s, median over the last packets): forward red, backward blue";
   $("main-caption").innerHTML = "formation view (live, virtual systems): master x<sub>m</sub> (black) and every slave at x<sub>si</sub> − γ<sub>i</sub>; dashed: the ghost the master holds";
   const es = new EventSource(api("/api/events"));
