@@ -30,31 +30,34 @@ _NAMES = [f.name for f in fields(EngineState)]
 
 
 @njit(cache=True, parallel=True)
-def run_batch_kernel(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xhat,
-                     xbar_s, recv_m, recv_hat, recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr,
-                     bbuf_step, bbuf_slave, bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t,
-                     ev_agent, ev_kind, ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx,
-                     log_th, log_tau, log_sync, log_sync_stats, trig, stage, eta):
+def run_batch_kernel(n_end, ag, fcfg, icfg, op, stage, net, bk):
     """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel;
-    each run's agent blocks on one thread: ``_stack`` sets ``I_CHUNKS`` to 1)."""
+    each run's agent blocks on one thread: ``_stack`` sets ``I_CHUNKS`` to 1). ``net`` and
+    ``bk`` hold the stacked arrays (leading batch axis) of :data:`smms.engine.Network` and
+    :data:`smms.engine.Books`."""
     B = ag.shape[0]
     for b in prange(B):
-        if ist[b, E.S_STEP] == 0 and ist[b, E.S_LOGROW] == 0:
-            E.initialize(ag[b], fcfg[b], icfg[b], ist[b], xbar_m[b], xhat[b], xbar_s[b],
-                         fbuf_step[b], fbuf_slave[b], fbuf_val[b], fptr[b], bbuf_step[b],
-                         bbuf_slave[b], bbuf_val[b], bptr[b], picks[b], Q[b], st_ctrl[b],
-                         st_f[b], st_b[b], ev_t[b], ev_agent[b], ev_kind[b], ev_slave[b],
-                         log_idx[b], log_t[b], log_q[b], log_dq[b], log_x[b], log_dx[b],
-                         log_th[b], log_tau[b], log_sync[b], log_sync_stats[b], eta[b])
-        if ist[b, E.S_STATUS] == E.STATUS_OK:
-            E.run_chunk(n_end[b], ag[b], Q[b], fcfg[b], icfg[b], dpar[b], dkt[b], dkv[b],
-                        dkn[b], op[b], ist[b], xbar_m[b], xhat[b], xbar_s[b], recv_m[b],
-                        recv_hat[b], recv_sum[b], fbuf_step[b], fbuf_slave[b], fbuf_val[b],
-                        fptr[b], bbuf_step[b], bbuf_slave[b], bbuf_val[b], bptr[b], picks[b],
-                        st_ctrl[b], st_f[b], st_b[b], ev_t[b], ev_agent[b], ev_kind[b],
-                        ev_slave[b], log_idx[b], log_t[b], log_q[b], log_dq[b], log_x[b],
-                        log_dx[b], log_th[b], log_tau[b], log_sync[b], log_sync_stats[b],
-                        trig[b], stage[b], eta[b])
+        nb = E.Network(
+            net.dpar[b], net.dkt[b], net.dkv[b], net.dkn[b], net.Q[b], net.xbar_m[b],
+            net.recv_m[b], net.xhat[b], net.xbar_s[b], net.recv_hat[b], net.recv_sum[b],
+            net.fbuf_step[b], net.fbuf_slave[b], net.fbuf_val[b], net.fptr[b], net.bbuf_step[b],
+            net.bbuf_slave[b], net.bbuf_val[b], net.bptr[b], net.picks[b], net.eta[b])
+        kb = E.Books(
+            bk.ist[b], bk.st_ctrl[b], bk.st_f[b], bk.st_b[b], bk.ev_t[b], bk.ev_agent[b],
+            bk.ev_kind[b], bk.ev_slave[b], bk.log_idx[b], bk.log_t[b], bk.log_q[b], bk.log_dq[b],
+            bk.log_x[b], bk.log_dx[b], bk.log_th[b], bk.log_tau[b], bk.log_sync[b],
+            bk.log_sync_stats[b], bk.trig[b])
+        if kb.ist[E.S_STEP] == 0 and kb.ist[E.S_LOGROW] == 0:
+            E.initialize(ag[b], fcfg[b], icfg[b], nb, kb)
+        if kb.ist[E.S_STATUS] == E.STATUS_OK:
+            E.run_chunk(n_end[b], ag[b], fcfg[b], icfg[b], op[b], nb, kb, stage[b])
+
+
+def _kernel_args(stacked: dict[str, np.ndarray]) -> tuple:
+    """The stacked arrays as :func:`run_batch_kernel`'s arguments after ``n_end``."""
+    return (stacked["ag"], stacked["fcfg"], stacked["icfg"], stacked["op"], stacked["stage"],
+            E.Network(*(stacked[f] for f in E.Network._fields)),
+            E.Books(*(stacked[f] for f in E.Books._fields)))
 
 
 def shape_key(st: EngineState) -> tuple:
@@ -132,7 +135,7 @@ def run_batch(scenarios: Sequence[Scenario], Q: Sequence[np.ndarray | None] | No
     stacked = _stack(states)
     n_end = np.array([sc.n_steps for sc in scenarios], dtype=np.int64)
     t0 = time.perf_counter()
-    run_batch_kernel(n_end, *(stacked[name] for name in _NAMES))
+    run_batch_kernel(n_end, *_kernel_args(stacked))
     wall = time.perf_counter() - t0
     _unstack(stacked, states)
     results = []
@@ -156,7 +159,7 @@ def _warm_kernel() -> None:
     sc = load_scenario("paper-etc", {"duration": 0.002})
     st = build_state(sc)
     s = _stack([st])
-    run_batch_kernel(np.array([1], dtype=np.int64), *(s[name] for name in _NAMES))
+    run_batch_kernel(np.array([1], dtype=np.int64), *_kernel_args(s))
     _KERNEL_WARM = True
 
 

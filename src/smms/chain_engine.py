@@ -35,6 +35,7 @@ from collections import namedtuple
 
 from numba import njit
 
+from smms import engine as E
 from smms.chain_agent import (  # noqa: F401 - the per-agent kernels, re-exported
     OPK_NONE,
     OPK_PULSE,
@@ -56,7 +57,6 @@ from smms.engine import (
     S_KSLAVE,
     S_LASTSLAVE,
     S_LOGROW,
-    S_PTRF,
     S_RNG,
     S_STATUS,
     S_STEP,
@@ -75,9 +75,7 @@ from smms.network import (
     P_ALL,
     P_RANDOM,
     P_RR,
-    delay_at,
     ring_push_row,
-    ring_ready,
     rr_pick,
     tod_pick,
     xorshift_uniform,
@@ -117,20 +115,10 @@ Operator = namedtuple("Operator", ["K", "B", "amp", "phase", "center"])
 #: Σ|S| (A,).
 AgentState = namedtuple("AgentState", [
     "S", "tau", "yk", "rk", "r_end", "y_end", "tau_end", "iota", "absum"])
-#: Network: delay parameters and knots (both channels), the master's broadcast x̄_m and its
-#: received hold, the slaves' held values x̂ and samples x̄_s, the received holds and their sum,
-#: the ring buffers of both channels, TOD weights, picks, and η.
-Network = namedtuple("Network", [
-    "dpar", "dkt", "dkv", "dkn", "Q", "xbar_m", "recv_m", "xhat", "xbar_s", "recv_hat",
-    "recv_sum", "fbuf_step", "fbuf_slave", "fbuf_val", "fptr", "bbuf_step", "bbuf_slave",
-    "bbuf_val", "bptr", "picks", "eta"])
-#: Bookkeeping: int state ``ist`` (the ``S_*`` slots of :mod:`smms.engine`), inter-event
-#: statistics (control per agent, forward, backward), the event log, the decimated log, and
-#: the trigger families' dynamic variables η (A, 2: control, communication).
-Books = namedtuple("Books", [
-    "ist", "st_ctrl", "st_f", "st_b", "ev_t", "ev_agent", "ev_kind", "ev_slave", "log_idx",
-    "log_t", "log_q", "log_dq", "log_x", "log_dx", "log_th", "log_tau", "log_sync",
-    "log_sync_stats", "trig"])
+#: The network and the bookkeeping are the planar2 engine's tuples, generic in n
+#: (:data:`smms.engine.Network`, :data:`smms.engine.Books`).
+Network = E.Network
+Books = E.Books
 #: RK4 scratch: k1..k4 and the stage state (4n + p each), stage inputs (3, 2 + 2n: disturbance
 #: envelope, operator on, operator force F (n), reference (n)), the agent's target (n).
 Scratch = namedtuple("Scratch", ["k1", "k2", "k3", "k4", "s", "stage", "target"])
@@ -192,34 +180,6 @@ def slave_instant(ags, net, bk, protocol, t, step):
     _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t,
                pick if pick > 0 else -1, EV_BACKWARD, pick)
     return True
-
-
-@njit(cache=True)
-def deliver(cst, net, bk, n_step, t):
-    """Step start: evaluate both delays and deliver what has arrived (delayed zero-order hold);
-    the master's received mean is kept incrementally."""
-    n = net.xbar_m.shape[0]
-    tol = 1e-9
-    Tf = delay_at(cst.dkf, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 0, t)
-    Tb = delay_at(cst.dkb, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 1, t)
-    cut_f = math.floor(n_step - Tf / cst.dt + tol)
-    cut_b = math.floor(n_step - Tb / cst.dt + tol)
-    while True:
-        kf = ring_ready(net.fbuf_step, net.fptr, cut_f)
-        if kf < 0:
-            break
-        for j in range(n):
-            net.recv_m[j] = net.fbuf_val[kf, j]
-        net.fptr[1] += 1
-    while True:
-        kb = ring_ready(net.bbuf_step, net.bptr, cut_b)
-        if kb < 0:
-            break
-        i = net.bbuf_slave[kb]
-        for j in range(n):
-            net.recv_sum[j] += net.bbuf_val[kb, j] - net.recv_hat[i, j]
-            net.recv_hat[i, j] = net.bbuf_val[kb, j]
-        net.bptr[1] += 1
 
 
 @njit(cache=True)
@@ -337,7 +297,7 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
     n = bk.ist[S_STEP]
     while n < n_end:
         t = n * cst.dt
-        deliver(cst, net, bk, n, t)
+        E.deliver(cst.dkf, cst.dkb, cst.dt, net, bk, n, t)
         if cst.forces:
             stage_inputs(cst, op, t, scr.stage)
         for k in range(A):

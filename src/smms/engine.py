@@ -24,6 +24,7 @@ arrival); TOD and Round-Robin change one held value per instant.
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 from numba import njit
 
@@ -43,11 +44,16 @@ from smms.lanes import (
     NQ,
     NS,
     R_CUR,
+    R_DQ,
+    R_DX,
     R_GAIN,
     R_OFF,
+    R_Q,
     R_RK,
     R_S,
     R_TAU,
+    R_THHAT,
+    R_X,
     R_YK,
     control_terms,
     index,
@@ -94,6 +100,22 @@ NICFG = 17
 # trigger-family state per agent (the ``trig`` array, (A, 2)): dynamic variables η
 TR_ETA_CONTROL, TR_ETA_COMM = 0, 1
 SCHEME_ETC, SCHEME_ETCOM, SCHEME_PERIODIC = 0, 1, 2
+
+#: The network of a run (any n; shared with :mod:`smms.chain_engine`): delay parameters and
+#: knots of both channels, TOD weights, the master's broadcast x̄_m and its received hold, the
+#: slaves' held values x̂ and samples x̄_s, the received holds and their sum (kept
+#: incrementally), both channels' ring buffers (send step, slave, value; head/tail), picks, η.
+Network = namedtuple("Network", [
+    "dpar", "dkt", "dkv", "dkn", "Q", "xbar_m", "recv_m", "xhat", "xbar_s", "recv_hat",
+    "recv_sum", "fbuf_step", "fbuf_slave", "fbuf_val", "fptr", "bbuf_step", "bbuf_slave",
+    "bbuf_val", "bptr", "picks", "eta"])
+#: Bookkeeping of a run (shared with :mod:`smms.chain_engine`): the int state ``ist`` (slots
+#: ``S_*``), inter-event statistics (control per agent, forward, backward; columns ``ST_*``),
+#: the event log, the decimated log, and the trigger families' dynamic variables (A, 2).
+Books = namedtuple("Books", [
+    "ist", "st_ctrl", "st_f", "st_b", "ev_t", "ev_agent", "ev_kind", "ev_slave", "log_idx",
+    "log_t", "log_q", "log_dq", "log_x", "log_dx", "log_th", "log_tau", "log_sync",
+    "log_sync_stats", "trig"])
 SCHEMES = ("etc", "etcom", "periodic")
 # int state
 (S_STEP, S_LASTSLAVE, S_KSLAVE, S_FHEAD, S_FTAIL, S_BHEAD, S_BTAIL, S_NEV, S_PTRF, S_PTRB,
@@ -212,91 +234,125 @@ def _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, agent, kind, slave):
 
 
 @njit(cache=True)
-def _slave_instant(ag, lg, A, t, step, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step, bbuf_slave,
-                   bbuf_val, bptr, picks, st_b, ev_t, ev_agent, ev_kind, ev_slave):
+def _slave_instant(ag, lg, A, t, step, protocol, net, bk):
     """A slave-side instant s_k: sample every slave, let the protocol pick, send
     (eqs. (updating_x_sk), (weighting_matrices), (greatest_error))."""
     N = A - 1
-    protocol = icfg[I_PROTOCOL]
+    xhat = net.xhat
+    xbar_s = net.xbar_s
     for i in range(N):
-        v0 = _get(ag, lg, i + 1, R_S + 4)
-        v1 = _get(ag, lg, i + 1, R_S + 5)
-        eta[i, 0] = xhat[i, 0] - v0
-        eta[i, 1] = xhat[i, 1] - v1
+        v0 = _get(ag, lg, i + 1, R_X)
+        v1 = _get(ag, lg, i + 1, R_X + 1)
+        net.eta[i, 0] = xhat[i, 0] - v0
+        net.eta[i, 1] = xhat[i, 1] - v1
         xbar_s[i, 0] = v0
         xbar_s[i, 1] = v1
-    kk = ist[S_KSLAVE]
+    kk = bk.ist[S_KSLAVE]
     if protocol == P_ALL:
         for i in range(N):
             xhat[i, 0] = xbar_s[i, 0]
             xhat[i, 1] = xbar_s[i, 1]
-            if not ring_push(bbuf_step, bbuf_slave, bbuf_val, bptr, step, i,
+            if not ring_push(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
                              xhat[i, 0], xhat[i, 1]):
                 return False
-            picks[i] += 1
+            net.picks[i] += 1
         pick = -2
     else:
         if protocol == P_RR:
             i = rr_pick(kk, N)
         elif protocol == P_RANDOM:
-            i = min(int(xorshift_uniform(ist, S_RNG) * N), N - 1)
+            i = min(int(xorshift_uniform(bk.ist, S_RNG) * N), N - 1)
         else:
-            i = tod_pick(eta, Q)
+            i = tod_pick(net.eta, net.Q)
         xhat[i, 0] = xbar_s[i, 0]
         xhat[i, 1] = xbar_s[i, 1]
-        if not ring_push(bbuf_step, bbuf_slave, bbuf_val, bptr, step, i, xhat[i, 0], xhat[i, 1]):
+        if not ring_push(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
+                         xhat[i, 0], xhat[i, 1]):
             return False
-        picks[i] += 1
+        net.picks[i] += 1
         pick = i + 1
-    ist[S_KSLAVE] = kk + 1
-    ist[S_LASTSLAVE] = step
-    _stat_add(st_b, 0, t)
-    _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, pick if pick > 0 else -1,
-               EV_BACKWARD, pick)
+    bk.ist[S_KSLAVE] = kk + 1
+    bk.ist[S_LASTSLAVE] = step
+    _stat_add(bk.st_b, 0, t)
+    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t,
+               pick if pick > 0 else -1, EV_BACKWARD, pick)
     return True
 
 
 @njit(cache=True)
-def _master_send(ag, lg, t, step, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val, fptr, st_f,
-                 ev_t, ev_agent, ev_kind, ev_slave):
-    xbar_m[0] = _get(ag, lg, 0, R_S + 4)
-    xbar_m[1] = _get(ag, lg, 0, R_S + 5)
-    if not ring_push(fbuf_step, fbuf_slave, fbuf_val, fptr, step, 0, xbar_m[0], xbar_m[1]):
+def _master_send(ag, lg, t, step, net, bk):
+    """The master broadcasts x̄_m = x_m (eq. (updating_x_sk), master side)."""
+    net.xbar_m[0] = _get(ag, lg, 0, R_X)
+    net.xbar_m[1] = _get(ag, lg, 0, R_X + 1)
+    if not ring_push(net.fbuf_step, net.fbuf_slave, net.fbuf_val, net.fptr, step, 0,
+                     net.xbar_m[0], net.xbar_m[1]):
         return False
-    _stat_add(st_f, 0, t)
-    _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, 0, EV_FORWARD, -1)
+    _stat_add(bk.st_f, 0, t)
+    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, 0, EV_FORWARD, -1)
     return True
 
 
 @njit(cache=True)
-def _log_row(row, t, ag, lg, A, saturate, log_idx, log_t, log_q, log_dq, log_x, log_dx,
-             log_th, log_tau, log_sync, log_sync_stats, xhat):
+def deliver(dkf, dkb, dt, net, bk, n, t):
+    """Step start (any n): evaluate both delays and deliver what has arrived (the delayed
+    zero-order hold, DESIGN §1); the master's received mean is kept incrementally (O(1) per
+    arrival). ``dkf``, ``dkb``: the channels' delay kind codes."""
+    tol = 1e-9
+    Tf = delay_at(dkf, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 0, t)
+    Tb = delay_at(dkb, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 1, t)
+    cut_f = math.floor(n - Tf / dt + tol)
+    cut_b = math.floor(n - Tb / dt + tol)
+    nq = net.recv_m.shape[0]
+    while True:
+        kf = ring_ready(net.fbuf_step, net.fptr, cut_f)
+        if kf < 0:
+            break
+        for j in range(nq):
+            net.recv_m[j] = net.fbuf_val[kf, j]
+        net.fptr[1] += 1
+    while True:
+        kb = ring_ready(net.bbuf_step, net.bptr, cut_b)
+        if kb < 0:
+            break
+        i = net.bbuf_slave[kb]
+        for j in range(nq):
+            net.recv_sum[j] += net.bbuf_val[kb, j] - net.recv_hat[i, j]
+            net.recv_hat[i, j] = net.bbuf_val[kb, j]
+        net.bptr[1] += 1
+
+
+@njit(cache=True)
+def _log_row(row, t, ag, lg, A, saturate, net, bk):
     """Write one decimated log row: full states of the logged agents, sync errors of all
     (max and mean square over slaves), and the network-induced error |x̂_i − x_si| (max, mean).
     The logged torque is the applied one (after saturation, before external forces)."""
-    log_t[row] = t
+    log_idx, log_q, log_dq, log_x, log_dx = bk.log_idx, bk.log_q, bk.log_dq, bk.log_x, bk.log_dx
+    log_th, log_tau, log_sync, log_sync_stats = bk.log_th, bk.log_tau, bk.log_sync, \
+        bk.log_sync_stats
+    xhat = net.xhat
+    bk.log_t[row] = t
     for a in range(log_idx.shape[0]):
         k = log_idx[a]
         lim = _get(ag, lg, k, R_GAIN + G_TAUMAX)
         for j in range(NQ):
-            log_q[row, a, j] = _get(ag, lg, k, R_S + j)
-            log_dq[row, a, j] = _get(ag, lg, k, R_S + 2 + j)
-            log_x[row, a, j] = _get(ag, lg, k, R_S + 4 + j)
-            log_dx[row, a, j] = _get(ag, lg, k, R_S + 6 + j)
+            log_q[row, a, j] = _get(ag, lg, k, R_Q + j)
+            log_dq[row, a, j] = _get(ag, lg, k, R_DQ + j)
+            log_x[row, a, j] = _get(ag, lg, k, R_X + j)
+            log_dx[row, a, j] = _get(ag, lg, k, R_DX + j)
             u = _get(ag, lg, k, R_TAU + j)
             if saturate:
                 u = min(max(u, -lim), lim)
             log_tau[row, a, j] = u
         for j in range(NP):
-            log_th[row, a, j] = _get(ag, lg, k, R_S + 8 + j)
+            log_th[row, a, j] = _get(ag, lg, k, R_THHAT + j)
     N = A - 1
     mx = 0.0
     ms = 0.0
-    m0 = _get(ag, lg, 0, R_S)
-    m1 = _get(ag, lg, 0, R_S + 1)
+    m0 = _get(ag, lg, 0, R_Q)
+    m1 = _get(ag, lg, 0, R_Q + 1)
     for i in range(N):
-        e0 = m0 - (_get(ag, lg, i + 1, R_S) - _get(ag, lg, i + 1, R_OFF))
-        e1 = m1 - (_get(ag, lg, i + 1, R_S + 1) - _get(ag, lg, i + 1, R_OFF + 1))
+        e0 = m0 - (_get(ag, lg, i + 1, R_Q) - _get(ag, lg, i + 1, R_OFF))
+        e1 = m1 - (_get(ag, lg, i + 1, R_Q + 1) - _get(ag, lg, i + 1, R_OFF + 1))
         e2 = e0 * e0 + e1 * e1
         ms += e2
         if e2 > mx:
@@ -309,8 +365,8 @@ def _log_row(row, t, ag, lg, A, saturate, log_idx, log_t, log_q, log_dq, log_x, 
     nmx = 0.0
     nsum = 0.0
     for i in range(N):
-        d0 = xhat[i, 0] - _get(ag, lg, i + 1, R_S + 4)
-        d1 = xhat[i, 1] - _get(ag, lg, i + 1, R_S + 5)
+        d0 = xhat[i, 0] - _get(ag, lg, i + 1, R_X)
+        d1 = xhat[i, 1] - _get(ag, lg, i + 1, R_X + 1)
         d = math.sqrt(d0 * d0 + d1 * d1)
         nsum += d
         if d > nmx:
@@ -346,15 +402,14 @@ def _stage(stage, j):
 
 # --------------------------------------------------------------------------- the loop
 @njit(cache=True)
-def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xhat, xbar_s,
-              recv_m, recv_hat, recv_sum, fbuf_step, fbuf_slave, fbuf_val, fptr, bbuf_step,
-              bbuf_slave, bbuf_val, bptr, picks, st_ctrl, st_f, st_b, ev_t, ev_agent, ev_kind,
-              ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx, log_th, log_tau,
-              log_sync, log_sync_stats, trig, stage, eta):
+def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
     """Advance the closed loop from step ``ist[S_STEP]`` to step ``n_end``.
 
-    Step 0 must have been prepared by :func:`initialize` (t = 0 events). Returns the status
-    code (also in ``ist[S_STATUS]``): 0 ok, 1 diverged, 2 ring-buffer overflow.
+    ``ag`` is the blocked agent array (:mod:`smms.lanes`), ``fcfg``/``icfg`` the run's
+    constants (slots ``F_*``/``I_*``), ``op`` the operator's, ``net`` the :data:`Network`,
+    ``bk`` the :data:`Books`, ``stage`` scratch for the time-only stage inputs. Step 0 must have
+    been prepared by :func:`initialize` (t = 0 events). Returns the status code (also in
+    ``bk.ist[S_STATUS]``): 0 ok, 1 diverged, 2 ring-buffer overflow.
 
     References
     ----------
@@ -385,31 +440,15 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
     ckind = icfg[I_CKIND]
     tpar = fcfg[F_TPAR:F_TPAR + NTP]
     cpar = fcfg[F_CPAR:F_CPAR + NTP]
-    tol = 1e-9
+    ist = bk.ist
+    st_ctrl, st_f, st_b, trig = bk.st_ctrl, bk.st_f, bk.st_b, bk.trig
+    xbar_m, xbar_s, recv_m, recv_sum = net.xbar_m, net.xbar_s, net.recv_m, net.recv_sum
+    protocol = icfg[I_PROTOCOL]
     n = ist[S_STEP]
     while n < n_end:
         t = n * dt
         # ---- step start: delays, deliveries (delayed zero-order hold)
-        Tf = delay_at(dkf, dpar, dkt, dkv, dkn, ist[S_PTRF:S_PTRF + 2], 0, t)
-        Tb = delay_at(dkb, dpar, dkt, dkv, dkn, ist[S_PTRF:S_PTRF + 2], 1, t)
-        cut_f = math.floor(n - Tf / dt + tol)
-        cut_b = math.floor(n - Tb / dt + tol)
-        while True:
-            kf = ring_ready(fbuf_step, fptr, cut_f)
-            if kf < 0:
-                break
-            recv_m[0] = fbuf_val[kf, 0]
-            recv_m[1] = fbuf_val[kf, 1]
-            fptr[1] += 1
-        while True:
-            kb = ring_ready(bbuf_step, bptr, cut_b)
-            if kb < 0:
-                break
-            i = bbuf_slave[kb]
-            for j in range(NQ):
-                recv_sum[j] += bbuf_val[kb, j] - recv_hat[i, j]
-                recv_hat[i, j] = bbuf_val[kb, j]
-            bptr[1] += 1
+        deliver(dkf, dkb, dt, net, bk, n, t)
         # the master's target (mean of the held slave values) and the received master value
         # (a slave adds its offset γ_i in the lane kernel)
         tgt = (recv_sum[0] / N, recv_sum[1] / N, recv_m[0], recv_m[1])
@@ -432,27 +471,26 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
             break
         # ---- step end: transmissions (master first), then controller updates
         if scheme == SCHEME_ETCOM:
-            v0 = _get(ag, lg, 0, R_S + 6)
-            v1 = _get(ag, lg, 0, R_S + 7)
-            d0 = _get(ag, lg, 0, R_S + 4) - xbar_m[0]
-            d1 = _get(ag, lg, 0, R_S + 5) - xbar_m[1]
+            v0 = _get(ag, lg, 0, R_DX)
+            v1 = _get(ag, lg, 0, R_DX + 1)
+            d0 = _get(ag, lg, 0, R_X) - xbar_m[0]
+            d1 = _get(ag, lg, 0, R_X + 1) - xbar_m[1]
             iota_m = comm_trigger(d0 * d0 + d1 * d1, _get(ag, lg, 0, R_GAIN + G_C), fcfg[F_PM],
                                   fcfg[F_BETAM], fcfg[F_EPSC], fcfg[F_NUC], v0 * v0 + v1 * v1,
                                   t)
             send, trig[0, TR_ETA_COMM] = family_event(ckind, iota_m, t, st_f[0, ST_LAST],
                                                       trig[0, TR_ETA_COMM], cpar, dt)
             if send:
-                if not _master_send(ag, lg, t, n, ist, xbar_m, fbuf_step, fbuf_slave,
-                                    fbuf_val, fptr, st_f, ev_t, ev_agent, ev_kind, ev_slave):
+                if not _master_send(ag, lg, t, n, net, bk):
                     ist[S_STATUS] = STATUS_OVERFLOW
                     break
             fire = icfg[I_HEARTBEAT] != 0 and heartbeat_due(n, ist[S_LASTSLAVE], h_steps)
             if not fire or ckind == TK_DYNAMIC:  # dynamic: every η advances every step
                 for i in range(1, A):
-                    v0 = _get(ag, lg, i, R_S + 6)
-                    v1 = _get(ag, lg, i, R_S + 7)
-                    d0 = _get(ag, lg, i, R_S + 4) - xbar_s[i - 1, 0]
-                    d1 = _get(ag, lg, i, R_S + 5) - xbar_s[i - 1, 1]
+                    v0 = _get(ag, lg, i, R_DX)
+                    v1 = _get(ag, lg, i, R_DX + 1)
+                    d0 = _get(ag, lg, i, R_X) - xbar_s[i - 1, 0]
+                    d1 = _get(ag, lg, i, R_X + 1) - xbar_s[i - 1, 1]
                     iota_s = comm_trigger(d0 * d0 + d1 * d1, _get(ag, lg, i, R_GAIN + G_C),
                                           fcfg[F_PS], fcfg[F_BETAM], fcfg[F_EPSC], fcfg[F_NUC],
                                           v0 * v0 + v1 * v1, t)
@@ -463,19 +501,14 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
                         if ckind != TK_DYNAMIC:
                             break
             if fire:
-                if not _slave_instant(ag, lg, A, t, n, icfg, ist, Q, xhat, xbar_s, eta,
-                                      bbuf_step, bbuf_slave, bbuf_val, bptr, picks, st_b, ev_t,
-                                      ev_agent, ev_kind, ev_slave):
+                if not _slave_instant(ag, lg, A, t, n, protocol, net, bk):
                     ist[S_STATUS] = STATUS_OVERFLOW
                     break
         elif periodic_due(n, h_steps):
-            if not _master_send(ag, lg, t, n, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val,
-                                fptr, st_f, ev_t, ev_agent, ev_kind, ev_slave):
+            if not _master_send(ag, lg, t, n, net, bk):
                 ist[S_STATUS] = STATUS_OVERFLOW
                 break
-            if not _slave_instant(ag, lg, A, t, n, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step,
-                                  bbuf_slave, bbuf_val, bptr, picks, st_b, ev_t, ev_agent,
-                                  ev_kind, ev_slave):
+            if not _slave_instant(ag, lg, A, t, n, protocol, net, bk):
                 ist[S_STATUS] = STATUS_OVERFLOW
                 break
         if scheme == SCHEME_ETC:
@@ -491,7 +524,8 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
                 if ev:
                     _take_update(ag, lg, k)
                     _stat_add(st_ctrl, k, t)
-                    _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, k, EV_CONTROL, -1)
+                    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, ist, t, k,
+                               EV_CONTROL, -1)
         elif scheme == SCHEME_PERIODIC:
             for k in range(A):
                 _take_update(ag, lg, k)
@@ -506,37 +540,31 @@ def run_chunk(n_end, ag, Q, fcfg, icfg, dpar, dkt, dkv, dkn, op, ist, xbar_m, xh
                     ag[index(lg, k, R_TAU)] = _get(ag, lg, k, R_CUR + C_TAU)
                     ag[index(lg, k, R_TAU + 1)] = _get(ag, lg, k, R_CUR + C_TAU + 1)
             row = ist[S_LOGROW]
-            if row < log_t.shape[0]:
-                _log_row(row, t, ag, lg, A, saturate, log_idx, log_t, log_q, log_dq, log_x,
-                         log_dx, log_th, log_tau, log_sync, log_sync_stats, xhat)
+            if row < bk.log_t.shape[0]:
+                _log_row(row, t, ag, lg, A, saturate, net, bk)
                 ist[S_LOGROW] = row + 1
     return ist[S_STATUS]
 
 
 @njit(cache=True)
-def initialize(ag, fcfg, icfg, ist, xbar_m, xhat, xbar_s, fbuf_step, fbuf_slave, fbuf_val,
-               fptr, bbuf_step, bbuf_slave, bbuf_val, bptr, picks, Q, st_ctrl, st_f, st_b,
-               ev_t, ev_agent, ev_kind, ev_slave, log_idx, log_t, log_q, log_dq, log_x, log_dx,
-               log_th, log_tau, log_sync, log_sync_stats, eta):
+def initialize(ag, fcfg, icfg, net, bk):
     """The t = 0 events: both channels transmit (s_0 = 0), every controller computes τ(0)
-    (t_0 = 0), and the first log row is written. ``xhat`` holds the initial hold already."""
+    (t_0 = 0), and the first log row is written. ``net.xhat`` holds the initial hold already."""
     A = icfg[I_NAGENTS]
     lg = icfg[I_LANESLOG2]
     g = fcfg[F_G]
+    ist = bk.ist
     for k in range(A):
         _controller_update(ag, lg, k, g)
     for k in range(A):
-        _stat_add(st_ctrl, k, 0.0)
+        _stat_add(bk.st_ctrl, k, 0.0)
         if icfg[I_SCHEME] == SCHEME_ETC:
-            _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, 0.0, k, EV_CONTROL, -1)
-    if not _master_send(ag, lg, 0.0, 0, ist, xbar_m, fbuf_step, fbuf_slave, fbuf_val, fptr,
-                        st_f, ev_t, ev_agent, ev_kind, ev_slave):
+            _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, ist, 0.0, k, EV_CONTROL,
+                       -1)
+    if not _master_send(ag, lg, 0.0, 0, net, bk):
         ist[S_STATUS] = STATUS_OVERFLOW
-    if not _slave_instant(ag, lg, A, 0.0, 0, icfg, ist, Q, xhat, xbar_s, eta, bbuf_step,
-                          bbuf_slave, bbuf_val, bptr, picks, st_b, ev_t, ev_agent, ev_kind,
-                          ev_slave):
+    if not _slave_instant(ag, lg, A, 0.0, 0, icfg[I_PROTOCOL], net, bk):
         ist[S_STATUS] = STATUS_OVERFLOW
-    _log_row(0, 0.0, ag, lg, A, icfg[I_SATURATE] != 0, log_idx, log_t, log_q, log_dq, log_x,
-             log_dx, log_th, log_tau, log_sync, log_sync_stats, xhat)
+    _log_row(0, 0.0, ag, lg, A, icfg[I_SATURATE] != 0, net, bk)
     ist[S_LOGROW] = 1
     return ist[S_STATUS]

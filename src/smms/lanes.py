@@ -67,6 +67,8 @@ C_R, C_Y, C_TAU, C_IOTA, C_ABS = 0, 2, 4, 6, 7
 NCUR = 8
 # rows of the blocked array
 R_S = 0
+# the state block's rows by name: q, q̇, x, ẋ (NQ each), θ̂ (NP)
+R_Q, R_DQ, R_X, R_DX, R_THHAT = R_S, R_S + NQ, R_S + 2 * NQ, R_S + 3 * NQ, R_S + 4 * NQ
 R_TH = R_S + NS
 R_GAIN = R_TH + NP
 R_WALL = R_GAIN + NGAINS
@@ -116,7 +118,7 @@ def pack(cols: dict[int, np.ndarray], A: int, L: int) -> np.ndarray:
         pad = full[:, A:]
         pad[:] = full[:, :1]
         pad[R_S:R_S + NS - NP] = 0.0
-        pad[R_S] = pad[R_S + 4] = -0.5 * math.pi  # q0 = x0 = −π/2, the rest zero
+        pad[R_Q] = pad[R_X] = -0.5 * math.pi  # q0 = x0 = −π/2, the rest zero
         pad[R_GAIN + G_GAMMA] = 0.0
         pad[R_WALL + 8:R_WALL + 10] = 0.0
         pad[R_TAU:R_TAU + NQ] = 0.0

@@ -12,7 +12,7 @@ import math
 import os
 import sys
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -101,17 +101,23 @@ class EngineState:
         """The state of the real agents as an (A, 13) array (a copy; padding dropped)."""
         return np.ascontiguousarray(self.S.T)
 
+    @property
+    def net(self) -> E.Network:
+        """The network's arrays as the engine's :data:`smms.engine.Network` (views)."""
+        return E.Network(*(getattr(self, f) for f in E.Network._fields))
+
+    @property
+    def bk(self) -> E.Books:
+        """The bookkeeping arrays as the engine's :data:`smms.engine.Books` (views)."""
+        return E.Books(*(getattr(self, f) for f in E.Books._fields))
+
     def chunk_args(self) -> tuple:
         """Arguments of :func:`smms.engine.run_chunk` after ``n_end``, in order."""
-        return tuple(getattr(self, f.name) for f in fields(self))
+        return (self.ag, self.fcfg, self.icfg, self.op, self.net, self.bk, self.stage)
 
     def init_args(self) -> tuple:
-        s = self
-        return (s.ag, s.fcfg, s.icfg, s.ist, s.xbar_m, s.xhat, s.xbar_s, s.fbuf_step,
-                s.fbuf_slave, s.fbuf_val, s.fptr, s.bbuf_step, s.bbuf_slave, s.bbuf_val, s.bptr,
-                s.picks, s.Q, s.st_ctrl, s.st_f, s.st_b, s.ev_t, s.ev_agent, s.ev_kind,
-                s.ev_slave, s.log_idx, s.log_t, s.log_q, s.log_dq, s.log_x, s.log_dx, s.log_th,
-                s.log_tau, s.log_sync, s.log_sync_stats, s.eta)
+        """Arguments of :func:`smms.engine.initialize`."""
+        return (self.ag, self.fcfg, self.icfg, self.net, self.bk)
 
 
 def _stats(A: int) -> np.ndarray:
