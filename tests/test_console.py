@@ -399,3 +399,50 @@ def test_live_feed_and_commands_over_zenoh_in_chromium(tmp_path):
     np.testing.assert_allclose(tip, [100 / s, 90 / s], atol=2 / s)
     assert [c["seq"] for c in got] == sorted(c["seq"] for c in got)
     assert cmds.sent[-1]["cmd"] == "record"
+
+
+def test_real_live_run_watched_in_chromium(tmp_path):
+    """`smms live paper-etc` in real time (every node a process, Zenoh full mesh on loopback)
+    watched through start_live_console on the coordinator's session: the page's time
+    advances, the counters grow and the sync error of the virtual systems falls. (Watching
+    only: the nodes do not consume the console's commands yet.)"""
+    pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
+    sync_playwright = _browser_or_skip()
+    import threading
+
+    from smms.console.cli import start_live_console
+    from smms.live.run import LiveRun
+
+    with LiveRun("paper-etc", ["duration=2.5"], nodes_dir=tmp_path / "nodes", record=False,
+                 timeout=60.0) as live:
+        live.start()
+        srv = start_live_console(live)
+        clock = threading.Thread(target=live.run_clock, daemon=True)
+        try:
+            with sync_playwright() as p:
+                b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+                try:
+                    page = b.new_page(viewport={"width": 1120, "height": 1000})
+                    page.goto(srv.url, timeout=20000)
+                    page.wait_for_selector("body[data-ready='1']", state="attached",
+                                           timeout=20000)
+                    clock.start()
+                    t_of = "parseFloat(document.getElementById('time').textContent.slice(4))"
+                    _wait_js(page, f"{t_of} > 0.3", 60.0)
+                    s_early = float(page.get_attribute("#sync-now [data-slave='1']",
+                                                       "data-value"))
+                    _wait_js(page, f"{t_of} > 1.8", 30.0)
+                    s_late = float(page.get_attribute("#sync-now [data-slave='1']",
+                                                      "data-value"))
+                    assert s_late < s_early
+                    counters = page.inner_text("#counters")
+                    sent = int(re.search(r"forward sent / delivered\s+(\d+)", counters)[1])
+                    assert sent > 20
+                    for lab in ("m", "s1", "s2", "s3"):
+                        assert page.locator(f".agent[data-agent='{lab}'] canvas").count() == 1
+                finally:
+                    b.close()
+        finally:
+            srv.stop()
+            clock.join(30)
+        live.wait(30)
