@@ -174,6 +174,37 @@ def test_view_cli_refuses_a_directory_that_is_not_a_result(tmp_path):
     assert p.returncode == 1 and "no summary.json" in p.stderr
 
 
+def test_view_and_ui_arguments_register_on_a_parser():
+    import argparse
+
+    from smms.console.cli import add_console_commands, add_ui_arguments, cmd_view
+
+    p = argparse.ArgumentParser(prog="smms")
+    add_console_commands(p.add_subparsers(dest="command"))
+    a = p.parse_args(["view", "out/x", "--port", "8123"])
+    assert (a.result, a.port, a.func) == ("out/x", 8123, cmd_view)
+    with pytest.raises(SystemExit):
+        p.parse_args(["view", "out/x", "--port", "70000"])
+    live = argparse.ArgumentParser()
+    add_ui_arguments(live)
+    assert vars(live.parse_args(["--ui", "--ui-port", "0"])) == {"ui": True, "ui_port": 0}
+
+
+def test_replay_series_is_strided_for_long_logs(paper_dir):
+    from smms.console.feeds import frame_rows
+
+    for L in (1, 7, 2500, 2501, 10_000):
+        r = frame_rows(L)
+        assert r[0] == 0 and r[-1] == L - 1 and r.size <= 2500 and np.all(np.diff(r) > 0)
+    feed = ReplayFeed(Result.load(paper_dir))
+    s = feed.series()
+    L = len(feed.res.t)  # 201 rows: sent whole
+    assert len(s["t"]) == len(s["pose"]["q"]) == len(s["sync_max"]) == L
+    assert len(s["counts"]["forward"]) == len(s["sync"][0]) == L and s["stride"] == 1
+    assert s["counts"]["forward"][-1] == feed.res.summary["transmissions"]["forward"]
+    assert s["counts"]["periodic"][-1] == feed.res.summary["periodic_transmissions"]
+
+
 # ---------------------------------------------------------------------- browser: replay
 def _start_view(result_dir: Path) -> tuple[subprocess.Popen, str]:
     proc = subprocess.Popen([sys.executable, "-m", "smms.console", str(result_dir)],

@@ -36,6 +36,8 @@ from smms.result import json_safe
 MAX_SLAVES_SHOWN = 16
 #: decimals kept in the JSON series (positions in metres, errors in rad)
 DECIMALS = 6
+#: log samples a replay sends at most (longer logs are strided, the last sample kept)
+MAX_FRAMES = 2500
 
 
 class Feed:
@@ -140,6 +142,16 @@ def rates(res: Any, width: float) -> dict[str, Any]:
             "forward": hist(ev["kind"] == 1), "backward": hist(ev["kind"] == 2)}
 
 
+def frame_rows(L: int, max_frames: int = MAX_FRAMES) -> np.ndarray:
+    """Indices of the log samples a replay sends: every one up to ``max_frames``, else a
+    stride that keeps at most ``max_frames`` and the last sample."""
+    if L <= max_frames:
+        return np.arange(L)
+    stride = int(math.ceil(L / (max_frames - 1)))
+    rows = np.arange(0, L, stride)
+    return rows if rows[-1] == L - 1 else np.append(rows, L - 1)
+
+
 def _cumulative(ev_t: np.ndarray, t: np.ndarray) -> list[int]:
     """Number of events at or before every log time."""
     return np.searchsorted(np.sort(ev_t), t + 1e-12, side="right").astype(int).tolist()
@@ -205,9 +217,12 @@ class ReplayFeed(Feed):
         def pts(v: np.ndarray) -> list:
             return np.round(geometry.points(sc, ag, v), r).tolist()
 
-        t = np.asarray(res.t, dtype=float)
+        t_all = np.asarray(res.t, dtype=float)
+        rows = frame_rows(t_all.size)
+        t = t_all[rows]
+        q, x, gh_full = q[rows], x[rows], gh_full[rows]
         ev = res.events
-        width = max(10 * sc.h, sc.dt, float(t[-1] if t.size else 0.0) / 60.0)
+        width = max(10 * sc.h, sc.dt, float(t_all[-1]) / 60.0)
         width = round(width / sc.dt) * sc.dt
         picks = ev["kind"] == 2
         ns = res.sync.shape[1]
@@ -215,13 +230,14 @@ class ReplayFeed(Feed):
             "t": np.round(t, 9).tolist(),
             "pose": {"q": pts(q), "x": pts(x), "ghost": pts(gh_full),
                      "aligned": pts(q - off[None]), "ghost_aligned": pts(gh_full - off[None])},
-            "sync": np.round(res.sync, r + 3).T.tolist(),
+            "sync": np.round(res.sync[rows], r + 3).T.tolist(),
             "sync_slaves": list(range(1, ns + 1)),
-            "sync_max": np.round(res.sync_max, r + 3).tolist(),
+            "sync_max": np.round(res.sync_max[rows], r + 3).tolist(),
             "net_err_max": None if res.net_err_max is None
-            else np.round(res.net_err_max, r + 3).tolist(),
+            else np.round(res.net_err_max[rows], r + 3).tolist(),
             "net_err_mean": None if res.net_err_mean is None
-            else np.round(res.net_err_mean, r + 3).tolist(),
+            else np.round(res.net_err_mean[rows], r + 3).tolist(),
+            "stride": int(rows[1] - rows[0]) if rows.size > 1 else 1,
             "rates": rates(res, width),
             "picks": {"t": np.round(ev["t"][picks], 9).tolist(),
                       "slave": ev["slave"][picks].astype(int).tolist()},
