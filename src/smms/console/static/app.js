@@ -390,7 +390,7 @@ async function main() {
     const cap = document.createElement("figcaption"), cv = document.createElement("canvas");
     cap.style.color = color(ag);
     cap.textContent = m.labels[a];
-    cv.width = 122; cv.height = 100;
+    cv.width = 114; cv.height = 96;
     f.append(cap, cv);
     box.appendChild(f);
   });
@@ -400,6 +400,7 @@ async function main() {
   if (m.commands) setupOperator();
   if (m.mode === "replay") {
     const s = await fetch(api("/api/series"));
+    if (!s.ok) { $("status").textContent = "series: " + s.status + " " + (await s.text()); return; }
     S.series = await s.json();
     setupReplay(); seek(0);
   } else setupLive();
