@@ -1,6 +1,6 @@
 """Tests of the experiments and the report (``smms reproduce``), in the test-only tiny mode.
 
-The report is built once per module (all of E1–E9, seconds-long runs). Table cells are checked
+The report is built once per module (all of E1–E12, seconds-long runs). Table cells are checked
 against fresh simulations of the exact scenario files the report recorded, through the API and
 through ``smms run --json``.
 """
@@ -13,6 +13,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from smms.analysis.metrics import run_metrics
@@ -134,14 +135,14 @@ def test_examples_main(tmp_path: Path, monkeypatch):
     import importlib.util
 
     monkeypatch.syspath_prepend(str(ROOT / "examples"))
-    names = sorted(p.stem for p in (ROOT / "examples").glob("e[0-9]_*.py"))
-    assert len(names) == 9
+    names = sorted(p.stem for p in (ROOT / "examples").glob("e[0-9]*_*.py"))
+    assert len(names) == 12
     for name in names:
         spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
         mod = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)
         assert mod.__doc__ and "Usage" in mod.__doc__
-        eid = "E" + re.match(r"e(\d)", name).group(1)
+        eid = "E" + re.match(r"e(\d+)", name).group(1)
         if eid in ("E3",):  # run by test_example_subprocess
             continue
         assert mod.main(["--tiny", "--out", str(tmp_path / name), "--workers", "2"]) == 0
@@ -152,3 +153,100 @@ def test_examples_main(tmp_path: Path, monkeypatch):
 def test_select_rejects_unknown(tmp_path: Path):
     with pytest.raises(ValueError, match="unknown experiment"):
         reproduce(out=tmp_path, only=["E99"], mode="tiny")
+
+
+# --------------------------------------------------------------------------- E10–E12
+def test_e10_window_rates_equal_fresh_simulation(report: Path):
+    from smms.analysis.metrics import window_rate
+    from smms.experiments import e10
+    from smms.experiments._core import Config
+
+    out = report.parent
+    tab = _table(out, "E10", "E10_fronts")
+    runs = [r[0] for r in tab["rows"]]
+    assert any(".mixed." in r for r in runs) and any(".regularized." in r for r in runs)
+    assert any(".dynamic." in r for r in runs) and any(".paper." in r for r in runs)
+    assert any(r.startswith("E10.etcom.") for r in runs)
+    run = next(r for r in runs if r.startswith("E10.etc.dynamic."))
+    row = _row(tab, run)
+    res = simulate(load_scenario(out / "E10" / "scenarios" / f"{run}.toml"), progress=False)
+    (a0, a1), (b0, b1) = e10.windows(e10.duration(Config("tiny"), "paper-etc"))
+    assert row["ctrl/s transient"] == window_rate(res, "control", a0, a1)
+    assert row["ctrl/s at rest"] == window_rate(res, "control", b0, b1)
+    assert row["bwd/s at rest"] == window_rate(res, "backward", b0, b1)
+    assert row["sync err RMS"] == run_metrics(res)["sync_error_rms"]
+    # the paper reference has a cut of exactly 1; regularized honours its guarantee
+    for r in tab["rows"]:
+        d = dict(zip(tab["columns"], r, strict=True))
+        if d["front"] == "paper (σ)" and d["value"] == 0.8:
+            assert d["rest cut [×]"] == 1.0
+        if d["guaranteed min IET"] is not None:
+            cols = ("min IET fwd", "min IET bwd") if d["preset"].endswith("etcom") else (
+                "min IET ctrl",)
+            for col in cols:
+                if d[col] is not None:
+                    assert d[col] >= d["guaranteed min IET"] - 1e-9, (d["run"], col)
+
+
+def test_e11_cells_equal_fresh_simulation(report: Path):
+    out = report.parent
+    tab = _table(out, "E11", "E11_runs")
+    protos = {r[2] for r in tab["rows"]}
+    assert protos == {"TOD", "Round-Robin", "random"}
+    run = next(r[0] for r in tab["rows"] if ".rr." in r[0] and r[0].startswith("E11.N"))
+    row = _row(tab, run)
+    res = simulate(load_scenario(out / "E11" / "scenarios" / f"{run}.toml"), progress=False)
+    m = run_metrics(res)
+    for col, k in (("net err RMS of max", "net_err_rms_of_max_late"),
+                   ("net err max", "net_err_max_late"), ("net err mean", "net_err_mean_late"),
+                   ("worst-slave sync RMS", "worst_slave_sync_rms"),
+                   ("worst slave", "worst_slave"), ("longest wait of a slave [s]",
+                                                    "slave_wait_max")):
+        assert row[col] == m[k], col
+    # Round-Robin refreshes every slave every N·h (None if the horizon is shorter than that)
+    N, h = res.summary["N"], res.summary["h"]
+    if res.summary["t_end"] >= 2 * N * h:
+        assert m["slave_wait_max"] == pytest.approx(N * h, abs=1.5 * res.summary["dt"])
+    else:
+        assert m["slave_wait_max"] is None or m["slave_wait_max"] <= res.summary["t_end"]
+    paired = _table(out, "E11", "E11_paired")
+    assert len(paired["rows"]) == len({r[1] for r in tab["rows"]})
+
+
+def test_e12_certified_h_falls_with_N(report: Path):
+    out = report.parent
+    tab = _table(out, "E12", "E12_maxh")
+    for th in (1, 2):
+        rows = sorted((r for r in tab["rows"] if r[1] == th), key=lambda r: r[3])
+        assert len(rows) >= 3
+        hs = [r[4] for r in rows]
+        assert all(h is not None and h > 0 for h in hs), hs
+        assert all(a > b for a, b in zip(hs, hs[1:], strict=False)), hs
+        assert max(r[3] for r in rows) >= 1000
+    laws = _table(out, "E12", "E12_laws")
+    large = [r for r in laws["rows"] if r[1] == "N ≥ 100" and r[2] == "a*g(N)^b"]
+    assert large and all(abs(r[4] + 1) < 0.05 for r in large), large
+    assert (out / "figures" / "E12_max_h_th1.png").exists()
+
+
+def test_window_rate_and_network_metrics():
+    from smms.analysis.metrics import network_error_metrics, refresh_intervals, window_rate
+
+    res = simulate(load_scenario("paper-etc", {"duration": 1.0, "network.protocol": "rr"}),
+                   progress=False)
+    s = res.summary
+    A = len(s["control_updates"])
+    assert window_rate(res, "control", 0.0, 1.0) == pytest.approx(sum(s["control_updates"]) / A)
+    assert window_rate(res, "backward", 0.0, 1.0) == s["transmissions"]["backward"]
+    assert window_rate(res, "control", 0.5, 1.0, agent=0) * 0.5 == pytest.approx(
+        np.count_nonzero(res.event_times("control", 0) > 0.5))
+    assert window_rate(res, "control", 2.0, 3.0) is None
+    nm = network_error_metrics(res, t_skip=0.0)
+    assert nm["net_err_rms_of_max"] == pytest.approx(s["network_error"]["rms_of_max"])
+    assert nm["net_err_mean"] == pytest.approx(s["network_error"]["mean"])
+    assert nm["net_err_max_late"] == pytest.approx(s["network_error"]["max"])
+    assert network_error_metrics(res, t_skip=0.5)["net_err_max_late"] <= nm["net_err_max_late"]
+    iv = refresh_intervals(res)
+    assert sorted(iv) == [1, 2, 3]
+    for d in iv.values():
+        assert np.allclose(d, 3 * s["h"], atol=1e-9)

@@ -27,8 +27,11 @@ __all__ = [
     "contact_intervals",
     "event_stats",
     "iet_by_window",
+    "network_error_metrics",
     "observer_error",
+    "per_slave_sync_error",
     "rate_by_window",
+    "refresh_intervals",
     "recovery_time",
     "run_metrics",
     "theta_error",
@@ -36,6 +39,7 @@ __all__ = [
     "wall_force",
     "window_max",
     "window_rms",
+    "window_rate",
 ]
 
 
@@ -179,6 +183,100 @@ def rate_by_window(res, kind: str, agent: int | None = None, window: float = 5.0
     return 0.5 * (edges[1:] + edges[:-1]), cnt / window
 
 
+def window_rate(res, kind: str, t0: float, t1: float, agent: int | None = None) -> float | None:
+    """Events per second of one stream in the window ``(t0, t1]`` (from the event log).
+
+    Parameters
+    ----------
+    res : Result
+    kind : {"control", "forward", "backward"}
+    t0, t1 : float
+        Window [s], clipped to the run's horizon; events at ``t = 0`` count when ``t0 = 0``.
+    agent : int, optional
+        For ``kind = "control"``: one agent (0 = master); None averages over all agents
+        (events per second and agent).
+
+    Returns
+    -------
+    float or None
+        None when the clipped window is empty.
+    """
+    t0, t1 = max(float(t0), 0.0), min(float(t1), float(res.summary["t_end"]))
+    if t1 <= t0:
+        return None
+    t = res.event_times(kind, agent if kind == "control" else None)
+    lo = t >= t0 if t0 == 0.0 else t > t0  # a window starting at 0 counts the events at t = 0
+    c = int(np.count_nonzero(lo & (t <= t1)))
+    per = len(res.summary["control_updates"]) if kind == "control" and agent is None else 1
+    return c / (t1 - t0) / per
+
+
+def per_slave_sync_error(res) -> np.ndarray:
+    """``|q_m - (q_si - gamma_i)|`` of every logged slave over time, shape (L, logged slaves).
+
+    Empty (L, 0) when the master or no slave is logged.
+    """
+    la = np.asarray(res.log_agents)
+    if la.size < 2 or la[0] != 0:
+        return np.zeros((res.t.size, 0))
+    off = res.offsets[la]
+    return np.linalg.norm(res.q[:, :1, :] - (res.q[:, 1:, :] - off[None, 1:, :]), axis=2)
+
+
+def network_error_metrics(res, t_skip: float = 1.0) -> dict[str, float | None]:
+    """The network-induced error ``|x̂_i − x_si|`` (what TOD weighs and the proofs bound).
+
+    Parameters
+    ----------
+    res : Result
+        Needs ``net_err_max`` and ``net_err_mean`` (logged by both engines).
+    t_skip : float
+        Samples with ``t < t_skip`` are left out of the ``*_late`` values (at t = 0 the held
+        value is the zero initial hold, Definition 1, not a network effect).
+
+    Returns
+    -------
+    dict
+        ``net_err_rms_of_max`` (RMS over time of the max over slaves), ``net_err_mean`` (mean over
+        slaves and time), ``net_err_rms_of_max_late`` (the same RMS over t ≥ t_skip),
+        ``net_err_max_late`` (max over slaves and t ≥ t_skip), ``net_err_mean_late`` (mean over
+        slaves and t ≥ t_skip); None without the logs.
+    """
+    keys = ("net_err_rms_of_max", "net_err_mean", "net_err_rms_of_max_late", "net_err_max_late",
+            "net_err_mean_late")
+    mx, me = getattr(res, "net_err_max", None), getattr(res, "net_err_mean", None)
+    if mx is None or me is None or np.size(mx) == 0:
+        return dict.fromkeys(keys)
+    mx, me = np.asarray(mx, dtype=float), np.asarray(me, dtype=float)
+    late = res.t >= t_skip
+    return {
+        "net_err_rms_of_max": window_rms(res.t, mx),
+        "net_err_mean": _finite_or_none(np.nanmean(me)),
+        "net_err_rms_of_max_late": window_rms(res.t, mx, t_skip),
+        "net_err_max_late": window_max(res.t, mx, t_skip),
+        "net_err_mean_late": _finite_or_none(np.nanmean(me[late])) if late.any() else None,
+    }
+
+
+def refresh_intervals(res) -> dict[int, np.ndarray]:
+    """Intervals between consecutive slave-to-master transmissions of each slave [s].
+
+    From the event log (``backward`` events carry the transmitting slave); the first interval
+    of each slave starts at its first logged transmission.
+
+    Returns
+    -------
+    dict
+        slave index (1-based) → array of intervals (empty with fewer than two transmissions).
+    """
+    from smms.result import EVENT_KINDS
+
+    ev = res.events
+    m = ev["kind"] == EVENT_KINDS.index("backward")
+    t, s = ev["t"][m], ev["slave"][m]
+    return {int(i): np.diff(t[s == i]) for i in np.unique(s) if i > 0}
+
+
 def boundedness(res) -> dict[str, Any]:
     """Peaks of the logged signals and whether they are all finite.
 
@@ -279,7 +377,11 @@ def run_metrics(res) -> dict[str, Any]:
         ``control_updates_saved_pct``, ``forward``, ``backward``, ``backward_messages``
         (slave messages: ``sum(tod_picks)``; ``N`` per instant for ``all``),
         ``forward_saved_pct``, ``backward_saved_pct``, ``periodic_transmissions``,
-        ``min_iet_control`` (min over agents), ``min_iet_forward``, ``min_iet_backward``.
+        ``min_iet_control`` (min over agents), ``min_iet_forward``, ``min_iet_backward``;
+        the network-induced error of :func:`network_error_metrics` (``net_err_*``); the worst
+        slave (``worst_slave``, 1-based, largest sync-error RMS over time) and its RMS
+        (``worst_slave_sync_rms``); ``slave_wait_max``, the longest interval between two
+        transmissions of one slave (:func:`refresh_intervals`, max over slaves).
     """
     s = res.summary
     vs = virtual_sync_error(res)
@@ -287,6 +389,15 @@ def run_metrics(res) -> dict[str, Any]:
     oe_max = oe.max(axis=1) if oe.size else np.full(res.t.size, np.nan)
     the = s["theta_error_final"]
     ctrl_min = [v for v in s["min_inter_event"]["control"] if v is not None]
+    ps = per_slave_sync_error(res)
+    if ps.shape[1]:
+        ps_rms = np.sqrt(np.nanmean(ps ** 2, axis=0))
+        worst = int(np.nanargmax(ps_rms)) if np.isfinite(ps_rms).any() else 0
+        worst_slave = int(np.asarray(res.log_agents)[1 + worst])
+        worst_rms = _finite_or_none(ps_rms[worst])
+    else:
+        worst_slave, worst_rms = None, None
+    waits = [float(d.max()) for d in refresh_intervals(res).values() if d.size]
     return {
         "status": s["status"],
         "final_sync_error": s["final_sync_error"],
@@ -312,4 +423,8 @@ def run_metrics(res) -> dict[str, Any]:
         "min_iet_control": min(ctrl_min) if ctrl_min else None,
         "min_iet_forward": s["min_inter_event"]["forward"],
         "min_iet_backward": s["min_inter_event"]["backward"],
+        **network_error_metrics(res),
+        "worst_slave": worst_slave,
+        "worst_slave_sync_rms": worst_rms,
+        "slave_wait_max": max(waits) if waits else None,
     }

@@ -1,4 +1,4 @@
-"""The experimental evaluation of smms: experiments E1–E8 and the reproducible HTML report.
+"""The experimental evaluation of smms: experiments E1–E12 and the reproducible HTML report.
 
 :func:`reproduce` (``smms reproduce``) plans the jobs of the selected experiments, runs them in a
 process pool (independent simulations and certificate searches), lets every experiment build
@@ -24,6 +24,9 @@ E6     delays: certificate region vs simulated synchronization           e6_dela
 E7     number of slaves: certified h and error vs N, TOD vs RR           e7_many_slaves.py
 E8     adaptive vs exact parameters                                      e8_adaptive.py
 E9     7-DOF Panda team, payload-heterogeneous slaves, both schemes      e9_panda_team.py
+E10    events vs performance: trigger families, Pareto fronts            e10_trigger_families.py
+E11    where TOD helps: heterogeneous slaves, crowded channels           e11_where_tod_helps.py
+E12    certificates at any N: certified max h vs N (2 … 10⁵), growth law e12_certificates_any_n.py
 =====  ===============================================================  ======================
 """
 
@@ -40,12 +43,13 @@ from pathlib import Path
 from types import ModuleType
 
 from smms.analysis.report import Report, Section, Table
-from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8, e9
+from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12
 from smms.experiments._core import MODES, Config, Context, _json, run_jobs, write_outputs
 
 __all__ = ["EXPERIMENTS", "MODES", "Config", "example_main", "reproduce"]
 
-EXPERIMENTS: dict[str, ModuleType] = {m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8, e9)}
+EXPERIMENTS: dict[str, ModuleType] = {
+    m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12)}
 
 
 def _select(only: list[str] | None) -> list[str]:
@@ -121,12 +125,20 @@ horizon.</li>
 the minimum IET, and the Discussion): in the simulation the minimum inter-event time of Algorithm
 1 is dt for every agent (reached in the initial transient), and the update rate does not decay
 as the errors converge: once ε e^(−νt) has decayed the trigger is purely relative and keeps
-firing every few steps (E3). σ barely changes this (E5).</li>
+firing every few steps (E3). σ barely changes this (E5). E10 shows why: the held torque and
+the arm's fast velocity mode form a limit cycle whose period is of order M/κ whatever the
+threshold, so the trigger families beyond the paper (dynamic, mixed, regularized) change the
+at-rest rate by at most about a factor of two, not by a factor of 10; what moves it is κ/M
+(lower κ, or the Panda's armature) on Algorithm 1 and the heartbeat h on Algorithm 2.</li>
 <li><b>TOD vs Round-Robin.</b> The paper motivates TOD as the better scheduler; here TOD is not
 better than RR for the arms' error (E4, E7): the differences are at most a few percent, and where
 they exceed the seed spread (E4 at the largest h) they favour RR. The synchronization transient
 is set by the virtual systems' slow consensus pole, not by the schedule; what the paper proves
-for TOD is a stability certificate, not an optimality property.</li>
+for TOD is a stability certificate, not an optimality property. E11 finds where TOD does
+help: with 10–20 slaves sharing the channel at h = 0.1–0.25 s it lowers the network-induced
+error |x̂_i − x_si| (what TOD weighs and the proofs bound) in every seed, while the arms' error
+stays within about a percent; with three slaves at h = 0.2 s it loses, because its greedy order
+lets a moving slave wait longer than Round-Robin's N·h.</li>
 <li><b>Certificates are sufficient conditions.</b> The simulation synchronizes well beyond the
 certified h, delay bound d and threshold c (E5–E7), and for σ ≥ κ where Theorem 1 does not apply;
 conversely a certificate covers every delay realisation within (d, p), while a simulation tests
@@ -159,7 +171,7 @@ def reproduce(out: Path | str = Path("report"), quick: bool = False,
     quick : bool
         Shorter runs and fewer seeds / sweep points (CI; under 2 minutes on 2 cores).
     only : list of str, optional
-        Experiment ids to run (``["E3", "E4"]``); default all of E1–E9.
+        Experiment ids to run (``["E3", "E4"]``); default all of E1–E12.
     mode : {"full", "quick", "tiny"}, optional
         Overrides ``quick``; ``"tiny"`` is for unit tests (seconds-long runs, same code paths).
     workers : int
@@ -204,7 +216,7 @@ def reproduce(out: Path | str = Path("report"), quick: bool = False,
     summary.html(_rerun_html(cfg.mode))
     front = Section("Semantics", "Semantics, deviations and differences from the paper")
     front.html(_SEMANTICS)
-    report = Report(title="smms — experimental evaluation (E1–E8)", meta=meta,
+    report = Report(title="smms — experimental evaluation (E1–E12)", meta=meta,
                     sections=[summary, front, *sections])
     path = report.write(out / "report.html")
     (out / "summary.json").write_text(json.dumps(
