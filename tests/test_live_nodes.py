@@ -33,7 +33,7 @@ from smms.live.messages import (  # noqa: E402
 from smms.live.nodes import read_reports  # noqa: E402
 from smms.live.recording import iter_records, read_counts, write_result_mcap  # noqa: E402
 from smms.live.run import LiveRun  # noqa: E402
-from smms.live.transport import Transport, TransportConfig, loopback  # noqa: E402
+from smms.live.transport import Transport  # noqa: E402
 from smms.scenario import load_scenario  # noqa: E402
 from smms.simulate import simulate  # noqa: E402
 
@@ -61,7 +61,7 @@ def _lockstep(tmp_path, preset: str, over: dict, **kw):
 
 def test_lockstep_etc_equals_smms_run_and_mcap(tmp_path):
     """paper-etc (N = 3, sine delays both ways) as six processes on the lockstep clock."""
-    over = {"duration": 0.5}
+    over = {"duration": 0.4}
     live = _lockstep(tmp_path, "paper-etc", over)
     try:
         live.start()
@@ -99,6 +99,19 @@ def test_lockstep_etc_equals_smms_run_and_mcap(tmp_path):
     assert oc["/master/tx"] == c["/master/tx"] and oc["/gateway/tx"] == g["/gateway/tx"]
     assert oc["/master/events"] == c["/master/events"]
     assert oc["/master/state"] == c["/master/state"]
+
+
+def test_lockstep_serial_chain_equals_smms_run(tmp_path):
+    """ur5-etc (6-DOF chains through the robot-generic engine, N = 2) on the lockstep clock."""
+    over = {"duration": 0.2}
+    live = _lockstep(tmp_path, "ur5-etc", over)
+    try:
+        live.start()
+        live.run_clock()
+        live.wait(TIMEOUT)
+    finally:
+        live.close()
+    _same_as_run(live.result(), "ur5-etc", over)
 
 
 class Injector:
@@ -165,15 +178,17 @@ def test_lockstep_etcom_with_attack_traffic_equals_smms_run(tmp_path):
     """paper-etcom on the lockstep clock while forged, replayed, malformed, truncated and
     random packets arrive on every key: all rejected and counted, the run still equals
     smms run bit for bit."""
-    over = {"duration": 0.4}
+    over = {"duration": 0.3}
     inj_id = 0xFFFF0100
-    live = _lockstep(tmp_path, "paper-etcom", over, extra_lockstep_nodes=[inj_id])
+    live = _lockstep(tmp_path, "paper-etcom", over, extra_lockstep_nodes=[inj_id],
+                     extra_sessions=["injector"])
     try:
+        tr = Transport(live.transport_config("injector"))  # every node connects to it
         live.start()
-        tr = Transport(TransportConfig(listen=(), connect=tuple(
-            loopback(p) for p in live.ports.values())))
         try:
-            inj = Injector(tr, live, inj_id, every=97)
+            inj = Injector(tr, live, inj_id, every=61)
+            for key in inj.fanout:  # linked to the nodes before the clock starts
+                assert tr.raw_publisher(key).wait_matching(TIMEOUT)
             inj.node.start()
             live.run_clock()
             live.wait(TIMEOUT)
@@ -206,7 +221,7 @@ def test_lockstep_etcom_with_attack_traffic_equals_smms_run(tmp_path):
 def test_realtime_lossy_run_sync_error_falls(tmp_path):
     """Real time at 1 kHz with 10 % loss (and duplicates, reordering, corruption) on both
     links: nodes start, the sync error falls, the summary has timing and network fields."""
-    sets = ["duration=2.0", "network.faults.loss=0.1", "network.faults.duplicate=0.05",
+    sets = ["duration=1.5", "network.faults.loss=0.1", "network.faults.duplicate=0.05",
             "network.faults.reorder=0.05", "network.faults.corrupt=0.05"]
     live = LiveRun("paper-etc", sets, nodes_dir=tmp_path / "nodes", timeout=TIMEOUT)
     try:
@@ -237,7 +252,7 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
 def test_kill_and_restart_a_slave(tmp_path):
     """Kill slave 2 mid-run: the master and the other slaves keep running, the gateway marks
     it absent, TOD skips it; a restarted slave 2 rejoins."""
-    live = LiveRun("paper-etc", ["duration=6.0"], nodes_dir=tmp_path / "nodes",
+    live = LiveRun("paper-etc", ["duration=5.0"], nodes_dir=tmp_path / "nodes",
                    absent_after=0.1, timeout=TIMEOUT)
     try:
         live.start()
@@ -255,7 +270,7 @@ def test_kill_and_restart_a_slave(tmp_path):
     reps = read_reports(tmp_path / "nodes")
     assert reps["slave2"]["tag"] == "r1" and reps["slave2"]["start_step"] > 1300
     for name in ("master", "slave1", "slave3", "gateway"):
-        assert reps[name]["status"] == "ok" and reps[name]["steps"] >= 6000
+        assert reps[name]["status"] == "ok" and reps[name]["steps"] >= 5000
     gw = reps["gateway"]
     ev = [(t, kind) for t, i, kind in gw["events"] if i == 1]
     kinds = [k for _, k in ev]

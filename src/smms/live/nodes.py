@@ -372,6 +372,12 @@ class Node:
         """Run the node to its end (or a stop); writes the report. Returns an exit code."""
         threading.Thread(target=self._watch_parent, daemon=True).start()
         try:
+            # HELLO only once linked to every endpoint it connects to (a full mesh on one
+            # machine; the router(s) across machines), so no first message is lost
+            want = len(self.tr.config.connect)
+            if not self.tr.wait_linked(want, self.spec.timeout):
+                raise TimeoutError(f"--connect: linked to {self.tr.linked()} of {want} "
+                                   f"endpoints after {self.spec.timeout} s")
             if self.spec.lockstep:
                 self._run_lockstep()
             else:

@@ -92,12 +92,16 @@ class LiveRun:
         Seconds any wait may take (start, clock progress, shutdown).
     extra_lockstep_nodes : sequence of int
         Sender ids of further lockstep participants (a test's packet injector).
+    extra_sessions : sequence of str
+        Names of further Zenoh sessions in the mesh (each gets a loopback port that every node
+        connects to; open them with :meth:`transport_config` before :meth:`start`).
     """
 
     def __init__(self, scenario: str, overrides: Sequence[str] = (), *, lockstep: bool = False,
                  nodes_dir: str | Path, slaves_per_process: int = 1, absent_after: float = 0.1,
                  run: str | None = None, record: bool = True, timeout: float = 60.0,
-                 extra_lockstep_nodes: Sequence[int] = ()) -> None:
+                 extra_lockstep_nodes: Sequence[int] = (),
+                 extra_sessions: Sequence[str] = ()) -> None:
         from smms.scenario import load_scenario
 
         self.scenario = str(scenario)
@@ -120,7 +124,7 @@ class LiveRun:
                                                              "master": ("master", ())}
         for g in self.groups:
             self.specs[node_name("slave", g)] = ("slave", g)
-        names = ["coordinator", *self.specs]
+        names = ["coordinator", *self.specs, *extra_sessions]
         self.ports = {name: free_port() for name in names}
         self.procs: dict[str, subprocess.Popen] = {}
         self.tags: dict[str, int] = {}

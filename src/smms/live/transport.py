@@ -207,6 +207,21 @@ class Transport:
         self._closed = False
         self._entities: list = []
 
+    def linked(self) -> int:
+        """Sessions this one has a direct link to (peers and routers)."""
+        info = self.session.info
+        return len(list(info.peers_zid())) + len(list(info.routers_zid()))
+
+    def wait_linked(self, count: int, timeout: float) -> bool:
+        """Wait (at most ``timeout`` s) until :meth:`linked` ≥ ``count``; a full mesh of m
+        sessions is complete when every one is linked to m − 1 others."""
+        deadline = time.monotonic() + timeout
+        while self.linked() < count:
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.02)
+        return True
+
     def raw_publisher(self, key: str) -> _RawPublisher:
         """A publisher of raw bytes on ``key`` (reliable, blocking on congestion)."""
         zenoh = _zenoh()
