@@ -324,3 +324,34 @@ def test_ctrl_c_stops_every_node_and_flushes(tmp_path):
             assert sum(read_counts(f).values()) > 0
     assert 0 < summary["steps"] < 30000
     assert (out / "summary.json").exists()
+
+
+def test_cli_registers_and_validates(tmp_path, capsys):
+    """add_live_commands registers live and node on a parser; bad flags fail naming them."""
+    import argparse
+
+    from smms.live.cli import _parse_slaves, add_live_commands, main
+
+    p = argparse.ArgumentParser()
+    add_live_commands(p.add_subparsers(dest="cmd"))
+    a = p.parse_args(["live", "paper-etc", "--lockstep", "--duration", "0.5", "--set", "seed=1"])
+    assert a.cmd == "live" and a.lockstep and a.duration == 0.5 and a.set == ["seed=1"]
+    a = p.parse_args(["node", "slave", "paper-etc", "--run", "r1", "--slaves", "1-3",
+                      "--connect", "tcp/127.0.0.1:7447"])
+    assert a.slaves == (1, 2, 3) and a.connect == ["tcp/127.0.0.1:7447"]
+    assert _parse_slaves("2,1,2") == (1, 2)
+    with pytest.raises(argparse.ArgumentTypeError, match="--slaves"):
+        _parse_slaves("0")
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("")
+    assert main(["live", "paper-etc", "--out", str(tmp_path / "full")]) == 1
+    assert "--out" in capsys.readouterr().err
+    assert main(["node", "slave", "paper-etc", "--run", "r", "--key-file",
+                 str(tmp_path / "missing.key")]) == 1
+    assert "key file" in capsys.readouterr().err
+    from smms.live.messages import generate_key, write_key
+
+    kf = write_key(tmp_path / "k.hex", generate_key())
+    assert oct(kf.stat().st_mode & 0o777) == "0o600"
+    assert main(["node", "slave", "paper-etc", "--run", "r", "--key-file", str(kf)]) == 1
+    assert "--slaves" in capsys.readouterr().err

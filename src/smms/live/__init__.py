@@ -3,6 +3,13 @@ processes over Zenoh (issue 11).
 
 Modules (dependencies point down):
 
+* :mod:`smms.live.cli` — ``smms live`` / ``smms node`` (``add_live_commands``), and
+  ``python -m smms.live``;
+* :mod:`smms.live.run` — :class:`~smms.live.run.LiveRun` (every node as a process on this
+  machine, the coordinator) and ``merge_reports`` (node reports → ``smms.result.Result``);
+* :mod:`smms.live.nodes` — the master, slave, gateway and netem nodes (through
+  :class:`smms.agents.AgentKernels`);
+
 * :mod:`smms.live.messages` — binary wire format, HMAC-SHA256, anti-replay receiver;
 * :mod:`smms.live.netem` — the wide-area link at application level (delay model, loss,
   duplication, reordering, corruption), pure logic plus a Zenoh forwarder;
