@@ -17,6 +17,7 @@ import math
 from numba import njit
 
 from smms.lanes import _wall_1
+from smms.numerics import NO_REFCOUNT
 from smms.observers import observer_accel
 from smms.robots.chain import (
     backward_pass,
@@ -39,7 +40,7 @@ def state_slices(S, k, n):  # noqa: N803
 
 
 # --------------------------------------------------------------------------- one agent
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def _controller_args(q, dq, x, dx, lam, w):
     """Fill w.a = λ(q̇ − ẋ), w.b = λ e and w.rr = r = q̇ + λ e (eqs. (errors_v), (s_variable))."""
     for j in range(q.shape[0]):
@@ -49,7 +50,7 @@ def _controller_args(q, dq, x, dx, lam, w):
         w.rr[j] = dq[j] + w.b[j]
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w, out):
     """dS/dt of agent k at state ``s`` (4n + p) into ``out``: plant (eqs. (1)-(2), τ + f + d),
     virtual system ((virtual_m_c) / (virtual_si_c)), adaptation θ̂̇ = Γ Yᵀ r ((tol_c)).
@@ -107,7 +108,7 @@ def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w,
         out[3 * n + i] = observer_accel(x[i], dx[i], q[i], target[i], al, kap[i], be)
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def agent_step(ch, cst, agp, op, k, S, held_tau, target, stage, continuous, w, scr):  # noqa: N803
     """One classic RK4 step of agent k's row ``S[k]`` (in place), inputs held over the step."""
     row = S[k]
@@ -129,7 +130,7 @@ def agent_step(ch, cst, agp, op, k, S, held_tau, target, stage, continuous, w, s
         row[c] = row[c] + sixth * (scr.k1[c] + 2.0 * scr.k2[c] + 2.0 * scr.k3[c] + scr.k4[c])
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def step_end_outputs(ch, cst, agp, k, ags, w):
     """Agent k's step-end quantities: r, Yθ̂, the τ an update would apply (eq. (tol_c)), the
     state part of ι_z with the per-joint generalization ‖K ε_z‖ of κ|ε_z| (eq.
@@ -176,7 +177,7 @@ def take_update(ags, k):
 
 
 # --------------------------------------------------------------------------- time-only inputs
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def stage_inputs(cst, op, t, stage):
     """The time-only inputs at the stage times t, t + dt/2, t + dt: disturbance envelope
     e^{−decay τ} sin(2π f τ + φ), and the operator: on (0/1), force F (pulse), reference

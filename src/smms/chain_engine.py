@@ -80,6 +80,7 @@ from smms.network import (
     tod_pick,
     xorshift_uniform,
 )
+from smms.numerics import NO_REFCOUNT
 from smms.triggers import (
     TK_DYNAMIC,
     comm_trigger,
@@ -125,7 +126,7 @@ Scratch = namedtuple("Scratch", ["k1", "k2", "k3", "k4", "s", "stage", "target"]
 
 
 # --------------------------------------------------------------------------- network
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def master_send(ags, net, bk, t, step):
     """The master broadcasts x̄_m = x_m (Algorithm 1: at k h; Algorithm 2: when ι′_m ≥ 0)."""
     n = ags.tau.shape[1]
@@ -139,7 +140,7 @@ def master_send(ags, net, bk, t, step):
     return True
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def slave_instant(ags, net, bk, protocol, t, step):
     """A slave-side instant s_k: sample every slave, let the protocol pick, send
     (eqs. (updating_x_sk), (weighting_matrices), (greatest_error))."""
@@ -182,7 +183,7 @@ def slave_instant(ags, net, bk, protocol, t, step):
     return True
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def agent_target(agp, net, k, out):
     """The virtual-system target of agent k: the mean of the received slave values (master,
     eq. (virtual_m_c)), or the received master value plus γ_i (slave i, eq. (virtual_si_c))."""
@@ -195,7 +196,7 @@ def agent_target(agp, net, k, out):
 
 
 # --------------------------------------------------------------------------- bookkeeping
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def log_row(row, t, agp, ags, net, bk, saturate):
     """One decimated log row: full states of the logged agents (applied torque, after
     saturation), sync errors |q_m − (q_si − γ_i)| of every slave."""
@@ -247,7 +248,7 @@ def log_row(row, t, agp, ags, net, bk, saturate):
     bk.log_sync_stats[row, 3] = nsum / (A - 1)
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def check_state(ags, bk, divlim, step):
     """Stop on a non-finite or exploding state; record step, agent and quantity (the column of
     S: ``smms.chain_run.quantity_name`` turns it into a name and a joint)."""
@@ -264,7 +265,7 @@ def check_state(ags, bk, divlim, step):
     return True
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def _comm_iota(cst, agp, ags, k, ref, p_rate, t):
     """ι′_z of agent k against its last transmitted/sampled value ``ref`` (n,)."""
     n = ags.tau.shape[1]
@@ -279,7 +280,7 @@ def _comm_iota(cst, agp, ags, k, ref, p_rate, t):
 
 
 # --------------------------------------------------------------------------- the loop
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
     """Advance the closed loop from step ``bk.ist[S_STEP]`` to step ``n_end``.
 

@@ -73,6 +73,7 @@ from smms.network import (
     tod_pick,
     xorshift_uniform,
 )
+from smms.numerics import NO_REFCOUNT
 from smms.triggers import (
     NTP,
     TK_DYNAMIC,
@@ -233,7 +234,7 @@ def _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, agent, kind, slave):
     ist[S_NEV] = n + 1
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def _slave_instant(ag, lg, A, t, step, protocol, net, bk):
     """A slave-side instant s_k: sample every slave, let the protocol pick, send
     (eqs. (updating_x_sk), (weighting_matrices), (greatest_error))."""
@@ -279,7 +280,7 @@ def _slave_instant(ag, lg, A, t, step, protocol, net, bk):
     return True
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def _master_send(ag, lg, t, step, net, bk):
     """The master broadcasts x̄_m = x_m (eq. (updating_x_sk), master side)."""
     net.xbar_m[0] = _get(ag, lg, 0, R_X)
@@ -292,6 +293,8 @@ def _master_send(ag, lg, t, step, net, bk):
     return True
 
 
+# with reference counting: it hands a slice of ``ist`` to delay_at (compiled with it), which
+# crashes when the slice is made in refcount-free code
 @njit(cache=True)
 def deliver(dkf, dkb, dt, net, bk, n, t):
     """Step start (any n): evaluate both delays and deliver what has arrived (the delayed
@@ -321,7 +324,7 @@ def deliver(dkf, dkb, dt, net, bk, n, t):
         net.bptr[1] += 1
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def _log_row(row, t, ag, lg, A, saturate, net, bk):
     """Write one decimated log row: full states of the logged agents, sync errors of all
     (max and mean square over slaves), and the network-induced error |x̂_i − x_si| (max, mean).
@@ -375,7 +378,7 @@ def _log_row(row, t, ag, lg, A, saturate, net, bk):
     log_sync_stats[row, 3] = nsum / N
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def _check(ag, lg, A, divlim, ist, step):
     """Stop on a non-finite or exploding state; record step, agent and quantity.
 
@@ -401,7 +404,9 @@ def _stage(stage, j):
 
 
 # --------------------------------------------------------------------------- the loop
-@njit(cache=True)
+# The loop never allocates: compiled without reference counting (as the lane kernels), so
+# that reading an array out of the Network/Books tuples costs no atomic refcount per access.
+@njit(**NO_REFCOUNT)
 def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
     """Advance the closed loop from step ``ist[S_STEP]`` to step ``n_end``.
 

@@ -45,9 +45,9 @@ import math
 
 import numpy as np
 from numba import njit, prange
-from numba.core.cpu import CPUTargetOptions
 
 from smms.control import adaptation_law_s, control_law_s
+from smms.numerics import NO_REFCOUNT
 from smms.observers import observer_accel
 from smms.robots.planar2 import forward_dynamics_s, trig_s
 from smms.triggers import control_trigger_part
@@ -85,8 +85,7 @@ LANES = 8
 # calls on the array inside the lane loop would otherwise stop LLVM from vectorizing it.
 # ``_nrt`` is a Numba option without a public name; should a Numba release drop it, the
 # kernels still compile (with refcounting), only slower.
-_KERNEL = {"cache": True, "error_model": "numpy",
-           **({"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {})}
+_KERNEL = {**NO_REFCOUNT, "error_model": "numpy"}
 # time-only stage inputs (per RK4 stage time t, t + dt/2, t + dt): disturbance envelope,
 # operator force F (2), operator reference (2), operator on (0/1)
 NSTAGE = 6

@@ -18,6 +18,14 @@ from __future__ import annotations
 import math
 
 from numba import njit
+from numba.core.cpu import CPUTargetOptions
+
+#: Compile options of kernels that never allocate: no reference counting (``_nrt``, a Numba
+#: option without a public name; a release without it still compiles them, only slower).
+#: Without it every read of an array out of a named tuple (the engines' Network, Books, the
+#: chain kernels' Work) is an atomic incref/decref pair, which doubled the planar2 loop's
+#: cost per step and stops LLVM from vectorizing the lane loops.
+NO_REFCOUNT = {"cache": True, **({"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {})}
 
 _TWO_OVER_PI = 6.36619772367581382433e-01
 _PIO2_1 = 1.57079632673412561417e00  # first 33 bits of π/2

@@ -52,6 +52,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from smms.numerics import NO_REFCOUNT
 from smms.robots.spatial import (
     christoffel_force,
     grad_bilinear,
@@ -111,7 +112,7 @@ def theta_of(desc) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- kinematics
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def kinematics(ch, q, w):
     """Fill the motion transforms ``w.E``, ``w.r`` (parent → link i) at joint positions q."""
     n = q.shape[0]
@@ -179,7 +180,7 @@ def _add_sx(ch, i, v, out, k, s):
 
 
 # --------------------------------------------------------------------------- passes
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def forward_pass(ch, w, dq, a, b, r, g0, plant_g0, with_plant):
     """Velocities and reference accelerations of every link (``w.E``, ``w.r`` filled):
     v = J q̇, v_r = J b, a_r = J a + J̇ b with the base at linear acceleration g0, ψ = J r,
@@ -212,7 +213,7 @@ def forward_pass(ch, w, dq, a, b, r, g0, plant_g0, with_plant):
             _add_sx(ch, i, w.v, w.arp, i, dq[i])
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def backward_pass(ch, w, th, ar, vr, f, a, out):
     """out = Σ Jᵀ (I a_r + B(I, v) v_r) for parameters ``th`` (+ armature · a): the
     Slotine–Li torque M a + C b (+ gravity term) after :func:`forward_pass`."""
@@ -230,7 +231,7 @@ def backward_pass(ch, w, th, ar, vr, f, a, out):
             out[j] += th[NPL * n + j] * a[j]
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def regressor_transpose(ch, w, a, r, out):
     """out = Yᵀ r (p,) after :func:`forward_pass` with (a, b, r): link i's block is
     ∂(ψ_iᵀ f_i)/∂θ_i = grad(ψ, a_r) − ½ [grad(v × ψ, v_r) + grad(v_r × ψ, v) + grad(ψ, v × v_r)],
@@ -252,7 +253,7 @@ def regressor_transpose(ch, w, a, r, out):
             out[NPL * n + j] = r[j] * a[j]
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def mass_matrix(ch, w, th, M):  # noqa: N803
     """M(q) (n, n) by the composite-rigid-body algorithm (``w.E``, ``w.r`` filled), armature
     on the diagonal."""
@@ -307,7 +308,7 @@ def _inertia_to_parent(E, r, i, Ic, src, dst):  # noqa: N803
         Ic[dst, 4 + e] += acc
 
 
-@njit(cache=True)
+@njit(**NO_REFCOUNT)
 def cholesky_solve(M, L, rhs, out):  # noqa: N803
     """out = M⁻¹ rhs by Cholesky (M = L Lᵀ, L written into ``L``); a non-positive pivot gives
     NaN (caught by the engine's divergence check)."""
