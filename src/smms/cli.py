@@ -426,9 +426,11 @@ def build_parser() -> argparse.ArgumentParser:
     sc = sub.add_parser("schema", help="print the JSON Schema of scenario files")
     sc.set_defaults(func=cmd_schema)
 
+    from smms.console.cli import add_console_commands
     from smms.live.cli import add_live_commands
 
     add_live_commands(sub)
+    add_console_commands(sub)
     return p
 
 
