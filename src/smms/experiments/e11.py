@@ -137,6 +137,12 @@ def analyze(cfg: Config, ctx: Context) -> Section:
 
 
 def _highlights(ctx: Context, S: int) -> None:
+    worst = max(((c, _paired(ctx, c, "net_err_max_late", S)) for c, _, _ in cases(ctx.cfg)),
+                key=lambda x: -np.inf if x[1][0] is None else x[1][0])
+    if worst[1][0] is not None:
+        ctx.highlight("case where TOD loses most: peak network error, TOD vs RR (paired)",
+                      f"{worst[0]}: {worst[1][0]:+.1f} % (TOD lower in {worst[1][2]}/{S} "
+                      "seeds)", f"E11.{worst[0]}.*")
     for c, _, _ in cases(ctx.cfg)[-1:]:
         for k, lab in (("net_err_rms_of_max_late", "network error RMS of max"),
                        ("sync_error_rms", "arm sync error RMS")):
