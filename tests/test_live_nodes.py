@@ -247,6 +247,13 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
     for key in (live.keys.master_x, live.keys.gw_pick):
         assert lv["channels"][key]["sent"] > 0
     assert s["transmissions"]["forward"] > 0 and s["transmissions"]["backward"] > 0
+    kinds = lv["kinds"]
+    assert kinds["master"]["sent"] == s["transmissions"]["forward"]
+    assert kinds["pick"]["sent"] == s["transmissions"]["backward"]
+    assert kinds["master"]["lost"] == lv["links"]["forward"]["lost"]
+    assert kinds["pick"]["lost"] == lv["links"]["backward"]["lost"]
+    assert 0 < kinds["pick"]["received"] <= kinds["pick"]["sent"] + \
+        lv["links"]["backward"]["duplicated"]
 
 
 def test_kill_and_restart_a_slave(tmp_path):

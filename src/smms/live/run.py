@@ -505,8 +505,22 @@ def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
                              "max": max(x["max"] for x in lat)}
     robots = [v["loop"] for v in nodes.values() if v["loop"]]
     netem = reports.get("netem", {})
+    kinds: dict[str, dict[str, Any]] = {}
+    for key, ch in channels.items():  # one message kind per key (see smms.live.transport)
+        tail = key.split("/", 2)[-1]
+        kind = "master" if tail.endswith("m/x") else "pick" if tail.endswith("gw/pick") \
+            else "slave"
+        kd = kinds.setdefault(kind, {"sent": 0, "received": 0, "rejected": 0, "lost": 0})
+        if not tail.startswith("net/"):  # the original publication, not the netem's copy
+            kd["sent"] += ch["sent"]
+        if tail.startswith("net/") or kind == "slave":  # accepted at the route's end
+            kd["received"] += ch["received"]
+        kd["rejected"] += sum(ch["rejected"].values())
+    for kind, d in (("master", "forward"), ("pick", "backward")):
+        if netem.get("links") and kind in kinds:
+            kinds[kind]["lost"] = netem["links"][d]["lost"]
     out: dict[str, Any] = {
-        "mode": mode, "nodes": nodes, "channels": channels,
+        "mode": mode, "nodes": nodes, "channels": channels, "kinds": kinds,
         "rejected": rejected_total, "links": netem.get("links"), "faults": netem.get("faults"),
         "deadline_misses": sum(v["deadline_misses"] for v in robots) if robots else None,
         "loop_p99_max": max(v["work_p99"] for v in robots) if robots else None,
