@@ -32,7 +32,7 @@ from smms.live.messages import (  # noqa: E402
 )
 from smms.live.nodes import read_reports  # noqa: E402
 from smms.live.recording import iter_records, read_counts, write_result_mcap  # noqa: E402
-from smms.live.run import LiveRun  # noqa: E402
+from smms.live.run import LiveRun, child_env  # noqa: E402
 from smms.live.transport import Transport  # noqa: E402
 from smms.scenario import load_scenario  # noqa: E402
 from smms.simulate import simulate  # noqa: E402
@@ -298,7 +298,7 @@ def test_ctrl_c_stops_every_node_and_flushes(tmp_path):
     out = tmp_path / "out"
     p = subprocess.Popen([sys.executable, "-m", "smms.live", "live", "paper-etc", "--duration",
                           "30", "--out", str(out), "--no-plots", "--json", "--timeout", "40"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=child_env())
     started = threading.Event()
     err: list[bytes] = []
 
