@@ -56,7 +56,9 @@ def versus_pinocchio(scheme: str, duration: float) -> tuple[float, float]:
 def compile_seconds() -> float:
     """First run of ``smms run ur5-etc`` (1 s) with an empty Numba cache, in a fresh process."""
     with tempfile.TemporaryDirectory() as d:
-        env = {**os.environ, "NUMBA_CACHE_DIR": d, "SMMS_NUMBA_CACHE": d}
+        env = {k: v for k, v in os.environ.items()
+               if k not in ("NUMBA_CACHE_DIR", "SMMS_NUMBA_CACHE")}
+        env["SMMS_CACHE_DIR"] = d
         t0 = time.perf_counter()
         subprocess.run([sys.executable, "-m", "smms.cli", "run", "ur5-etc", "--set",
                         "duration=1.0", "--json"], env=env, check=True, capture_output=True)

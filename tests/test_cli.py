@@ -122,3 +122,21 @@ def test_certify_names_an_uncovered_trigger_family():
                          "trigger.kind=dynamic"], capture_output=True, text=True, timeout=300)
     assert cp.returncode == 0, cp.stderr
     assert "not covered by Theorem 1" in cp.stdout
+
+
+def test_run_mcap_writes_the_live_layout(tmp_path):
+    """`smms run --mcap FILE`: the offline run in the live MCAP layout; state rows every
+    log_dt, one forward message per transmission."""
+    pytest.importorskip("mcap", reason="the 'live' extra writes MCAP")
+    from smms.live.recording import read_counts
+
+    path = tmp_path / "run.mcap"
+    cp = subprocess.run([sys.executable, "-m", "smms.cli", "run", "--set", "duration=0.5",
+                         "--mcap", str(path), "--json"], capture_output=True, text=True,
+                        timeout=300)
+    assert cp.returncode == 0, cp.stderr
+    s = json.loads(cp.stdout)
+    counts = read_counts(path)
+    assert counts["/master/state"] == 51  # 0.5 s at log_dt = 0.01, t = 0 included
+    assert counts["/master/tx"] == s["transmissions"]["forward"]
+    assert counts["/gateway/tx"] == s["transmissions"]["backward"]

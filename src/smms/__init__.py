@@ -34,7 +34,13 @@ def _configure_numba_cache() -> None:
         text = path.read_bytes()
         if b"njit" in text:
             digest.update(str(path.relative_to(here)).encode() + b"\0" + text)
-    base = (os.environ.get("SMMS_CACHE_DIR") or os.environ.get("NUMBA_CACHE_DIR")
+    numba_dir = os.environ.get("NUMBA_CACHE_DIR")
+    inherited = os.environ.get("SMMS_NUMBA_CACHE")
+    if numba_dir and inherited and os.path.normpath(numba_dir) == os.path.normpath(inherited):
+        # set by a parent smms process (a child inherits both): the base is its parent, so
+        # the child shares the parent's cache instead of nesting a fresh, empty one inside it
+        numba_dir = os.path.dirname(os.path.normpath(numba_dir))
+    base = (os.environ.get("SMMS_CACHE_DIR") or numba_dir
             or os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"),
                             "smms"))
     cache = os.path.join(base, f"numba-{__version__}-{digest.hexdigest()[:16]}")

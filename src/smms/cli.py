@@ -160,6 +160,10 @@ def cmd_run(args) -> int:
             res = simulate(sc, progress=None if not args.json else False)
             if not args.no_certify:
                 res.summary["certified"] = certified_status(sc)
+            if args.mcap:  # the run in the live runtime's MCAP layout (docs/live.md)
+                from smms.live.recording import write_result_mcap
+
+                write_result_mcap(res, args.mcap)
             out = None
             if target is not None:
                 out = target.write(lambda tmp: res.save(tmp, plots=not args.no_plots))
@@ -379,6 +383,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="replace an existing results directory given with --out")
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     r.add_argument("--no-plots", action="store_true", help="do not write figures with --out")
+    r.add_argument("--mcap", default=None, metavar="FILE",
+                   help="also write the run as MCAP, in the live runtime's layout (the 'live' "
+                        "extra)")
     r.add_argument("--no-certify", action="store_true",
                    help="skip the certificate check of the scenario")
     _guard_flags(r)

@@ -68,6 +68,9 @@ def add_live_commands(subparsers) -> None:
                          "into this new directory")
     lv.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     lv.add_argument("--no-plots", action="store_true", help="do not write figures with --out")
+    from smms.console.cli import add_ui_arguments
+
+    add_ui_arguments(lv)
     lv.add_argument("--duration", type=_positive, default=None, metavar="S",
                     help="run length in seconds (the scenario's duration key)")
     lv.add_argument("--slaves-per-process", type=int, default=1, metavar="K",
@@ -205,8 +208,15 @@ def cmd_live(args) -> int:
                          f"({', '.join(live.specs)}), "
                          f"{'lockstep' if live.lockstep else 'real time'}, run "
                          f"{live.run_name}, key fingerprint {live.key.fingerprint()}\n")
+    console = None
     try:
         live.start()
+        if getattr(args, "ui", False):
+            from smms.console.cli import start_live_console
+
+            console = start_live_console(live, port=args.ui_port)
+            sys.stderr.write(f"smms live: operator console at {console.url}\n")
+            sys.stderr.flush()
         try:
             live.run_clock()
         except KeyboardInterrupt:
@@ -218,6 +228,9 @@ def cmd_live(args) -> int:
     except Exception as exc:  # noqa: BLE001 - every failure is reported with the node logs
         live.close()
         return _err(f"live run failed: {exc} (node logs in {nodes_dir})")
+    finally:
+        if console is not None:
+            console.stop()
     try:
         res = live.result()
     except ValueError as exc:
