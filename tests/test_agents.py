@@ -49,3 +49,33 @@ def test_agents_step_independently():
         for k in range(A):
             assert np.array_equal(one.state(k), all_.state(k))
             assert np.array_equal(one.tau(k), all_.tau(k))
+
+
+@pytest.mark.parametrize("preset", ["paper-etc", "ur5-etc"])
+def test_operator_target_is_the_scripted_spring(preset):
+    """The console's virtual haptic device (a target q*, spring K, damper D) drives the master
+    exactly as the scenario's scripted spring operator with zero amplitude centred on q*."""
+    base = load_scenario(preset, {"duration": 1.0, "operator": {"kind": "none"}})
+    q_star = base.q0[0] + 0.2
+    spring = load_scenario(preset, {"duration": 1.0, "operator": {
+        "kind": "spring", "stiffness": 15.0, "damping": 1.5, "amplitude": 0.0,
+        "center": q_star.tolist(), "t_on": 0.0, "t_off": 1.0}})
+    a = run_local(base, operator_target=(q_star, 15.0, 1.5))
+    e = simulate(spring)
+    assert a["control_updates"] == e.summary["control_updates"]
+    assert np.array_equal(a["final_state"], e.final_state)
+    free = run_local(base)
+    assert not np.array_equal(free["final_state"], a["final_state"])
+
+
+def test_operator_target_validation_and_release():
+    sc = load_scenario("paper-etc", {"duration": 0.1})
+    kern = AgentKernels(sc)
+    with pytest.raises(ValueError, match="2 finite"):
+        kern.set_operator_target(np.zeros(3))
+    with pytest.raises(ValueError, match="stiffness"):
+        kern.set_operator_target(np.zeros(2), stiffness=0.0)
+    kern.set_operator_target(np.zeros(2))
+    kern.step(0, [0])
+    kern.set_operator_target(None)
+    assert not np.any(kern.st.stage)

@@ -85,6 +85,9 @@ class AgentKernels:
             self.lg = int(self.st.icfg[E.I_LANESLOG2])
         else:
             self._targets = np.zeros((self.A, self.n))
+        self._operator: tuple[np.ndarray, float, float] | None = None
+        if not self.closed_form:
+            self._op_saved = (self.st.op.K.copy(), self.st.op.B.copy())
 
     # ------------------------------------------------------------------ state
     def _row(self, k: int, r: int) -> float:
@@ -135,6 +138,50 @@ class AgentKernels:
         if master is not None:
             self._recv_master[:] = master
 
+    def set_operator_target(self, target: np.ndarray | None, stiffness: float = 20.0,
+                            damping: float = 2.0) -> None:
+        """The operator as a virtual haptic device (the console's drag): while a target is set,
+        the master's operator force is f_m = K (q* − q_m) − D q̇_m (joint space) in place of
+        the scenario's ``[operator]`` force; ``None`` returns to the scenario's operator.
+
+        The simulator's own operator term carries it (the lane/chain kernels evaluate
+        ``on · (F + K (ref − q) − B q̇)`` for the master), so no force law is restated here.
+        """
+        if target is None:
+            if self._operator is not None:  # back to the scenario's operator
+                if self.closed_form:
+                    self.st.stage[:] = 0.0  # recomputed every step when the scenario has forces
+                else:
+                    self.st.scr.stage[:] = 0.0
+                    self.st.op.K[:] = self._op_saved[0]
+                    self.st.op.B[:] = self._op_saved[1]
+            self._operator = None
+            return
+        q = np.asarray(target, dtype=float)
+        if q.shape != (self.n,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"operator target: must be {self.n} finite joint positions")
+        if not (stiffness > 0 and damping >= 0):
+            raise ValueError("operator target: stiffness must be > 0 and damping ≥ 0")
+        self._operator = (q, float(stiffness), float(damping))
+
+    def _apply_operator(self, stage: np.ndarray) -> tuple:
+        """Overwrite the stage inputs' operator columns with the haptic target (module
+        layouts: planar2 ``[env, F0, F1, ref0, ref1, on]``, chains ``[env, on, F, ref]``);
+        returns planar2's (K0, K1, B0, B1)."""
+        q, K, D = self._operator
+        n = self.n
+        if self.closed_form:
+            stage[:, 1:3] = 0.0
+            stage[:, 3:5] = q
+            stage[:, 5] = 1.0
+            return (K, K, D, D)
+        stage[:, 1] = 1.0
+        stage[:, 2:2 + n] = 0.0
+        stage[:, 2 + n:2 + 2 * n] = q
+        self.st.op.K[:] = K
+        self.st.op.B[:] = D
+        return ()
+
     def step(self, n_step: int, agents) -> None:
         """Advance the listed agents from step ``n_step`` to ``n_step + 1`` (RK4, held inputs)."""
         agents = np.asarray(agents, dtype=np.int64)
@@ -143,8 +190,10 @@ class AgentKernels:
         if self.closed_form:
             if st.icfg[E.I_FORCES]:
                 E._stage_inputs(t, self.dt, st.op, st.icfg[E.I_OPKIND], st.fcfg, st.stage)
-            stage = [tuple(st.stage[j]) for j in range(3)]
             opk = (st.op[E.OP_K0], st.op[E.OP_K1], st.op[E.OP_B0], st.op[E.OP_B1])
+            if self._operator is not None:
+                opk = self._apply_operator(st.stage)
+            stage = [tuple(st.stage[j]) for j in range(3)]
             tgt = (self._recv_mean[0], self._recv_mean[1], self._recv_master[0],
                    self._recv_master[1])
             _step_planar2(st.ag, agents, self.lg, stage[0], stage[1], stage[2], opk, tgt,
@@ -152,6 +201,8 @@ class AgentKernels:
             return
         if st.cst.forces:
             CE.stage_inputs(st.cst, st.op, t, st.scr.stage)
+        if self._operator is not None:
+            self._apply_operator(st.scr.stage)
         for k in agents:
             if k == 0:
                 self._targets[0] = self._recv_mean
@@ -211,10 +262,12 @@ class AgentKernels:
             CE.take_update(self.st.ags, int(k))
 
 
-def run_local(sc: Scenario) -> dict:
+def run_local(sc: Scenario, operator_target: tuple | None = None) -> dict:
     """Every agent through :class:`AgentKernels` in one process, the network as plain Python
     with the same contract: ``final_state`` (A, ·), ``control_updates``, ``transmissions``,
-    ``tod_picks``. Equal to :func:`smms.simulate.simulate` (tested)."""
+    ``tod_picks``. Equal to :func:`smms.simulate.simulate` (tested). ``operator_target`` =
+    (q*, K, D) holds the master at a haptic target (:meth:`AgentKernels.set_operator_target`)
+    for the whole run."""
     from smms.network import rr_pick, tod_pick
 
     if sc.protocol not in ("tod", "rr"):
@@ -253,6 +306,8 @@ def run_local(sc: Scenario) -> dict:
         counts["last"] = step
 
     kern.initialize(every)
+    if operator_target is not None:
+        kern.set_operator_target(*operator_target)
     master_send(0)
     slave_instant(0)
     tol = 1e-9

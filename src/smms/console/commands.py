@@ -265,6 +265,8 @@ class Commands:
         self._lock = threading.Lock()
         self._pubs: dict[str, Any] = {}
         self.sent: list[dict[str, Any]] = []
+        #: seconds a new command key waits for its first subscriber before publishing
+        self.match_timeout = 1.0
 
     def send(self, command: dict[str, Any]) -> dict[str, Any]:
         """Validate and publish one command (``{"cmd": ..., fields}``); returns the body sent.
@@ -282,6 +284,10 @@ class Commands:
             pub = self._pubs.get(k)
             if pub is None:
                 pub = self._pubs[k] = self.transport.raw_publisher(k)
+                # a fresh publisher's first put is lost until the route to the subscribers
+                # exists: wait (bounded) for a matching subscriber
+                if hasattr(pub, "wait_matching"):
+                    pub.wait_matching(self.match_timeout)
             pub.put(encode_command(body, self._key))
             self.sent.append(body)
         return body

@@ -378,6 +378,7 @@ class Node:
             if not self.tr.wait_linked(want, self.spec.timeout):
                 raise TimeoutError(f"--connect: linked to {self.tr.linked()} of {want} "
                                    f"endpoints after {self.spec.timeout} s")
+            self.on_linked()
             if self.spec.lockstep:
                 self._run_lockstep()
             else:
@@ -387,6 +388,10 @@ class Node:
         finally:
             self.finish()
         return 0 if self.status in ("ok", "interrupted") else 1
+
+    def on_linked(self) -> None:
+        """Hook: the node is linked to its peers (subscriptions to keys outside the data
+        mesh, e.g. the console's commands, are declared here so that they propagate)."""
 
     def _run_lockstep(self) -> None:
         from smms.live.clock import LockstepNode
@@ -632,6 +637,24 @@ class MasterNode(_RobotNode):
         self.rec = self.agent_rec[0]
         self.publisher(self.keys.master_x, 1)
         self.subscribe(self.keys.gw_pick_net, self._enqueue, recs=(self.rec,))
+        # the operator console's virtual haptic device (docs/console.md: command `target`)
+        from smms.console.commands import CommandReceiver, command_key
+
+        self.commands = CommandReceiver(key, n=n, N=N)
+        self._target_cmd: dict | None = None
+        self.targets_applied = 0
+        self._target_key = command_key(spec.run, "target")
+
+    def on_linked(self) -> None:
+        self.tr.subscribe_raw(self._target_key, self._on_target)
+
+    def _on_target(self, data: bytes) -> None:
+        """A console ``target`` command (authenticated, validated, newest wins); applied at
+        the next step start."""
+        cmd = self.commands.accept(data)
+        if isinstance(cmd, dict):
+            with self.lock:
+                self._target_cmd = cmd
 
     def _send(self, step: int) -> int:
         self.xbar_m = self.kern.x(0)
@@ -661,6 +684,14 @@ class MasterNode(_RobotNode):
             self.recv_sum += m.x - self.recv_hat[i]
             self.recv_hat[i] = m.x
         self.kern.set_received(mean_slaves=self.recv_sum / N)
+        with self.lock:
+            cmd, self._target_cmd = self._target_cmd, None
+        if cmd is not None:  # f_m = K (q* − q_m) − D q̇_m while active (AgentKernels)
+            self.kern.set_operator_target(cmd["q"] if cmd["active"] else None,
+                                          cmd["stiffness"], cmd["damping"])
+            self.targets_applied += 1
+            if self.rec is not None:
+                self.rec.event(n * self.dt, "operator_target", agent=0)
         n1 = self.advance(n)
         sent = 0
         if self.sc.scheme == "etcom":
@@ -674,7 +705,9 @@ class MasterNode(_RobotNode):
 
     def report(self) -> dict[str, Any]:
         rep = super().report()
-        rep.update({"forward_times": self.forward_t, "stale_picks": self.stale_picks})
+        rep.update({"forward_times": self.forward_t, "stale_picks": self.stale_picks,
+                    "operator_targets": {"applied": self.targets_applied,
+                                         "rejected": dict(self.commands.rejected)}})
         return rep
 
 

@@ -487,6 +487,8 @@ def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
                        "incarnations": 1 + len(r.get("incarnations", [])),
                        "loop": loop, "receiver": r.get("receiver"),
                        "mcap": r.get("mcap"), "mcap_counts": r.get("mcap_counts")}
+        if "operator_targets" in r:  # the console's haptic-device commands (master)
+            nodes[name]["operator_targets"] = r["operator_targets"]
         for key, c in r.get("channels", {}).items():
             ch = channels.setdefault(key, {"sent": 0, "received": 0, "rejected": {},
                                            "latency": None, "receivers": []})
