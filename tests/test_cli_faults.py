@@ -274,12 +274,12 @@ def test_ctrl_c_during_a_sweep_says_what_was_kept(tmp_path):
 
 
 def test_ctrl_c_in_certify_is_one_line(monkeypatch, capsys):
-    import smms.stability
+    import smms.certificates
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(smms.stability, "certify", interrupted)
+    monkeypatch.setattr(smms.certificates, "certify_scenario", interrupted)
     code = cli.main(["certify", "paper-etc"])
     err = capsys.readouterr().err
     assert code == 130 and "smms: interrupted; nothing was written" in err
