@@ -999,7 +999,11 @@ def _client(distributed, scheduler: str | None, workers: int | None, timeout: fl
     """``(client, cluster)``: a local cluster, or a client of ``scheduler``."""
     import logging
 
-    for name in ("distributed", "tornado", "asyncio"):  # their errors are reported here
+    # their errors are reported here; Dask's logging config gives some children their own
+    # levels (tornado.application: error prints a client's comm error after a Ctrl-C)
+    for name in ("distributed", "distributed.client", "distributed.comm", "distributed.core",
+                 "distributed.worker", "distributed.nanny", "distributed.scheduler",
+                 "tornado", "tornado.application", "tornado.general", "asyncio"):
         logging.getLogger(name).setLevel(logging.CRITICAL)
     cluster = None
     if scheduler is None:
@@ -1008,9 +1012,12 @@ def _client(distributed, scheduler: str | None, workers: int | None, timeout: fl
         warm()  # the local workers then load a complete compile cache
         try:
             with _sigint_ignored():
+                # silence_logs: the workers' own loggers too (their comm errors while the
+                # cluster shuts down after a Ctrl-C are not the user's concern)
                 cluster = distributed.LocalCluster(n_workers=workers or 2, threads_per_worker=1,
                                                    processes=True, host="127.0.0.1",
-                                                   dashboard_address=None)
+                                                   dashboard_address=None,
+                                                   silence_logs=logging.CRITICAL)
                 client = distributed.Client(cluster)
         except (OSError, TimeoutError, RuntimeError) as exc:
             if cluster is not None:
