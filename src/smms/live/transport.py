@@ -179,15 +179,6 @@ class _RawPublisher:
             time.sleep(0.005)
         return True
 
-    def wait_matching(self, timeout: float) -> bool:
-        """Wait (at most ``timeout`` s) until some subscriber matches this key."""
-        deadline = time.monotonic() + timeout
-        while not self._pub.matching_status.matching:
-            if time.monotonic() >= deadline:
-                return False
-            time.sleep(0.005)
-        return True
-
     def undeclare(self) -> None:
         self._pub.undeclare()
 
