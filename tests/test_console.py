@@ -342,12 +342,13 @@ def test_live_feed_and_commands_over_zenoh_in_chromium(tmp_path):
         pgn = tr_nodes.raw_publisher(keys.gw_pick_net)
         assert pm.wait_matching(10.0) and pgn.wait_matching(10.0)
 
+        released = []  # (master, pick) packets the "link" releases after their sources
+
         def publish(step: int) -> None:
             t = step * 0.01
             xm = np.array([0.6 + t, -0.4])
             data = master.encode(Kind.MASTER, xm, t_send=t, step=step)[1]
             pm.put(data)
-            pmn.put(data)
             for i in (1, 2, 3):
                 xs = xm + sc.offsets[i] + 0.1 * i * np.exp(-t)
                 ps[i].put(ss[i].encode(Kind.SLAVE, xs, t_send=t, step=step, slave=i - 1)[1])
@@ -355,10 +356,17 @@ def test_live_feed_and_commands_over_zenoh_in_chromium(tmp_path):
             pick = gw.encode(Kind.PICK, xm + sc.offsets[i], t_send=t, step=step, slave=i - 1,
                              instant=step)[1]
             pg.put(pick)
-            pgn.put(pick)
+            released.append((data, pick))
 
         for step in range(5):
             publish(step)
+        # as a real link does, the net/ copies arrive after their sources (latency ≥ 0)
+        deadline = time.monotonic() + 10
+        while feed.snapshot()["counts"]["backward_sent"] < 5 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        for data, pick in released:
+            pmn.put(data)
+            pgn.put(pick)
         deadline = time.monotonic() + 10
         while feed.snapshot()["counts"]["backward_delivered"] < 5 and time.monotonic() < deadline:
             time.sleep(0.02)

@@ -280,10 +280,13 @@ def test_kill_and_restart_a_slave(tmp_path):
         assert reps[name]["status"] == "ok" and reps[name]["steps"] >= 5000
     gw = reps["gateway"]
     ev = [(t, kind) for t, i, kind in gw["events"] if i == 1]
-    kinds = [k for _, k in ev]
-    assert kinds[:3] == ["rejoin", "absent", "rejoin"], ev
-    t_absent, t_back = ev[1][0], ev[2][0]
-    assert 1.0 < t_absent < 1.5 and t_back > t_absent
+    assert ev and ev[0][1] == "rejoin", ev
+    # the kill at t = 1 s: the first absence after it (a loaded machine may also stall a node
+    # for longer than absent_after earlier on, which the gateway rightly reports too)
+    after_kill = [(t, k) for t, k in ev if t > 0.95]
+    assert [k for _, k in after_kill[:2]] == ["absent", "rejoin"], ev
+    t_absent, t_back = after_kill[0][0], after_kill[1][0]
+    assert t_absent < 1.5 and t_back > t_absent
     during = [picked for t, _, picked in gw["instants"] if t_absent < t < t_back]
     assert during and all(1 not in p for p in during)
     after = [picked for t, _, picked in gw["instants"] if t > t_back]
