@@ -73,12 +73,8 @@ from smms.engine import (
 )
 from smms.network import (
     P_ALL,
-    P_RANDOM,
-    P_RR,
+    protocol_pick,
     ring_push_row,
-    rr_pick,
-    tod_pick,
-    xorshift_uniform,
 )
 from smms.numerics import NO_REFCOUNT
 from smms.triggers import (
@@ -162,12 +158,7 @@ def slave_instant(ags, net, bk, protocol, t, step):
             net.picks[i] += 1
         pick = -2
     else:
-        if protocol == P_RR:
-            i = rr_pick(kk, N)
-        elif protocol == P_RANDOM:
-            i = min(int(xorshift_uniform(bk.ist, S_RNG) * N), N - 1)
-        else:
-            i = tod_pick(net.eta, net.Q)
+        i = protocol_pick(protocol, kk, N, bk.ist, S_RNG, net.eta, net.Q)
         for j in range(n):
             net.xhat[i, j] = net.xbar_s[i, j]
         if not ring_push_row(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,

@@ -122,18 +122,14 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
     Q : ndarray, optional
         TOD weights instead of the scenario's (``network.Q = "certificate"``).
     """
-    from smms.simulate import book_arrays, network_arrays, trigger_families
+    from smms.simulate import book_arrays, network_arrays, tod_weights, trigger_families
 
     model = sc.model
     if not isinstance(model, ChainModel):
         raise ValueError(f"plant.model = {sc.data['plant']['model']!r} runs on the "
                          "closed-form engine (smms.simulate.build_state), not on chains")
     _N, n, A, p = sc.N, sc.n, sc.N + 1, sc.p
-    if Q is None:
-        if isinstance(sc.Q, str):
-            raise ValueError("network.Q = 'certificate': pass the certificate's weights "
-                             "(smms.simulate.simulate does this)")
-        Q = sc.Q
+    Q = tod_weights(sc, Q)
     data = sc.data
     dist = data["disturbance"]
     op, opkind, op_freq, op_ton, op_toff = _operator(sc)

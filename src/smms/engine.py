@@ -64,14 +64,10 @@ from smms.lanes import (
 )
 from smms.network import (
     P_ALL,
-    P_RANDOM,
-    P_RR,
     delay_at,
+    protocol_pick,
     ring_push,
     ring_ready,
-    rr_pick,
-    tod_pick,
-    xorshift_uniform,
 )
 from smms.numerics import NO_REFCOUNT
 from smms.triggers import (
@@ -259,12 +255,7 @@ def _slave_instant(ag, lg, A, t, step, protocol, net, bk):
             net.picks[i] += 1
         pick = -2
     else:
-        if protocol == P_RR:
-            i = rr_pick(kk, N)
-        elif protocol == P_RANDOM:
-            i = min(int(xorshift_uniform(bk.ist, S_RNG) * N), N - 1)
-        else:
-            i = tod_pick(net.eta, net.Q)
+        i = protocol_pick(protocol, kk, N, bk.ist, S_RNG, net.eta, net.Q)
         xhat[i, 0] = xbar_s[i, 0]
         xhat[i, 1] = xbar_s[i, 1]
         if not ring_push(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,

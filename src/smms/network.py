@@ -212,6 +212,18 @@ def rr_pick(k, N):  # noqa: N803
 
 
 @njit(cache=True, inline="always")
+def protocol_pick(protocol, k, N, rng_state, rng_idx, eta, Q):  # noqa: N803
+    """The slave (0-based) granted the channel at the k-th slave-side instant under
+    ``protocol`` (TOD, RR or random; ``all`` sends every slave and picks none); one kernel
+    for both engines. ``rng_state[rng_idx]`` is the random protocol's xorshift state."""
+    if protocol == P_RR:
+        return rr_pick(k, N)
+    if protocol == P_RANDOM:
+        return min(int(xorshift_uniform(rng_state, rng_idx) * N), N - 1)
+    return tod_pick(eta, Q)
+
+
+@njit(cache=True, inline="always")
 def ring_push(buf_step, buf_slave, buf_val, ptrs, step, slave, val0, val1):
     """Append (send step, slave, value) to a ring buffer; ``ptrs = [head, tail]``.
 

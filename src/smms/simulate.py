@@ -171,11 +171,7 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
     G[:, La.G_NU] = sc.nu
     G[:, La.G_C] = sc.c
     G[:, La.G_TAUMAX] = sc.tau_max if sc.tau_max is not None else np.inf
-    if Q is None:
-        if isinstance(sc.Q, str):
-            raise ValueError("network.Q = 'certificate': pass the certificate's weights "
-                             "(smms.simulate.simulate does this)")
-        Q = sc.Q
+    Q = tod_weights(sc, Q)
     data = sc.data
     dist = data["disturbance"]
     protocol = PROTOCOLS.index(sc.protocol)
@@ -227,6 +223,17 @@ def build_state(sc: Scenario, Q: np.ndarray | None = None, *, lanes: int | None 
         ag=La.pack(cols, A, lanes), fcfg=fcfg, icfg=icfg, op=op, **net, **books,
         stage=np.zeros((3, La.NSTAGE)),
     )
+
+
+def tod_weights(sc: Scenario, Q: np.ndarray | None) -> np.ndarray:
+    """The TOD weights of a run: ``Q`` if given, else the scenario's (``network.Q =
+    "certificate"`` needs them passed: :func:`simulate` computes them)."""
+    if Q is not None:
+        return Q
+    if isinstance(sc.Q, str):
+        raise ValueError("network.Q = 'certificate': pass the certificate's weights "
+                         "(smms.simulate.simulate does this)")
+    return sc.Q
 
 
 def network_arrays(sc: Scenario, Q: np.ndarray) -> dict[str, np.ndarray]:
