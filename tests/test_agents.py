@@ -79,3 +79,35 @@ def test_operator_target_validation_and_release():
     kern.step(0, [0])
     kern.set_operator_target(None)
     assert not np.any(kern.st.stage)
+
+
+@pytest.mark.parametrize("preset", ["paper-etc", "paper-etcom", "ur5-etc"])
+def test_set_trigger_equals_scenario_constants(preset):
+    """σ, c_m, c_s changed at run time (the console's sliders) act exactly as the same
+    constants given in the scenario; without a change nothing moves."""
+    new = {"sigma": 0.4, "c_m": 0.12, "c_s": 0.2}
+    base = load_scenario(preset, {"duration": 1.0})
+    other = load_scenario(preset, {"duration": 1.0, "trigger": new})
+    a = run_local(base, trigger=new)
+    e = simulate(other)
+    assert a["control_updates"] == e.summary["control_updates"]
+    assert a["transmissions"] == e.summary["transmissions"]
+    assert np.array_equal(a["final_state"], e.final_state)
+    assert not np.array_equal(simulate(base).final_state, a["final_state"])
+
+
+def test_set_trigger_validation():
+    kern = AgentKernels(load_scenario("paper-etc", {"duration": 0.1}))
+    for bad in (0.0, -1.0, float("nan")):
+        with pytest.raises(ValueError, match="trigger.sigma"):
+            kern.set_trigger([0], sigma=bad)
+    kern.set_trigger([1], sigma=0.3, c=0.5)
+    assert kern.sigma(1) == 0.3 and kern.c[1] == 0.5 and kern.sigma(0) != 0.3
+
+
+def test_set_trigger_leaves_the_scenario_alone():
+    for preset in ("paper-etc", "ur5-etc"):
+        sc = load_scenario(preset, {"duration": 0.1})
+        before = (sc.sigma.copy(), sc.c.copy())
+        AgentKernels(sc).set_trigger(range(sc.N + 1), sigma=0.3, c=0.7)
+        assert np.array_equal(sc.sigma, before[0]) and np.array_equal(sc.c, before[1])

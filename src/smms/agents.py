@@ -86,6 +86,7 @@ class AgentKernels:
         else:
             self._targets = np.zeros((self.A, self.n))
         self._operator: tuple[np.ndarray, float, float] | None = None
+        self.c = np.array(sc.c, dtype=float)  # ι′ thresholds c_k, changeable at run time
         if not self.closed_form:
             self._op_saved = (self.st.op.K.copy(), self.st.op.B.copy())
 
@@ -116,6 +117,36 @@ class AgentKernels:
         if self.closed_form:
             return np.array([self._row(k, La.R_TAU + j) for j in range(self.n)])
         return self.st.ags.tau[k].copy()
+
+    def set_trigger(self, agents, *, sigma: float | None = None, c: float | None = None) -> None:
+        """Change trigger constants of the listed agents at run time (the console's sliders).
+
+        ``sigma`` is σ_z of the control trigger ι_z (Algorithm 1), written into the arrays the
+        compiled step-end kernel reads; ``c`` is c_m (agent 0) or c_s of the communication
+        trigger ι′ (Algorithm 2). Each takes effect from the next step end. The certificate of
+        the scenario's constants (Theorems 1–2) does not cover the new values; the run summary
+        states the values the run ended with.
+        """
+        for name, v in (("sigma", sigma), ("c", c)):
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise ValueError(f"trigger.{name}: must be a finite number > 0 (got {v!r})")
+        for k in agents:
+            k = int(k)
+            if sigma is not None:
+                if self.closed_form:
+                    self.st.ag[index(self.lg, k, La.R_GAIN + La.G_SIGMA)] = sigma
+                else:
+                    self.st.agp.sigma[k] = sigma
+            if c is not None:
+                self.c[k] = c
+                if self.closed_form:
+                    self.st.ag[index(self.lg, k, La.R_GAIN + La.G_C)] = c
+
+    def sigma(self, k: int) -> float:
+        """σ_k as the compiled kernels read it."""
+        if self.closed_form:
+            return self._row(k, La.R_GAIN + La.G_SIGMA)
+        return float(self.st.agp.sigma[k])
 
     # ------------------------------------------------------------------ step
     def initialize(self, agents) -> None:
@@ -238,7 +269,7 @@ class AgentKernels:
         sc = self.sc
         p = sc.forward.rate if k == 0 else sc.backward.rate
         tr = sc.data["trigger"]
-        return comm_trigger(float(d @ d), float(sc.c[k]), p, float(sc.beta[0]),
+        return comm_trigger(float(d @ d), float(self.c[k]), p, float(sc.beta[0]),
                             float(tr["epsilon_c"]), float(tr["nu_c"]), float(v @ v), t) >= 0.0
 
     def control_event(self, k: int, t: float) -> bool:
@@ -262,12 +293,14 @@ class AgentKernels:
             CE.take_update(self.st.ags, int(k))
 
 
-def run_local(sc: Scenario, operator_target: tuple | None = None) -> dict:
+def run_local(sc: Scenario, operator_target: tuple | None = None,
+              trigger: dict[str, float] | None = None) -> dict:
     """Every agent through :class:`AgentKernels` in one process, the network as plain Python
     with the same contract: ``final_state`` (A, ·), ``control_updates``, ``transmissions``,
     ``tod_picks``. Equal to :func:`smms.simulate.simulate` (tested). ``operator_target`` =
     (q*, K, D) holds the master at a haptic target (:meth:`AgentKernels.set_operator_target`)
-    for the whole run."""
+    for the whole run; ``trigger`` = {"sigma", "c_m", "c_s"} sets those constants at t = 0
+    (:meth:`AgentKernels.set_trigger`)."""
     from smms.network import rr_pick, tod_pick
 
     if sc.protocol not in ("tod", "rr"):
@@ -305,6 +338,10 @@ def run_local(sc: Scenario, operator_target: tuple | None = None) -> dict:
         counts["k"] += 1
         counts["last"] = step
 
+    if trigger:
+        kern.set_trigger(every, sigma=trigger.get("sigma"))
+        kern.set_trigger([0], c=trigger.get("c_m"))
+        kern.set_trigger(range(1, A), c=trigger.get("c_s"))
     kern.initialize(every)
     if operator_target is not None:
         kern.set_operator_target(*operator_target)

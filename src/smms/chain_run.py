@@ -148,7 +148,9 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
         beta_m=float(sc.beta[0]), divlim=float(data["limits"]["divergence"]),
         d_freq=float(dist["frequency"]), d_decay=float(dist["decay"]),
         d_phase=float(dist["phase"]), tkind=tkind, ckind=ckind, tpar=tpar, cpar=cpar)
-    f = np.ascontiguousarray
+    def f(a, dtype):  # copies: run-time changes (AgentKernels.set_trigger) never reach sc
+        return np.array(a, dtype=dtype, order="C")
+
     agp = CE.AgentParams(
         theta=f(sc.theta, dtype=float), kappa=f(sc.kappa_joint, dtype=float),
         lam=f(sc.lam_joint, dtype=float), Gamma=f(sc.Gamma, dtype=float),
