@@ -16,7 +16,7 @@ $(VENV)/.stamp-run: pyproject.toml | $(VENV)/bin/python
 	touch $@
 
 $(VENV)/.stamp-test: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install --quiet -e ".[test,sweep,live]"
+	$(PY) -m pip install --quiet -e ".[test,sweep,live,mujoco,foxglove]"
 	touch $@ $(VENV)/.stamp-run
 
 run: $(VENV)/.stamp-run
