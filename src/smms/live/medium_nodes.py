@@ -1,0 +1,213 @@
+r"""The medium nodes: the gateway (the slave side's shared medium, Algorithm 2's picks) and
+the netem (the wide-area link both ways); the role table is in :mod:`smms.live.nodes`.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from smms.live.messages import FLAG_FIRED, Kind, Message, SessionKey
+from smms.live.node import LINGER, Node, NodeSpec
+from smms.live.transport import TransportConfig
+
+
+class GatewayNode(Node):
+    """The slave side's shared medium: at each slave-side instant, the protocol's pick i*_k
+    among the present slaves and the forward of x_{si*} (Algorithm 2; the heartbeat keeps
+    Assumption 2). Picks are :class:`smms.live.gateway.Gateway`'s, i.e. the simulator's."""
+
+    def __init__(self, spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> None:
+        from smms.live.gateway import Gateway
+
+        super().__init__(spec, key, transport)
+        sc = self.sc
+        Q = sc.Q
+        self.certificate = None
+        if isinstance(Q, str):
+            from smms.certificates import certificate_weights
+
+            Q, self.certificate = certificate_weights(sc)
+        init = sc.data["network"]["hold_init"] == "initial"
+        rng = (sc.seed * 0x9E3779B97F4A7C15 + 0x2545F4914F6CDD1D) % (2**63 - 1) or 1
+        self.gw = Gateway(sc.N, sc.n, sc.protocol, Q=np.asarray(Q, dtype=float), rng_state=rng,
+                          absent_after=math.inf if spec.lockstep else spec.absent_after,
+                          hold_init=sc.q0[1:].copy() if init else None)
+        self.Q = np.asarray(Q, dtype=float)
+        warm = Gateway(sc.N, sc.n, sc.protocol, Q=self.Q, rng_state=rng)
+        for i in range(sc.N):  # load the compiled picks before the clock starts
+            warm.update(i, np.zeros(sc.n), 0.0)
+        warm.instant(0.0)
+        self.pending: dict[int, Message] = {}
+        self.fired = False
+        self.lock = threading.Lock()
+        self.instants: list[tuple[float, int, list[int]]] = []  # (t, step, picked slaves)
+        self.xhat_log: list[tuple[int, list[float]]] = []
+        self.rec = self.recorder("gateway")
+        self._seen = np.zeros(sc.N, dtype=bool)
+        self.publisher(self.keys.gw_pick, 1 + spec.slave_processes)
+        self.subscribe(self.keys.slaves_x, self._on_report, recs=(self.rec,))
+
+    def _on_report(self, msg: Message, _key: str) -> None:
+        i = int(msg.slave)
+        if msg.kind != Kind.SLAVE or not 0 <= i < self.sc.N or msg.x.shape != (self.sc.n,):
+            return
+        with self.lock:
+            old = self.pending.get(i)
+            if old is not None and msg.step < old.step:  # keep the newest report
+                return
+            self.pending[i] = msg
+            if msg.flags & FLAG_FIRED:
+                self.fired = True
+            self.gw.update(i, msg.x, self.now())
+            self._events_to_rec()
+
+    def _events_to_rec(self) -> None:
+        while self.rec is not None and self._ev_done < len(self.gw.events):
+            t, i, kind = self.gw.events[self._ev_done]
+            self.rec.event(t, kind, slave=i)
+            self._ev_done += 1
+
+    _ev_done = 0
+
+    def _due(self, n: int) -> bool:
+        sc = self.sc
+        if n == 0:
+            return True
+        if sc.scheme != "etcom":
+            return n % sc.h_steps == 0
+        hb = bool(sc.data["network"]["heartbeat"]) and self.gw.heartbeat_due(n, sc.h_steps)
+        return hb or self.fired
+
+    def delivery(self, n: int) -> int:
+        sent = self._instant(n)
+        if n % self.sc.log_every == 0:  # x̂ after the step's instant (the network error)
+            with self.lock:
+                self.xhat_log.append((n, self.gw.xhat.reshape(-1).tolist()))
+        return sent
+
+    def _instant(self, n: int) -> int:
+        with self.lock:
+            if not self._due(n):
+                return 0
+            self.fired = False
+            t = n * self.dt
+            fwd = self.gw.instant(self.now() if not self.spec.lockstep else t, step=n)
+            self._events_to_rec()
+        sent = 0
+        picked = []
+        for f in fwd:
+            _, c = self.send(self.keys.gw_pick, Kind.PICK, f.x, t_send=t if self.spec.lockstep
+                             else self.now(), step=n, slave=f.slave, instant=f.instant,
+                             rec=(self.rec,))
+            sent += c
+            picked.append(f.slave)
+        if fwd:
+            self.instants.append((t, n, picked))
+            if self.rec is not None:
+                self.rec.event(t, "backward", slave=picked[0] if len(picked) == 1 else -2)
+        self.steps_done = n
+        return sent
+
+    def realtime_step(self, k: int, _t: float) -> None:
+        self.delivery(self.start_step + k)
+
+    def report(self) -> dict[str, Any]:
+        rep = super().report()
+        rep.update({"instants": self.instants, "picks": self.gw.picks.tolist(),
+                    "xhat_log": self.xhat_log,
+                    "skipped": self.gw.skipped, "events": self.gw.events,
+                    "Q": self.Q.tolist(), "certificate": self.certificate})
+        return rep
+
+
+# --------------------------------------------------------------------------- netem
+class NetemNode(Node):
+    """The wide-area link in both directions: master → slaves (``m/x`` → ``net/m/x``) and
+    gateway → master (``gw/pick`` → ``net/gw/pick``), each with its delay model T(t) and the
+    scenario's ``[network.faults]`` (:class:`smms.live.netem.Link`)."""
+
+    def __init__(self, spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> None:
+        from smms.live.netem import Faults, Link, Route
+
+        super().__init__(spec, key, transport)
+        sc = self.sc
+        self.faults = Faults.from_mapping(sc.data["network"].get("faults"))
+        tol = 1e-9 * sc.dt if spec.lockstep else 1e-12
+        self.links = {"forward": Link(sc.forward, self.faults, seed=sc.seed, tol=tol),
+                      "backward": Link(sc.backward, self.faults, seed=sc.seed + 1, tol=tol)}
+        k = self.keys
+        self.routes = [Route(k.master_x, k.master_x_net, self.links["forward"],
+                             spec.slave_processes),
+                       Route(k.gw_pick, k.gw_pick_net, self.links["backward"], 1)]
+        self.rec = self.recorder("netem")
+        self.fwd = None
+        self.forwarders: list = []
+
+    def _on_packet(self, route, t: float, data: bytes, copies: int) -> None:
+        if copies == 0 and self.rec is not None:
+            self.rec.drop(t, route.src, "loss", len(data))
+        self.channels.arrived(route.src)
+
+    def _on_forward(self, route, t: float, data: bytes) -> None:
+        self.channels.sent(route.dst)
+        if self.rec is not None:
+            from smms.live.messages import peek
+
+            h = peek(data)
+            self.rec.event(t, "release", info=f"{route.dst} seq={h.seq if h else -1} "
+                           f"t_send={h.t_send if h else float('nan'):.6f}")
+
+    def _run_lockstep(self) -> None:
+        from smms.live.netem import LockstepForwarder
+
+        self.fwd = LockstepForwarder(self.tr, self.keys, self.key, self.id, self.routes,
+                                     self.dt, first_delivery=1, on_packet=self._on_packet,
+                                     on_forward=self._on_forward)
+        self.lockstep_node = self.fwd.node
+        self.fwd.start()
+        last, last_t = -2, time.monotonic()
+        while not self.fwd.node.stopped.wait(0.2):
+            if self.fwd.node.error is not None:
+                raise self.fwd.node.error
+            if self.fwd.node.done_step != last:
+                last, last_t = self.fwd.node.done_step, time.monotonic()
+            elif time.monotonic() - last_t > self.spec.timeout:
+                raise TimeoutError(f"lockstep: no step for {self.spec.timeout} s")
+        if self.stop_event.is_set():
+            self.status = "interrupted"
+        self.steps_done = max(0, (self.fwd.node.done_step - 1) // 2)
+
+    def _run_realtime(self) -> None:
+        from smms.live.clock import await_start
+        from smms.live.netem import Forwarder
+
+        if self.t0 is None:
+            t0 = await_start(self.tr, self.keys, self.key, self.id, timeout=self.spec.timeout,
+                             stop=self.stop_event)
+            if t0 is None:
+                self.status = "interrupted" if self.stop_event.is_set() else "error"
+                return
+            self.t0 = t0
+        for r in self.routes:
+            self.forwarders.append(Forwarder(
+                self.tr, r.src, r.dst, r.link, clock=time.time, t0=self.t0,
+                on_forward=lambda t, d, r=r: self._on_forward(r, t, d)))
+        end = self.t0 + (self.n_steps + 1) * self.dt + LINGER
+        while time.time() < end and not self.stop_event.wait(0.05):
+            pass
+        for f in self.forwarders:
+            f.close()
+        if self.stop_event.is_set():
+            self.status = "interrupted"
+        self.steps_done = self.n_steps
+
+    def report(self) -> dict[str, Any]:
+        rep = super().report()
+        rep["links"] = {d: lk.stats.as_dict() for d, lk in self.links.items()}
+        rep["faults"] = self.faults.__dict__
+        return rep

@@ -1,0 +1,476 @@
+r"""The node base of the live runtime: what every node process shares — its spec, session,
+keys, clocks (lockstep phases or the real-time loop), channel counters, recordings and the
+end-of-run report (``<node>.json``). The roles are in :mod:`smms.live.nodes`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import threading
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from smms.live.messages import (
+    SENDER_GATEWAY,
+    SENDER_NETEM,
+    Kind,
+    Message,
+    Receiver,
+    Reject,
+    Sender,
+    SessionKey,
+)
+from smms.live.transport import Keys, Transport, TransportConfig
+
+ROLES = ("master", "slave", "gateway", "netem")
+LINGER = 0.3  # s a real-time node stays subscribed after its last step
+
+
+def lockstep_steps(n_steps: int) -> int:
+    """Lockstep steps of a run of ``n_steps`` base steps (module docstring)."""
+    return 2 + 2 * int(n_steps)
+
+
+def node_name(role: str, slaves: Sequence[int] = ()) -> str:
+    """``master``, ``gateway``, ``netem``, ``slave<i>`` (or ``slave<i>-<j>`` for a group)."""
+    if role != "slave":
+        return role
+    s = sorted(slaves)
+    return f"slave{s[0]}" if len(s) == 1 else f"slave{s[0]}-{s[-1]}"
+
+
+def node_id(role: str, slaves: Sequence[int] = ()) -> int:
+    """The sender id of a node: master 0, a slave process its first slave i, gateway and
+    netem their service ids."""
+    return {"master": 0, "gateway": SENDER_GATEWAY, "netem": SENDER_NETEM}.get(
+        role, min(slaves) if slaves else -1)
+
+
+@dataclass
+class NodeSpec:
+    """What one node process runs.
+
+    Attributes
+    ----------
+    role : str
+        ``master``, ``slave``, ``gateway`` or ``netem``.
+    scenario : str
+        Preset name or TOML path (every node loads the same scenario the same way).
+    overrides : list of str
+        ``--set KEY=VALUE`` overrides.
+    run : str
+        Run name (the key expressions' ``<run>``).
+    out : Path
+        Directory for this node's ``.mcap`` and ``.json``.
+    slaves : tuple of int
+        1-based slaves of a slave process.
+    slave_processes : int
+        Number of slave processes (the fanout of the keys slaves subscribe to, for lockstep).
+    lockstep : bool
+    t0 : float, optional
+        Real-time epoch (wall clock) for a node that joins a running run (a restarted slave);
+        otherwise the node waits for ``START``.
+    absent_after : float
+        Gateway: seconds without a report before a slave is absent (real time).
+    max_age : float
+        Real time: messages older than this (run time) are ``stale``.
+    tag : str
+        Suffix of the output files (a restarted incarnation: ``r1``).
+    record : bool
+        Write MCAP.
+    timeout : float
+        Seconds a node waits for the clock before it gives up.
+    """
+
+    role: str
+    scenario: str
+    overrides: list[str]
+    run: str
+    out: Path
+    slaves: tuple[int, ...] = ()
+    slave_processes: int = 1
+    lockstep: bool = False
+    t0: float | None = None
+    absent_after: float = 0.1
+    max_age: float = 2.0
+    tag: str = ""
+    record: bool = True
+    timeout: float = 60.0
+
+    def __post_init__(self) -> None:
+        if self.role not in ROLES:
+            raise ValueError(f"node role {self.role!r}: must be one of {', '.join(ROLES)}")
+        if self.role == "slave" and not self.slaves:
+            raise ValueError("--slaves: a slave node needs at least one slave index")
+        self.out = Path(self.out)
+
+    @property
+    def name(self) -> str:
+        return node_name(self.role, self.slaves)
+
+    @property
+    def file_stem(self) -> str:
+        return self.name + (f".{self.tag}" if self.tag else "")
+
+
+def load_spec_scenario(spec: NodeSpec):
+    """The node's validated scenario (the same loader as ``smms run``)."""
+    from smms.scenario import load_scenario
+
+    return load_scenario(spec.scenario, list(spec.overrides))
+
+
+def _quantiles(a: list[float]) -> dict[str, float | int | None]:
+    if not a:
+        return {"count": 0, "p50": None, "p99": None, "max": None}
+    v = np.asarray(a)
+    return {"count": int(v.size), "p50": float(np.percentile(v, 50)),
+            "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+
+
+class Diverged(RuntimeError):
+    """An agent's state left ``limits.divergence``."""
+
+
+class _Channels:
+    """Per key counters of one node: sent, accepted, rejected by reason, latency."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.data: dict[str, dict[str, Any]] = {}
+
+    def _ch(self, key: str) -> dict[str, Any]:
+        ch = self.data.get(key)
+        if ch is None:
+            ch = self.data[key] = {"sent": 0, "received": 0, "rejected": {}, "lat": []}
+        return ch
+
+    def sent(self, key: str) -> None:
+        with self.lock:
+            self._ch(key)["sent"] += 1
+
+    def received(self, key: str, latency: float) -> None:
+        with self.lock:
+            ch = self._ch(key)
+            ch["received"] += 1
+            ch["lat"].append(latency)
+
+    def arrived(self, key: str) -> None:
+        """A packet reached a forwarding node (no latency: it is not the destination)."""
+        with self.lock:
+            self._ch(key)["received"] += 1
+
+    def rejected(self, key: str, reason: str) -> None:
+        with self.lock:
+            r = self._ch(key)["rejected"]
+            r[reason] = r.get(reason, 0) + 1
+
+    def report(self) -> dict[str, Any]:
+        with self.lock:
+            return {k: {"sent": c["sent"], "received": c["received"],
+                        "rejected": dict(c["rejected"]), "latency": _quantiles(c["lat"])}
+                    for k, c in self.data.items()}
+
+
+class Node:
+    """Shared machinery of a node process: session, keys, clocks, recording, report.
+
+    Subclasses implement :meth:`init_phase`, :meth:`delivery` and :meth:`compute`; each
+    returns the deliveries it published (lockstep balance).
+    """
+
+    def __init__(self, spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> None:
+        self.spec = spec
+        self.key = key
+        self.sc = load_spec_scenario(spec)
+        self.keys = Keys(spec.run)
+        self.tr = Transport(transport)
+        self.id = node_id(spec.role, spec.slaves)
+        self.dt = self.sc.dt
+        self.n_steps = self.sc.n_steps
+        self.t0 = spec.t0
+        self.stop_event = threading.Event()
+        self.channels = _Channels()
+        self.lockstep_node = None
+        self.loop = None
+        self.loop_stats: dict | None = None
+        self.status = "ok"
+        self.error: str | None = None
+        self.steps_done = 0
+        self.start_step = 0
+        self.vtime = 0.0  # virtual time (lockstep)
+        self.receiver = Receiver(key, max_age=None if spec.lockstep else spec.max_age,
+                                 clock=self.now)
+        self.sender = Sender(key, self.id, clock=self.now)
+        self._pubs: dict[str, Any] = {}
+        self._fanout: dict[str, int] = {}
+        self.recorders: dict[str, Any] = {}
+        spec.out.mkdir(parents=True, exist_ok=True)
+
+    # ------------------------------------------------------------------ time and io
+    def now(self) -> float:
+        """Run time: virtual in lockstep, wall − t0 in real time (0 before the start)."""
+        if self.spec.lockstep:
+            return self.vtime
+        return time.time() - self.t0 if self.t0 is not None else 0.0
+
+    def recorder(self, name: str, state_fields: dict[str, int] | None = None):
+        if not self.spec.record:
+            return None
+        from smms.live.recording import Recorder
+
+        stem = name + (f".{self.spec.tag}" if self.spec.tag else "")
+        rec = Recorder(self.spec.out / f"{stem}.mcap", name, state_fields=state_fields,
+                       log_dt=None)
+        self.recorders[name] = rec
+        return rec
+
+    def publisher(self, key: str, fanout: int):
+        self._pubs[key] = self.tr.raw_publisher(key)
+        self._fanout[key] = int(fanout)
+
+    def send(self, key: str, kind: Kind, x=None, *, t_send: float, rec=(), **fields) -> tuple[
+            Message, int]:
+        """Encode, publish, count and record one message; returns it and its deliveries."""
+        msg, data = self.sender.encode(kind, x, t_send=t_send, **fields)
+        self._pubs[key].put(data)
+        self.channels.sent(key)
+        for r in rec:
+            if r is not None:
+                r.message("tx", self.now(), key, msg)
+        return msg, self._fanout[key]
+
+    def subscribe(self, key: str, handler, recs=()) -> None:
+        """Data subscriber: accepted messages to ``handler(msg, key)``; every packet counted
+        for the lockstep balance, rejected ones recorded as drops."""
+
+        def on_msg(msg: Message, k: str) -> None:
+            t = self.now()
+            self.channels.received(k, t - msg.t_send)
+            for r in recs:
+                if r is not None:
+                    r.message("rx", t, k, msg, latency=t - msg.t_send)
+            handler(msg, k)
+            if self.lockstep_node is not None:
+                self.lockstep_node.note_received()
+
+        def on_reject(reason: Reject, k: str) -> None:
+            self.channels.rejected(k, reason.value)
+            for r in recs:
+                if r is not None:
+                    r.drop(self.now(), k, reason.value)
+            if self.lockstep_node is not None:
+                self.lockstep_node.note_received()
+
+        self.tr.subscriber(key, self.receiver, callback=on_msg, on_reject=on_reject)
+
+    # ------------------------------------------------------------------ phases
+    def init_phase(self) -> int:
+        return 0
+
+    def delivery(self, n: int) -> int:
+        return 0
+
+    def compute(self, n: int) -> int:
+        return 0
+
+    def on_lockstep(self, k: int) -> int:
+        """One lockstep step (module docstring's phase map)."""
+        if self.stop_event.is_set():
+            return 0
+        try:
+            if k == 0:
+                self.vtime = 0.0
+                return self.init_phase()
+            n, phase = divmod(k - 1, 2)
+            if phase == 0:
+                self.vtime = n * self.dt
+                return self.delivery(n)
+            self.vtime = (n + 1) * self.dt  # what the step computes is at its end
+            out = self.compute(n)
+            self.steps_done = n + 1
+            return out
+        except Diverged as exc:
+            self.status, self.error = "diverged", str(exc)
+            self.stop_event.set()
+            return 0
+
+    def realtime_step(self, k: int, _t: float) -> None:
+        n = self.start_step + k
+        try:
+            self.delivery(n)
+            if n < self.n_steps:
+                self.compute(n)
+                self.steps_done = n + 1
+        except Diverged as exc:
+            self.status, self.error = "diverged", str(exc)
+            self.stop_event.set()
+            if self.loop is not None:
+                self.loop.stop()
+
+    # ------------------------------------------------------------------ run
+    def _watch_parent(self) -> None:
+        ppid = os.getppid()
+        while not self.stop_event.wait(0.5):
+            if os.getppid() != ppid:  # the launcher died: never outlive it
+                self.stop()
+                return
+
+    def stop(self) -> None:
+        """Stop the run cleanly (signal handlers call this)."""
+        self.stop_event.set()
+        if self.loop is not None:
+            self.loop.stop()
+        if self.lockstep_node is not None:
+            self.lockstep_node.stopped.set()
+
+    def run(self) -> int:
+        """Run the node to its end (or a stop); writes the report. Returns an exit code."""
+        threading.Thread(target=self._watch_parent, daemon=True).start()
+        try:
+            # HELLO only once linked to every endpoint it connects to (a full mesh on one
+            # machine; the router(s) across machines), so no first message is lost
+            want = len(self.tr.config.connect)
+            if not self.tr.wait_linked(want, self.spec.timeout):
+                raise TimeoutError(f"--connect: linked to {self.tr.linked()} of {want} "
+                                   f"endpoints after {self.spec.timeout} s")
+            self.on_linked()
+            if self.spec.lockstep:
+                self._run_lockstep()
+            else:
+                self._run_realtime()
+        except Exception as exc:  # noqa: BLE001 - reported, then re-raised as exit code
+            self.status, self.error = "error", f"{type(exc).__name__}: {exc}"
+        finally:
+            self.finish()
+        return 0 if self.status in ("ok", "interrupted") else 1
+
+    def on_linked(self) -> None:
+        """Hook: the node is linked to its peers (subscriptions to keys outside the data
+        mesh, e.g. the console's commands, are declared here so that they propagate)."""
+
+    def _run_lockstep(self) -> None:
+        from smms.live.clock import LockstepNode
+
+        self.lockstep_node = LockstepNode(self.tr, self.keys, self.key, self.id,
+                                          self.on_lockstep)
+        self.lockstep_node.start()
+        last, last_t = -2, time.monotonic()
+        while not self.lockstep_node.stopped.wait(0.2):
+            if self.lockstep_node.error is not None:
+                raise self.lockstep_node.error
+            if self.lockstep_node.done_step != last:
+                last, last_t = self.lockstep_node.done_step, time.monotonic()
+            elif time.monotonic() - last_t > self.spec.timeout:
+                raise TimeoutError(f"lockstep: no step for {self.spec.timeout} s "
+                                   f"(last step {last}); is the coordinator running?")
+        if self.stop_event.is_set() and self.status == "ok":
+            self.status = "interrupted"
+        self.lockstep_node.join(2.0)
+
+    def _run_realtime(self) -> None:
+        from smms.live.clock import await_start
+
+        if self.t0 is None:
+            t0 = await_start(self.tr, self.keys, self.key, self.id, timeout=self.spec.timeout,
+                             stop=self.stop_event)
+            if t0 is None:
+                if self.stop_event.is_set():
+                    self.status = "interrupted"
+                    return
+                raise TimeoutError(f"real time: no START within {self.spec.timeout} s")
+            self.t0 = t0
+        self.start_step = max(0, math.ceil((time.time() - self.t0) / self.dt - 1e-9))
+        self.run_wall(self.start_step)
+
+    def join_phase(self, n: int) -> None:
+        """A node that joins a running run at step ``n`` (default: as at t = 0)."""
+        self.init_phase()
+
+    def run_wall(self, start: int) -> None:
+        from smms.live.clock import RealtimeLoop
+
+        due = self.t0 + start * self.dt
+        while time.time() < due - 0.002 and not self.stop_event.is_set():
+            time.sleep(min(0.05, max(due - time.time() - 0.002, 0.0)))
+        if self.stop_event.is_set():
+            self.status = "interrupted"
+            return
+        if start == 0:  # t = 0 happens at t0, not when START arrived
+            self.init_phase()
+        else:
+            self.join_phase(start)
+        self.loop = RealtimeLoop(self.dt, self.realtime_step)
+        st = self.loop.run(self.n_steps + 1 - start)
+        self.loop_stats = st.as_dict()
+        self.stop_event.wait(LINGER)  # late packets of the others are still counted
+        if self.stop_event.is_set() and self.status == "ok":
+            self.status = "interrupted"
+
+    # ------------------------------------------------------------------ report
+    def report(self) -> dict[str, Any]:
+        return {"role": self.spec.role, "name": self.spec.name, "tag": self.spec.tag,
+                "pid": os.getpid(), "lockstep": self.spec.lockstep, "status": self.status,
+                "error": self.error, "steps": self.steps_done, "start_step": self.start_step,
+                "slaves": list(self.spec.slaves), "loop": self.loop_stats,
+                "channels": self.channels.report(), "receiver": self.receiver.stats(),
+                "key_fingerprint": self.key.fingerprint(),
+                "mcap": {n: str(r.path) for n, r in self.recorders.items()}}
+
+    def finish(self) -> None:
+        """Close the recordings and write ``<node>.json`` (atomically); close the session."""
+        for r in self.recorders.values():
+            try:
+                r.close()
+            except Exception:  # noqa: BLE001 - a recording must not hide the report
+                pass
+        rep = self.report()
+        for name, r in self.recorders.items():
+            rep.setdefault("mcap_counts", {})[name] = dict(r.counts)
+        path = self.spec.out / f"{self.spec.file_stem}.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(_json_safe(rep), allow_nan=False))
+        os.replace(tmp, path)
+        try:
+            self.tr.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _json_safe(obj):
+    from smms.result import json_safe
+
+    return json_safe(obj)
+
+
+@dataclass
+class NodeReport:
+    """A node's report read back (:func:`read_reports`)."""
+
+    name: str
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+def read_reports(directory: str | Path) -> dict[str, dict[str, Any]]:
+    """``{node name: report}`` of the ``<node>[.<tag>].json`` files in ``directory``; of
+    several incarnations of one node the last tag (``r1`` < ``r2``) wins, the others are kept
+    under ``"incarnations"``."""
+    out: dict[str, dict[str, Any]] = {}
+    for p in sorted(Path(directory).glob("*.json")):
+        rep = json.loads(p.read_text())
+        name = rep["name"]
+        prev = out.get(name)
+        if prev is None or (rep.get("tag") or "") > (prev.get("tag") or ""):
+            if prev is not None:
+                rep.setdefault("incarnations", []).append(prev)
+            out[name] = rep
+        else:
+            prev.setdefault("incarnations", []).append(rep)
+    return out

@@ -1,0 +1,312 @@
+r"""The robot nodes: the master station and the slave robots, each stepping its own agents
+through :class:`smms.agents.AgentKernels` (the role table is in :mod:`smms.live.nodes`).
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from smms.live.messages import FLAG_FIRED, Kind, Message, SessionKey
+from smms.live.node import Diverged, Node, NodeSpec
+from smms.live.transport import TransportConfig
+
+STATE_FIELDS = ("q", "dq", "x", "dx", "theta_hat", "tau")
+
+
+def _warm_robot(kern, agents: list[int]) -> None:
+    """Call every kernel a node uses once on a throwaway copy, so that loading the compiled
+    code (≈ 2 s here) happens before the clock starts, not in the first steps."""
+    kern.initialize(agents)
+    kern.set_received(mean_slaves=np.zeros(kern.n), master=np.zeros(kern.n))
+    kern.step(0, agents)
+    kern.step_end(agents)
+    for k in agents:
+        kern.comm_fires(k, np.zeros(kern.n), kern.dt)
+        kern.control_event(k, kern.dt)
+        kern.take_update(k)
+        kern.state(k)
+        kern.tau(k)
+
+
+class _RobotNode(Node):
+    """A node that owns some agents (``agents``: 0 = master, i = slave i)."""
+
+    def __init__(self, spec: NodeSpec, key: SessionKey, transport: TransportConfig,
+                 agents: Sequence[int]) -> None:
+        from smms.agents import AgentKernels
+
+        super().__init__(spec, key, transport)
+        sc = self.sc
+        trig = sc.data["trigger"]
+        for k in ("kind", "comm_kind"):
+            if trig.get(k, "paper") != "paper":
+                raise ValueError(f"trigger.{k} = {trig[k]!r}: the live nodes run the paper's "
+                                 "triggers only (AgentKernels.control_event/comm_fires)")
+        self.agents = [int(a) for a in agents]
+        bad = [a for a in self.agents if not 0 <= a <= sc.N]
+        if bad:
+            raise ValueError(f"--slaves {bad}: the scenario has slaves 1..{sc.N}")
+        Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)
+        self.kern = AgentKernels(sc, Q=Q)
+        _warm_robot(AgentKernels(sc, Q=Q), self.agents)
+        self.n = sc.n
+        self.updates = {k: 1 for k in self.agents}  # t = 0 counts (as the engine)
+        self.control_t: dict[int, list[float]] = {k: [0.0] for k in self.agents}
+        self.log_rows: dict[int, list[list[float]]] = {k: [] for k in self.agents}
+        self.log_steps: list[int] = []
+        self.inbox: list[Message] = []
+        self.lock = threading.Lock()
+        sizes = {"q": self.n, "dq": self.n, "x": self.n, "dx": self.n, "theta_hat": sc.p,
+                 "tau": self.n}
+        self.agent_rec = {k: self.recorder("master" if k == 0 else f"slave{k}", sizes)
+                          for k in self.agents}
+
+    def _state_dict(self, k: int) -> dict[str, np.ndarray]:
+        s = self.kern.state(k)
+        n = self.n
+        return {"q": s[:n], "dq": s[n:2 * n], "x": s[2 * n:3 * n], "dx": s[3 * n:4 * n],
+                "theta_hat": s[4 * n:], "tau": self.kern.tau(k)}
+
+    def log(self, step: int) -> None:
+        """State of the own agents at a log step (every ``log_every`` steps, t = 0 too)."""
+        if step % self.sc.log_every:
+            return
+        self.log_steps.append(step)
+        t = step * self.dt
+        for k in self.agents:
+            if self.sc.scheme == "etcom" and step > 0:
+                self.kern.take_update(k)  # the logged torque is the applied (continuous) one
+            d = self._state_dict(k)
+            self.log_rows[k].append(np.concatenate([d[f] for f in STATE_FIELDS]).tolist())
+            r = self.agent_rec[k]
+            if r is not None:
+                r.state(t, d)
+
+    def initialize(self) -> None:
+        """t = 0: every own agent computes its first torque (a control event under ``etc``,
+        recorded as the engine logs it)."""
+        self.kern.initialize(self.agents)
+        if self.sc.scheme == "etc":
+            for k in self.agents:
+                r = self.agent_rec[k]
+                if r is not None:
+                    r.event(0.0, "control", agent=k)
+
+    def advance(self, n: int) -> int:
+        """RK4 step n → n + 1 of the own agents and the step-end screen (run_local order)."""
+        self.kern.step(n, self.agents)
+        n1 = n + 1
+        bad = self.kern.step_end(self.agents, logging=n1 % self.sc.log_every == 0)
+        if bad:
+            raise Diverged(f"diverged at t = {n1 * self.dt:g}: {bad}")
+        return n1
+
+    def control(self, n1: int) -> None:
+        """Algorithm 1 at the step end (``etc``), or an update every step (``periodic``)."""
+        t1 = n1 * self.dt
+        for k in self.agents:
+            if self.sc.scheme == "etc":
+                if self.kern.control_event(k, t1):
+                    self.updates[k] += 1
+                    self.control_t[k].append(t1)
+                    r = self.agent_rec[k]
+                    if r is not None:
+                        r.event(t1, "control", agent=k)
+            elif self.sc.scheme == "periodic":
+                self.kern.take_update(k)
+
+    def take_inbox(self) -> list[Message]:
+        with self.lock:
+            out, self.inbox = self.inbox, []
+        return out
+
+    def _enqueue(self, msg: Message, _key: str) -> None:
+        with self.lock:
+            self.inbox.append(msg)
+
+    def report(self) -> dict[str, Any]:
+        rep = super().report()
+        if self.sc.scheme != "etc":
+            upd = {k: self.steps_done + 1 for k in self.agents}
+        else:
+            upd = self.updates
+        rep.update({
+            "agents": self.agents,
+            "final_state": {str(k): self.kern.state(k).tolist() for k in self.agents},
+            "control_updates": {str(k): int(upd[k]) for k in self.agents},
+            "control_times": {str(k): self.control_t[k] for k in self.agents},
+            "log_steps": self.log_steps,
+            "log_rows": {str(k): self.log_rows[k] for k in self.agents},
+        })
+        return rep
+
+
+class MasterNode(_RobotNode):
+    """The master station (agent 0): plant, virtual system, controller, adaptation, control
+    trigger and the master's communication trigger (Algorithms 1–2); receives the picks."""
+
+    def __init__(self, spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> None:
+        super().__init__(spec, key, transport, [0])
+        sc = self.sc
+        N, n = sc.N, sc.n
+        init = sc.data["network"]["hold_init"] == "initial"
+        self.recv_hat = sc.q0[1:].copy() if init else np.zeros((N, n))
+        self.recv_sum = self.recv_hat.sum(axis=0)
+        self.held_step = np.full(N, -1, dtype=np.int64)
+        self.xbar_m = np.zeros(n)
+        self.forward_t: list[float] = []
+        self.stale_picks = 0
+        self.rec = self.agent_rec[0]
+        self.publisher(self.keys.master_x, 1)
+        self.subscribe(self.keys.gw_pick_net, self._enqueue, recs=(self.rec,))
+        # the operator console's virtual haptic device (docs/console.md: command `target`)
+        from smms.console.commands import CommandReceiver, command_key
+
+        self.commands = CommandReceiver(key, n=n, N=N)
+        self._target_cmd: dict | None = None
+        self.targets_applied = 0
+        self._target_key = command_key(spec.run, "target")
+
+    def on_linked(self) -> None:
+        self.tr.subscribe_raw(self._target_key, self._on_target)
+
+    def _on_target(self, data: bytes) -> None:
+        """A console ``target`` command (authenticated, validated, newest wins); applied at
+        the next step start."""
+        cmd = self.commands.accept(data)
+        if isinstance(cmd, dict):
+            with self.lock:
+                self._target_cmd = cmd
+
+    def _send(self, step: int) -> int:
+        self.xbar_m = self.kern.x(0)
+        t = step * self.dt if self.spec.lockstep else self.now()
+        _, f = self.send(self.keys.master_x, Kind.MASTER, self.xbar_m, t_send=t, step=step,
+                         rec=(self.rec,))
+        self.forward_t.append(step * self.dt)
+        if self.rec is not None:
+            self.rec.event(step * self.dt, "forward", agent=0)
+        return f
+
+    def init_phase(self) -> int:
+        self.initialize()
+        self.log(0)
+        return self._send(0)
+
+    def compute(self, n: int) -> int:
+        N = self.sc.N
+        for m in self.take_inbox():
+            i = int(m.slave)
+            if m.kind != Kind.PICK or not 0 <= i < N or m.x.shape != (self.n,):
+                continue
+            if m.step < self.held_step[i]:  # a reordered, older value: keep the newer
+                self.stale_picks += 1
+                continue
+            self.held_step[i] = m.step
+            self.recv_sum += m.x - self.recv_hat[i]
+            self.recv_hat[i] = m.x
+        self.kern.set_received(mean_slaves=self.recv_sum / N)
+        with self.lock:
+            cmd, self._target_cmd = self._target_cmd, None
+        if cmd is not None:  # f_m = K (q* − q_m) − D q̇_m while active (AgentKernels)
+            self.kern.set_operator_target(cmd["q"] if cmd["active"] else None,
+                                          cmd["stiffness"], cmd["damping"])
+            self.targets_applied += 1
+            if self.rec is not None:
+                self.rec.event(n * self.dt, "operator_target", agent=0)
+        n1 = self.advance(n)
+        sent = 0
+        if self.sc.scheme == "etcom":
+            if self.kern.comm_fires(0, self.xbar_m, n1 * self.dt):
+                sent += self._send(n1)
+        elif n1 % self.sc.h_steps == 0:
+            sent += self._send(n1)
+        self.control(n1)
+        self.log(n1)
+        return sent
+
+    def report(self) -> dict[str, Any]:
+        rep = super().report()
+        rep.update({"forward_times": self.forward_t, "stale_picks": self.stale_picks,
+                    "operator_targets": {"applied": self.targets_applied,
+                                         "rejected": dict(self.commands.rejected)}})
+        return rep
+
+
+class SlaveNode(_RobotNode):
+    """One or more slave robots (agents i ∈ ``--slaves``), each with its plant, virtual
+    system, controller, adaptation and triggers; reports x_si to the gateway."""
+
+    def __init__(self, spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> None:
+        super().__init__(spec, key, transport, list(spec.slaves))
+        sc = self.sc
+        init = sc.data["network"]["hold_init"] == "initial"
+        self.recv_m = sc.q0[0].copy() if init else np.zeros(sc.n)
+        self.held_m = -1
+        self.ref = {k: np.zeros(sc.n) for k in self.agents}  # x̄_si: x_si at the last instant
+        self.last_instant = -1
+        self.hist: dict[int, dict[int, np.ndarray]] = {k: {} for k in self.agents}
+        self.picks_seen: list[Message] = []
+        recs = tuple(self.agent_rec.values())
+        for k in self.agents:
+            self.publisher(self.keys.slave_x(k), 1)
+        self.subscribe(self.keys.master_x_net, self._enqueue, recs=recs)
+        self.subscribe(self.keys.gw_pick, self._on_pick, recs=recs)
+
+    def _on_pick(self, msg: Message, _key: str) -> None:
+        with self.lock:
+            self.picks_seen.append(msg)
+
+    def _report_x(self, k: int, step: int, fired: bool) -> int:
+        x = self.kern.x(k)
+        self.hist[k][step] = x
+        if len(self.hist[k]) > 4096:
+            for s in sorted(self.hist[k])[:2048]:
+                del self.hist[k][s]
+        t = step * self.dt if self.spec.lockstep else self.now()
+        _, f = self.send(self.keys.slave_x(k), Kind.SLAVE, x, t_send=t, step=step,
+                         slave=k - 1, flags=FLAG_FIRED if fired else 0,
+                         rec=(self.agent_rec[k],))
+        return f
+
+    def init_phase(self) -> int:
+        self.initialize()
+        self.log(0)
+        return sum(self._report_x(k, 0, False) for k in self.agents)
+
+    def join_phase(self, n: int) -> None:
+        """A restarted slave joins at step n: a fresh robot at its initial state (the same
+        kernels), reporting from step n on."""
+        self.initialize()
+        for k in self.agents:
+            self._report_x(k, n, False)
+
+    def compute(self, n: int) -> int:
+        with self.lock:
+            picks, self.picks_seen = self.picks_seen, []
+        for m in picks:  # a slave-side instant: x̄_si := x_si at that instant (every slave)
+            if m.kind == Kind.PICK and m.step > self.last_instant:
+                self.last_instant = int(m.step)
+                for k in self.agents:
+                    x = self.hist[k].get(self.last_instant)
+                    self.ref[k] = x if x is not None else self.kern.x(k)
+        for m in self.take_inbox():
+            if m.kind == Kind.MASTER and m.step >= self.held_m and m.x.shape == (self.n,):
+                self.held_m = int(m.step)
+                self.recv_m = m.x
+        self.kern.set_received(master=self.recv_m)
+        n1 = self.advance(n)
+        t1 = n1 * self.dt
+        sent = 0
+        etcom = self.sc.scheme == "etcom"
+        if etcom or n1 % self.sc.h_steps == 0:
+            for k in self.agents:
+                fired = etcom and self.kern.comm_fires(k, self.ref[k], t1)
+                sent += self._report_x(k, n1, fired)
+        self.control(n1)
+        self.log(n1)
+        return sent
