@@ -44,6 +44,18 @@ def _step_planar2(ag, agents, lg, e0, e1, e2, opk, tgt, dt, g, continuous):
 
 
 @njit(cache=True)
+def _measured_input(ch, cst, agp, op, ags, k, stage, continuous, w, scr):
+    """The plant input of agent k for the coming period (a measured plant, no walls)."""
+    CE.measured_input(ch, cst, agp, op, k, ags.S, ags.tau[k], stage, continuous, w, scr)
+
+
+@njit(cache=True)
+def _controller_step(ch, cst, agp, ags, k, target, q1, dq1, continuous, w, scr):
+    """x, ẋ, θ̂ of agent k over one period, driven by the measured (q, q̇) at both ends."""
+    CE.controller_step(ch, cst, agp, k, ags.S, ags.tau[k], target, q1, dq1, continuous, w, scr)
+
+
+@njit(cache=True)
 def _step_chain(ch, cst, agp, op, ags, agents, targets, stage, continuous, w, scr):
     """RK4 step of the listed agents of a serial-chain run (the simulator's agent_step)."""
     for a in range(agents.shape[0]):
@@ -89,6 +101,19 @@ class AgentKernels:
         self.c = np.array(sc.c, dtype=float)  # ι′ thresholds c_k, changeable at run time
         if not self.closed_form:
             self._op_saved = (self.st.op.K.copy(), self.st.op.B.copy())
+        self.engine = sc.data["plant"].get("engine", "model")
+        self._plants: dict[int, object] = {}
+
+    def plant(self, k: int):
+        """Agent k's external plant (:class:`smms.plants.interface.RobotInterface`), built on
+        first use, or ``None`` for the smms model (``plant.engine = "model"``)."""
+        if self.engine == "model":
+            return None
+        if k not in self._plants:
+            from smms.plants.mujoco_plant import plants_for
+
+            self._plants.update(plants_for(self.sc, [k], self.st.agp.walls))
+        return self._plants[k]
 
     # ------------------------------------------------------------------ state
     def _row(self, k: int, r: int) -> float:
@@ -240,8 +265,35 @@ class AgentKernels:
             else:
                 self._targets[k] = self._recv_master + st.agp.offsets[k]
         m = st.model
-        _step_chain(m.chain, st.cst, st.agp, st.op, st.ags, agents, self._targets,
-                    st.scr.stage, self.continuous, st.work, st.scr)
+        if self.engine == "model":
+            _step_chain(m.chain, st.cst, st.agp, st.op, st.ags, agents, self._targets,
+                        st.scr.stage, self.continuous, st.work, st.scr)
+            return
+        for k in agents:
+            self._step_measured(int(k))
+
+    def _step_measured(self, k: int) -> None:
+        """One period of agent k against its external plant (:mod:`smms.plants.interface`):
+        hold the input, let the plant run, integrate the controller's states."""
+        st = self.st
+        ch = st.model.chain
+        robot = self.plant(k)
+        q, dq = robot.read()
+        st.ags.S[k, :self.n] = q
+        st.ags.S[k, self.n:2 * self.n] = dq
+        _measured_input(ch, st.cst, st.agp, st.op, st.ags, k, st.scr.stage, self.continuous,
+                        st.work, st.scr)
+        robot.write(st.work.y)
+        robot.advance(self.dt)
+        q1, dq1 = robot.read()
+        _controller_step(ch, st.cst, st.agp, st.ags, k, self._targets[k], q1, dq1,
+                         self.continuous, st.work, st.scr)
+
+    def close(self) -> None:
+        """Release the external plants."""
+        for robot in self._plants.values():
+            robot.close()
+        self._plants.clear()
 
     def step_end(self, agents, logging: bool = True) -> str | None:
         """Step-end outputs of the listed agents (r, Yθ̂, the τ an update would apply, ι's
@@ -294,13 +346,14 @@ class AgentKernels:
 
 
 def run_local(sc: Scenario, operator_target: tuple | None = None,
-              trigger: dict[str, float] | None = None) -> dict:
+              trigger: dict[str, float] | None = None, trace: bool = False) -> dict:
     """Every agent through :class:`AgentKernels` in one process, the network as plain Python
     with the same contract: ``final_state`` (A, ·), ``control_updates``, ``transmissions``,
     ``tod_picks``. Equal to :func:`smms.simulate.simulate` (tested). ``operator_target`` =
     (q*, K, D) holds the master at a haptic target (:meth:`AgentKernels.set_operator_target`)
     for the whole run; ``trigger`` = {"sigma", "c_m", "c_s"} sets those constants at t = 0
-    (:meth:`AgentKernels.set_trigger`)."""
+    (:meth:`AgentKernels.set_trigger`); ``trace`` adds ``states`` (n_steps + 1, A, ·), every
+    agent's state at every step. ``plant.engine = "mujoco"`` runs the arms in MuJoCo."""
     from smms.network import rr_pick, tod_pick
 
     if sc.protocol not in ("tod", "rr"):
@@ -347,6 +400,7 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
         kern.set_operator_target(*operator_target)
     master_send(0)
     slave_instant(0)
+    states = [np.array([kern.state(k) for k in every])] if trace else None
     tol = 1e-9
     for step in range(sc.n_steps):
         t = step * dt
@@ -366,6 +420,8 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
         bad = kern.step_end(every, logging=n1 % sc.log_every == 0)
         if bad:
             raise RuntimeError(f"diverged at t = {t1:g}: {bad}")
+        if trace:
+            states.append(np.array([kern.state(k) for k in every]))
         if sc.scheme == "etcom":
             if kern.comm_fires(0, xbar["m"], t1):
                 master_send(n1)
@@ -384,7 +440,11 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
                 kern.take_update(k)
     if sc.scheme != "etc":
         updates[:] = sc.n_steps + 1
-    return {"final_state": np.array([kern.state(k) for k in every]),
-            "control_updates": updates.tolist(),
-            "transmissions": {"forward": counts["fwd"], "backward": counts["bwd"]},
-            "tod_picks": picks.tolist()}
+    out = {"final_state": np.array([kern.state(k) for k in every]),
+           "control_updates": updates.tolist(),
+           "transmissions": {"forward": counts["fwd"], "backward": counts["bwd"]},
+           "tod_picks": picks.tolist()}
+    if trace:
+        out["states"] = np.array(states)
+    kern.close()
+    return out

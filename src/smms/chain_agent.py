@@ -51,6 +51,65 @@ def _controller_args(q, dq, x, dx, lam, w):
 
 
 @njit(**NO_REFCOUNT)
+def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, out):
+    """The controller at state ``s``: τ into ``w.u`` (held τ(t_k), eq. (tol_c), or unless
+    ``continuous`` the continuous −κ r − Yθ̂, eq. (tol_event)) and the adaptation law
+    θ̂̇ = Γ Yᵀ r into ``out[4n:]`` ((tol_c)); ``with_plant`` also prepares the plant's pass."""
+    n = held_tau.shape[0]
+    p = agp.theta.shape[1]
+    q = s[0:n]
+    dq = s[n:2 * n]
+    x = s[2 * n:3 * n]
+    dx = s[3 * n:4 * n]
+    kap = agp.kappa[k]
+    _controller_args(q, dq, x, dx, agp.lam[k], w)
+    kinematics(ch, q, w)
+    forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, with_plant)
+    if continuous:
+        backward_pass(ch, w, s[4 * n:4 * n + p], w.ar, w.vr, w.fc, w.a, w.u)  # Y θ̂
+        for i in range(n):
+            w.u[i] = -kap[i] * w.rr[i] - w.u[i]
+    else:
+        for i in range(n):
+            w.u[i] = held_tau[i]
+    th_rate = out[4 * n:4 * n + p]
+    regressor_transpose(ch, w, w.a, w.rr, th_rate)
+    gam = agp.Gamma[k]
+    for c in range(p):
+        th_rate[c] *= gam
+
+
+@njit(**NO_REFCOUNT)
+def _applied_torque(agp, op, k, q, dq, stage, j, walls, w):
+    """``w.y`` = saturated τ (``w.u``) plus disturbance, (``walls``) the joint-space walls and
+    (master) the operator's force: the plant's input of eqs. (1)-(2)."""
+    n = q.shape[0]
+    lim = agp.tau_max[k]
+    on = stage[j, 1] if k == 0 else 0.0
+    for i in range(n):
+        f = agp.dist_amp[k, i] * stage[j, 0]
+        if walls:
+            wl = agp.walls[k, i]
+            f += _wall_1(q[i], dq[i], wl[0], wl[1], wl[2], wl[3])
+        if on != 0.0:
+            f += on * (stage[j, 2 + i] + op.K[i] * (stage[j, 2 + n + i] - q[i])
+                       - op.B[i] * dq[i])
+        w.y[i] = min(max(w.u[i], -lim), lim) + f
+
+
+@njit(**NO_REFCOUNT)
+def _observer_rates(agp, k, s, target, n, out):
+    """ẋ and ẍ of the virtual system ((virtual_m_c) / (virtual_si_c)) into ``out[2n:4n]``."""
+    al = agp.alpha[k]
+    be = agp.beta[k]
+    kap = agp.kappa[k]
+    for i in range(n):
+        out[2 * n + i] = s[3 * n + i]
+        out[3 * n + i] = observer_accel(s[2 * n + i], s[3 * n + i], s[i], target[i], al, kap[i],
+                                        be)
+
+
+@njit(**NO_REFCOUNT)
 def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w, out):
     """dS/dt of agent k at state ``s`` (4n + p) into ``out``: plant (eqs. (1)-(2), τ + f + d),
     virtual system ((virtual_m_c) / (virtual_si_c)), adaptation θ̂̇ = Γ Yᵀ r ((tol_c)).
@@ -60,39 +119,10 @@ def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w,
     RK4 stage (disturbance envelope, operator on, F (n), reference (n)).
     """
     n = held_tau.shape[0]
-    p = agp.theta.shape[1]
     q = s[0:n]
     dq = s[n:2 * n]
-    x = s[2 * n:3 * n]
-    dx = s[3 * n:4 * n]
-    lam = agp.lam[k]
-    kap = agp.kappa[k]
-    _controller_args(q, dq, x, dx, lam, w)
-    kinematics(ch, q, w)
-    forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, True)
-    if continuous:
-        backward_pass(ch, w, s[4 * n:4 * n + p], w.ar, w.vr, w.fc, w.a, w.u)  # Y θ̂
-        for i in range(n):
-            w.u[i] = -kap[i] * w.rr[i] - w.u[i]
-    else:
-        for i in range(n):
-            w.u[i] = held_tau[i]
-    # adaptation law θ̂̇ = Γ Yᵀ r, from the controller's forward pass
-    th_rate = out[4 * n:4 * n + p]
-    regressor_transpose(ch, w, w.a, w.rr, th_rate)
-    gam = agp.Gamma[k]
-    for c in range(p):
-        th_rate[c] *= gam
-    # applied torque: saturated τ plus walls, disturbance and (master) the operator
-    lim = agp.tau_max[k]
-    on = stage[j, 1] if k == 0 else 0.0
-    for i in range(n):
-        wl = agp.walls[k, i]
-        f = agp.dist_amp[k, i] * stage[j, 0] + _wall_1(q[i], dq[i], wl[0], wl[1], wl[2], wl[3])
-        if on != 0.0:
-            f += on * (stage[j, 2 + i] + op.K[i] * (stage[j, 2 + n + i] - q[i])
-                       - op.B[i] * dq[i])
-        w.y[i] = min(max(w.u[i], -lim), lim) + f
+    _controller_rates(ch, cst, agp, k, s, held_tau, continuous, True, w, out)
+    _applied_torque(agp, op, k, q, dq, stage, j, True, w)
     # the plant: C q̇ + G (b = q̇, true θ), then M q̈ = u − C q̇ − G
     th = agp.theta[k]
     backward_pass(ch, w, th, w.arp, w.v, w.fp, w.zero, w.qdd)
@@ -100,12 +130,59 @@ def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w,
     for i in range(n):
         w.qdd[i] = w.y[i] - w.qdd[i]
     cholesky_solve(w.M, w.L, w.qdd, out[n:2 * n])
-    al = agp.alpha[k]
-    be = agp.beta[k]
     for i in range(n):
         out[i] = dq[i]
-        out[2 * n + i] = dx[i]
-        out[3 * n + i] = observer_accel(x[i], dx[i], q[i], target[i], al, kap[i], be)
+    _observer_rates(agp, k, s, target, n, out)
+
+
+@njit(**NO_REFCOUNT)
+def measured_input(ch, cst, agp, op, k, S, held_tau, stage, continuous, w, scr):  # noqa: N803
+    """The plant input to hold over the coming period when the plant is measured, not
+    integrated (:mod:`smms.plants.interface`): τ at the row's (measured) state — τ(t_k), or
+    the continuous law at t — saturated, plus disturbance and the master's operator force at
+    the period's start; no walls (the external plant has its own). Returned in ``w.y``."""
+    row = S[k]
+    n = held_tau.shape[0]
+    _controller_rates(ch, cst, agp, k, row, held_tau, continuous, False, w, scr.k1)
+    _applied_torque(agp, op, k, row[0:n], row[n:2 * n], stage, 0, False, w)
+
+
+@njit(**NO_REFCOUNT)
+def controller_step(ch, cst, agp, k, S, held_tau, target, q1, dq1, continuous, w, scr):  # noqa: N803
+    """One RK4 step of agent k's controller states (x, ẋ, θ̂) driven by a measured plant.
+
+    The row holds the measured (q, q̇) at t; ``q1``, ``dq1`` are the measurements at t + dt.
+    The stages see (q, q̇) interpolated linearly between the two samples (exact at the ends,
+    second order at the midpoint); the virtual system ((virtual_m_c) / (virtual_si_c)) and
+    the adaptation law ((tol_c)) are the functions :func:`agent_rhs` integrates. On return the
+    row holds (q1, q̇1, x, ẋ, θ̂) at t + dt.
+    """
+    row = S[k]
+    m = row.shape[0]
+    n = held_tau.shape[0]
+    dt = cst.dt
+    ks = (scr.k1, scr.k2, scr.k3, scr.k4)
+    for c in range(m):
+        scr.s[c] = row[c]
+    for st in range(4):
+        if st > 0:
+            h = 0.5 * dt if st < 3 else dt
+            f = 0.5 if st < 3 else 1.0  # fraction of the period at this stage
+            for i in range(n):
+                scr.s[i] = row[i] + f * (q1[i] - row[i])
+                scr.s[n + i] = row[n + i] + f * (dq1[i] - row[n + i])
+            prev = ks[st - 1]
+            for c in range(2 * n, m):
+                scr.s[c] = row[c] + h * prev[c]
+        out = ks[st]
+        _controller_rates(ch, cst, agp, k, scr.s, held_tau, continuous, False, w, out)
+        _observer_rates(agp, k, scr.s, target, n, out)
+    sixth = dt / 6.0
+    for c in range(2 * n, m):
+        row[c] = row[c] + sixth * (scr.k1[c] + 2.0 * scr.k2[c] + 2.0 * scr.k3[c] + scr.k4[c])
+    for i in range(n):
+        row[i] = q1[i]
+        row[n + i] = dq1[i]
 
 
 @njit(**NO_REFCOUNT)

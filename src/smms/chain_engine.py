@@ -41,6 +41,8 @@ from smms.chain_agent import (  # noqa: F401 - the per-agent kernels, re-exporte
     OPK_PULSE,
     OPK_SPRING,
     agent_step,
+    controller_step,
+    measured_input,
     stage_inputs,
     state_abs_sum,
     state_slices,

@@ -60,7 +60,8 @@ _TOP = {"name": "scenario", "description": "", "scheme": "etc", "duration": 10.0
         "dt": 1e-3, "log_dt": 0.01, "seed": 0}
 _SECTIONS = {
     "plant": {"model": "planar2", "gravity": 9.81, "master": None, "slaves": None,
-              "slave": None, "urdf": None, "dh": None, "lock": None, "armature": None},
+              "slave": None, "urdf": None, "dh": None, "lock": None, "armature": None,
+              "engine": "model", "substeps": 1},
     "formation": {"offsets": None, "radius": None},
     "gains": {"kappa": 5.0, "lam": 1.5, "Gamma": 1.0, "alpha_m": 8.0, "alpha_s": 8.0,
               "beta_m": 4.0, "beta_s": 4.0, "theta0": "zero"},
@@ -459,6 +460,13 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
                 _fail(f"plant.{k}", "used by serial-chain models (urdf, dh, shipped robots), "
                       "not by planar2")
         model = get_model(model_name)
+    engine = _choice("plant.engine", plant.get("engine", "model"), ("model", "mujoco"))
+    substeps = _int("plant.substeps", plant.get("substeps", 1), minimum=1)
+    if engine == "mujoco" and model_name == "planar2":
+        _fail("plant.engine", "'mujoco' builds the arm from a serial-chain description "
+              "(model = urdf, dh or a shipped robot); planar2 is the closed form — describe "
+              "it as model = 'dh' (two revolute links about z)")
+    robot_out.update(engine=engine, substeps=substeps)
     if "master" not in plant:
         _fail("plant.master", "missing (the master arm's parameters)")
     master = _parse_arm("plant.master", plant["master"], model)

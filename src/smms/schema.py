@@ -81,6 +81,11 @@ _INFO: dict[str, tuple[dict, str]] = {
     "plant.lock": ({"type": "object", "additionalProperties": _NUM},
                    "Joints to lock: joint name = position [rad or m]."),
     "plant.armature": (_or_list(_NONNEG), "Reflected rotor inertia per joint [kg m²]."),
+    "plant.engine": ({"type": "string", "enum": ["model", "mujoco"]},
+                     "Who integrates the arms: the smms model (the compiled RK4 step) or MuJoCo "
+                     "(live nodes and smms.agents.run_local; serial chains only)."),
+    "plant.substeps": ({"type": "integer", "minimum": 1},
+                       "MuJoCo steps per control period dt (plant.engine = 'mujoco')."),
     # arms
     "q0": (_NUMS, "Initial joint positions (n values) [rad]."),
     "dq0": (_NUMS, "Initial joint velocities (n values) [rad/s]; default zero."),

@@ -441,6 +441,13 @@ def simulate(scenario: Scenario, *, progress: bool | None = None,
     ----------
     Paper Algorithms 1 and 2; DESIGN §1 (discrete-time contract).
     """
+    if scenario.data["plant"].get("engine", "model") != "model":
+        from smms.scenario import ScenarioError
+
+        raise ScenarioError("plant.engine", f"{scenario.data['plant']['engine']!r}: the "
+                            "compiled simulator integrates the smms model only; run an "
+                            "external plant with `smms live SCENARIO --lockstep` (the same "
+                            "outputs) or smms.agents.run_local")
     if check_step:
         from smms.stiffness import check_step_size
 

@@ -1,0 +1,213 @@
+r"""A MuJoCo plant: the scenario's robot built into MuJoCo, driven as a :class:`RobotInterface`.
+
+``plant.engine = "mujoco"`` makes each robot node (and :func:`smms.agents.run_local`) step
+its arms in MuJoCo — physics no one here wrote — instead of the smms model's own RK4 step.
+The controller, observer, adaptation law and triggers stay the simulator's compiled kernels
+(:func:`smms.chain_agent.measured_input`, :func:`smms.chain_agent.controller_step`).
+
+The model (:func:`mjcf`) is generated from the same
+:class:`~smms.robots.description.ChainDescription` the smms model is built from (the URDF, DH table or shipped robot with ``plant.lock`` and
+``plant.armature``), with each arm's true parameters θ (so the payload of ``payload_mass``
+/ ``payload_com`` is in the last link):
+
+- one MJCF body per moving joint, placed at (R_i, p_i) in its parent, a ``hinge`` or
+  ``slide`` joint about s_i at its origin with the joint's ``armature``, no damping or
+  friction;
+- the link's inertial element from its 10 parameters π_i: mass m, centre c = (m c)/m and the
+  inertia about c, I_c = I_o − m (cᵀc 𝟙 − c cᵀ) (a massless link gets no inertial element);
+- no geoms (so no contacts between links), gravity g · ĝ, MuJoCo's RK4 integrator with
+  ``timestep = dt / substeps``;
+- a joint-space wall of ``[[environment.walls]]`` becomes a one-sided MuJoCo joint limit at
+  the wall's position. MuJoCo's soft constraint is specified by a reference acceleration
+  a_ref = −b v − k r; it is given ``solreflimit = (−K/m_j, −B/m_j)`` with m_j = 1/(M⁻¹(q0))_jj,
+  the joint's effective inertia at the initial pose, and impedance 0.99 — the wall's stiffness
+  and damping in MuJoCo's units, not the smms spring–damper law itself.
+
+:func:`dynamics` returns MuJoCo's M(q) and bias C q̇ + G, which the tests compare with the smms kernels (and those with
+Pinocchio) on random states of every shipped robot.
+
+The ``mujoco`` package is the ``mujoco`` extra: ``pip install 'smms[mujoco]'``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+from xml.sax.saxutils import quoteattr
+
+import numpy as np
+
+from smms.robots.description import PRISMATIC, ChainDescription
+
+#: MuJoCo's constraint impedance used for the walls (the soft limit's d, MuJoCo's solimp)
+WALL_IMPEDANCE = 0.99
+
+
+def require_mujoco():
+    """Import ``mujoco`` or raise an error naming the extra."""
+    try:
+        import mujoco
+    except ImportError as exc:  # pragma: no cover - the test environment has it
+        raise ImportError("plant.engine = 'mujoco' needs the mujoco package: "
+                          "pip install 'smms[mujoco]'") from exc
+    return mujoco
+
+
+def _f(v) -> str:
+    return " ".join(repr(float(x)) for x in np.ravel(v))
+
+
+def _quat(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method)."""
+    R = np.asarray(rotation, dtype=float)  # noqa: N806
+    tr = np.trace(R)
+    cands = [tr, R[0, 0], R[1, 1], R[2, 2]]
+    i = int(np.argmax(cands))
+    if i == 0:
+        s = 2.0 * np.sqrt(1.0 + tr)
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif i == 1:
+        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif i == 2:
+        s = 2.0 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    q = np.asarray(q)
+    return q / np.linalg.norm(q)
+
+
+def _inertial(pi: np.ndarray) -> str:
+    """The MJCF inertial element of one link's parameters (about its centre of mass)."""
+    m = float(pi[0])
+    if m <= 0.0:
+        return ""
+    c = pi[1:4] / m
+    ixx, ixy, iyy, ixz, iyz, izz = pi[4:10]
+    i_o = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    i_c = i_o - m * (float(c @ c) * np.eye(3) - np.outer(c, c))
+    full = [i_c[0, 0], i_c[1, 1], i_c[2, 2], i_c[0, 1], i_c[0, 2], i_c[1, 2]]
+    return f'<inertial pos="{_f(c)}" mass="{m!r}" fullinertia="{_f(full)}"/>'
+
+
+def mjcf(desc: ChainDescription, theta: np.ndarray, *, dt: float, gravity: float,
+         substeps: int = 1, walls: np.ndarray | None = None,
+         wall_mass: np.ndarray | None = None) -> str:
+    """MJCF text of one arm (module docstring).
+
+    Parameters
+    ----------
+    desc : ChainDescription
+        Kinematics (placements, axes, joint types).
+    theta : (p,) array
+        The arm's true parameters: 10 per link (Pinocchio's order), then one armature per joint
+        when ``p = 11 n`` (the smms θ layout).
+    dt, substeps : float, int
+        Control period and MuJoCo steps per period (``timestep = dt / substeps``).
+    gravity : float
+        g (m/s²); the direction is ``desc.gravity_dir``.
+    walls : (n, 4) array, optional
+        Per joint (position, side ±1, K, B) as the engine stores them; K = 0: no wall.
+    wall_mass : (n,) array, optional
+        Effective joint inertias m_j for the walls' MuJoCo units (required with walls).
+    """
+    n = desc.n
+    theta = np.asarray(theta, dtype=float)
+    links = theta[:10 * n].reshape(n, 10)
+    armature = theta[10 * n:] if theta.shape[0] == 11 * n else np.asarray(desc.armature)
+    g = gravity * np.asarray(desc.gravity_dir, dtype=float)
+    body = []
+    for i in range(n):
+        jtype = "slide" if int(desc.joint_type[i]) == PRISMATIC else "hinge"
+        limit = ""
+        if walls is not None and walls[i, 2] > 0.0:
+            pos, side, K, B = (float(v) for v in walls[i])  # noqa: N806
+            lo, hi = (-1e6, pos) if side > 0 else (pos, 1e6)
+            mj = float(wall_mass[i])
+            limit = (f' limited="true" range="{lo!r} {hi!r}" solreflimit="{-K / mj!r} '
+                     f'{-B / mj!r}" solimplimit="{WALL_IMPEDANCE} {WALL_IMPEDANCE} 0.001"')
+        body.append(
+            f'<body name={quoteattr(desc.link_names[i])} pos="{_f(desc.translation[i])}" '
+            f'quat="{_f(_quat(desc.rotation[i]))}">'
+            f'{_inertial(links[i])}'
+            f'<joint name={quoteattr(desc.joint_names[i])} type="{jtype}" '
+            f'axis="{_f(desc.axis[i])}" armature="{float(armature[i])!r}" damping="0"'
+            f'{limit}/>')
+    tree = "".join(body) + "</body>" * n
+    return (f'<mujoco model={quoteattr(desc.name)}><compiler angle="radian" '
+            f'autolimits="false"/><option timestep="{dt / substeps!r}" integrator="RK4" '
+            f'gravity="{_f(g)}"><flag contact="disable"/></option>'
+            f'<worldbody>{tree}</worldbody></mujoco>')
+
+
+class MujocoPlant:
+    """One arm in MuJoCo as a :class:`~smms.plants.interface.RobotInterface`.
+
+    Parameters
+    ----------
+    desc, theta, dt, gravity, substeps, walls, wall_mass
+        As :func:`mjcf`.
+    q0, dq0 : (n,) arrays
+        Initial joint positions and velocities.
+    """
+
+    def __init__(self, desc: ChainDescription, theta: np.ndarray, *, dt: float, gravity: float,
+                 q0: np.ndarray, dq0: np.ndarray, substeps: int = 1,
+                 walls: np.ndarray | None = None, wall_mass: np.ndarray | None = None):
+        mujoco = require_mujoco()
+        self._mj = mujoco
+        self.n = desc.n
+        self.substeps = int(substeps)
+        self.xml = mjcf(desc, theta, dt=dt, gravity=gravity, substeps=substeps, walls=walls,
+                        wall_mass=wall_mass)
+        self.model = mujoco.MjModel.from_xml_string(self.xml)
+        self.data = mujoco.MjData(self.model)
+        self.data.qpos[:] = q0
+        self.data.qvel[:] = dq0
+        mujoco.mj_forward(self.model, self.data)
+
+    def read(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.data.qpos.copy(), self.data.qvel.copy()
+
+    def write(self, tau: np.ndarray) -> None:
+        self.data.qfrc_applied[:] = tau
+
+    def advance(self, dt: float) -> None:  # noqa: ARG002 - the period is the model's
+        self._mj.mj_step(self.model, self.data, nstep=self.substeps)
+
+    def close(self) -> None:
+        pass
+
+
+def dynamics(plant: MujocoPlant, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """MuJoCo's M(q) (n, n) and bias C(q, q̇) q̇ + G(q) (n,) of a plant's model (for tests)."""
+    mujoco = plant._mj
+    d = mujoco.MjData(plant.model)
+    d.qpos[:] = q
+    d.qvel[:] = dq
+    mujoco.mj_forward(plant.model, d)
+    M = np.zeros((plant.n, plant.n))  # noqa: N806
+    mujoco.mj_fullM(plant.model, d, M)
+    return M, d.qfrc_bias.copy()
+
+
+def plants_for(sc: Any, agents, walls: np.ndarray) -> dict[int, MujocoPlant]:
+    """A :class:`MujocoPlant` per listed agent of a chain scenario with
+    ``plant.engine = "mujoco"``: its description, true θ, initial state and ``walls``
+    ((A, n, 4) as the chain engine stores them: position, side ±1, K, B; K = 0 none)."""
+    desc = sc.model.desc
+    out = {}
+    for k in agents:
+        k = int(k)
+        mass = effective_inertia(sc, k) if np.any(walls[k, :, 2] > 0) else None
+        out[k] = MujocoPlant(desc, sc.theta[k], dt=sc.dt, gravity=sc.gravity, q0=sc.q0[k],
+                             dq0=sc.dq0[k], substeps=int(sc.data["plant"]["substeps"]),
+                             walls=walls[k], wall_mass=mass)
+    return out
+
+
+def effective_inertia(sc: Any, k: int) -> np.ndarray:
+    """m_j = 1/(M⁻¹(q0))_jj of agent k: the inertia a wall on joint j pushes against."""
+    M = sc.model.mass(sc.theta[k], sc.q0[k])[0]  # noqa: N806
+    return 1.0 / np.diag(np.linalg.inv(M))
