@@ -238,3 +238,221 @@ def test_lockstep_netem_delivers_at_the_engine_step(delay, faults):
         assert link.stats.lost > 0 and link.stats.corrupted > 0
         assert first_seen and all(first_seen[j] == expect[j] for j in first_seen)
         assert len(first_seen) < len(expect)
+
+
+# --------------------------------------------------------------------------- real-time loop
+def _run_in_thread(loop: RealtimeLoop, n: int) -> tuple[threading.Thread, dict]:
+    out: dict = {}
+
+    def target() -> None:
+        try:
+            out["stats"] = loop.run(n)
+        except BaseException as exc:  # noqa: BLE001 - re-raised by the test
+            out["error"] = exc
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    return th, out
+
+
+def _wait_for(cond, timeout: float = 20.0) -> bool:
+    end = time.monotonic() + timeout
+    while not cond():
+        if time.monotonic() > end:
+            return False
+        time.sleep(0.002)
+    return True
+
+
+@pytest.mark.parametrize("catch_up", ["burst", "skip"])
+def test_realtime_loop_pause_resume_from_another_thread(catch_up):
+    """No step while paused, the index continues, no burst after the resume and the paused
+    time is neither a miss nor a skip (it would be ≈ 400 of them)."""
+    dt, n, pause_s = 1e-3, 120, 0.4
+    calls: list[tuple[int, float, int]] = []
+    loop = RealtimeLoop(dt, lambda k, t: calls.append((k, t, time.perf_counter_ns())),
+                        catch_up=catch_up)
+    th, out = _run_in_thread(loop, n)
+    assert _wait_for(lambda: len(calls) >= 30)
+    loop.pause()
+    assert loop.paused
+    frozen = len(calls)
+    time.sleep(pause_s)
+    assert len(calls) == frozen  # nothing was called while paused
+    t_resume = time.perf_counter_ns()
+    loop.resume()
+    th.join(30.0)
+    assert not th.is_alive() and "error" not in out
+    st = out["stats"]
+    ks = [k for k, _, _ in calls]
+    assert ks == sorted(set(ks)) and ks[:frozen] == list(range(frozen))
+    assert len(ks) > frozen and ks[frozen] == frozen  # the index continues where it stopped
+    assert all(t == pytest.approx(k * dt) for k, t, _ in calls)
+    after = [c for c in calls if c[0] >= frozen]
+    # the schedule restarted at the resume: step frozen + m is not due before m·dt after it
+    assert all(ns >= t_resume + (k - frozen) * dt * 1e9 - 1e5 for k, _, ns in after)
+    assert st.pauses == 1 and st.paused_s >= pause_s * 0.9
+    assert st.wall_s >= st.paused_s
+    assert st.late_max < pause_s  # the pause is not lateness
+    assert st.steps + st.skipped == n and st.skipped < 0.5 * pause_s / dt
+    assert st.deadline_misses <= st.steps
+    if catch_up == "burst":
+        assert st.skipped == 0 and ks == list(range(n))
+
+
+def test_realtime_loop_pause_from_the_step_and_before_run():
+    dt = 1e-3
+    calls: list[int] = []
+    loop = RealtimeLoop(dt, lambda k, t: (calls.append(k), k == 9 and loop.pause()))
+    loop.pause()  # paused before run: waits for resume before step 0
+    th, out = _run_in_thread(loop, 20)
+    time.sleep(0.1)
+    assert calls == [] and loop.paused
+    loop.resume()
+    assert _wait_for(lambda: loop.paused)  # paused itself in step 9
+    time.sleep(0.1)
+    assert calls == list(range(10))
+    loop.resume()
+    th.join(20.0)
+    assert not th.is_alive()
+    st = out["stats"]
+    assert calls == list(range(20)) and st.steps == 20 and st.pauses == 2
+
+
+def test_realtime_loop_stop_ends_a_paused_loop():
+    loop = RealtimeLoop(1e-3, lambda k, t: None)
+    loop.pause()
+    th, out = _run_in_thread(loop, 1000)
+    time.sleep(0.05)
+    t = time.monotonic()
+    loop.stop()
+    th.join(5.0)
+    assert not th.is_alive() and out["stats"].steps == 0
+    assert time.monotonic() - t < 2.0
+    loop.resume()  # harmless after the end
+
+
+@pytest.mark.parametrize("spin", [0.0, 200e-6, 1e-3])
+def test_realtime_loop_period_sleep_or_spin(spin):
+    """Never early (step k starts ≥ k·dt after run() was called), every step once, in order,
+    in bounded time; spinning through the whole period costs more CPU than sleeping."""
+    dt, n = 1e-3, 200
+    starts: list[int] = []
+    loop = RealtimeLoop(dt, lambda k, t: starts.append(time.perf_counter_ns()), spin=spin)
+    t_call = time.perf_counter_ns()
+    st = loop.run(n)
+    assert st.steps == n == len(starts) and st.skipped == 0
+    assert all(s >= t_call + k * dt * 1e9 for k, s in enumerate(starts))
+    assert starts == sorted(starts)
+    assert (n - 1) * dt <= st.wall_s < n * dt + 10.0
+    assert st.late_p50 >= 0 and st.measures["spin_us"] == pytest.approx(spin * 1e6)
+    assert 0 < st.cpu_s <= st.wall_s * 1.05
+    if spin >= dt:  # busy all along: CPU time well above a sleeping loop's few µs per step
+        assert st.cpu_s > 0.2 * st.wall_s or st.cpu_s > n * 100e-6
+
+
+def test_realtime_loop_spin_costs_cpu():
+    dt, n = 1e-3, 200
+    sleep = RealtimeLoop(dt, lambda k, t: None, spin=0.0).run(n)
+    spin = RealtimeLoop(dt, lambda k, t: None, spin=dt).run(n)
+    assert spin.cpu_s > sleep.cpu_s
+
+
+@pytest.mark.parametrize("policy", ["keep", "freeze", "off"])
+def test_realtime_loop_gc_policy_restored(policy):
+    import gc
+
+    seen: list[tuple[bool, int]] = []
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+    st = RealtimeLoop(1e-3, lambda k, t: seen.append((gc.isenabled(), gc.get_freeze_count())),
+                      gc_policy=policy).run(5)
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+    assert st.measures["gc"] == policy
+    assert all(on == (policy != "off") for on, _ in seen)
+    assert all((frozen > 0) == (policy != "keep") for _, frozen in seen)
+    gc.disable()  # a GC disabled before stays disabled
+    try:
+        RealtimeLoop(1e-3, lambda k, t: None, gc_policy="off").run(3)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
+
+
+def test_realtime_loop_gc_restored_when_the_step_raises():
+    import gc
+
+    def step(k: int, t: float) -> None:
+        if k == 3:
+            raise RuntimeError("boom")
+
+    with pytest.raises(RuntimeError, match="boom"):
+        RealtimeLoop(1e-3, step, gc_policy="off").run(10)
+    assert gc.isenabled() and gc.get_freeze_count() == 0
+
+
+def test_realtime_loop_catch_up_burst_and_skip():
+    """A 30 ms stall at step 10: "burst" runs every step, late; "skip" leaves out those whose
+    deadline passed (at least 28 of them: the stall lasts 30 periods)."""
+    dt, n = 1e-3, 80
+
+    def make(calls: list[int]):
+        def step(k: int, t: float) -> None:
+            calls.append(k)
+            if k == 10:
+                time.sleep(30 * dt)
+        return step
+
+    burst_calls: list[int] = []
+    burst = RealtimeLoop(dt, make(burst_calls), catch_up="burst").run(n)
+    assert burst_calls == list(range(n)) and burst.skipped == 0
+    assert burst.deadline_misses >= 2 and burst.late_max >= 25 * dt
+    skip_calls: list[int] = []
+    skip = RealtimeLoop(dt, make(skip_calls), catch_up="skip").run(n)
+    assert skip_calls[:11] == list(range(11)) and skip_calls == sorted(set(skip_calls))
+    assert skip.skipped >= 28 and skip.steps + skip.skipped == n == len(skip_calls) + skip.skipped
+    assert skip_calls[11] >= 10 + 29
+    assert skip.miss_fraction == pytest.approx((skip.deadline_misses + skip.skipped) / n)
+    assert skip.deadline_misses >= 1  # step 10 itself ended after its deadline
+
+
+def test_realtime_loop_report_fields_and_measures():
+    """The report says which measures were in effect: those granted are in effect inside the
+    step and undone after it; a refused one (an impossible CPU) is reported, the run goes on."""
+    import json
+    import os
+
+    seen: list = []
+    tid_before = (os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0))
+
+    def step(k: int, t: float) -> None:
+        seen.append((os.sched_getscheduler(0), os.sched_getparam(0).sched_priority,
+                     os.getpriority(os.PRIO_PROCESS, 0)))
+
+    st = RealtimeLoop(1e-3, step, priority=1, nice=3, cpus=[4096], gc_policy="freeze").run(5)
+    m = st.measures
+    assert set(m) >= {"spin_us", "catch_up", "gc", "sched", "priority", "cpus", "nice",
+                      "refused"}
+    assert any(r.startswith("affinity [4096]") for r in m["refused"])
+    assert m["cpus"] == sorted(os.sched_getaffinity(0))
+    fifo_refused = any(r.startswith("SCHED_FIFO") for r in m["refused"])
+    assert (m["sched"] == "fifo") == (not fifo_refused)
+    assert all((pol == os.SCHED_FIFO) == (m["sched"] == "fifo") for pol, _, _ in seen)
+    if not fifo_refused:
+        assert m["priority"] == 1 and all(p == 1 for _, p, _ in seen)
+    if not any(r.startswith("nice") for r in m["refused"]):
+        assert m["nice"] == 3 and all(nv == 3 for _, _, nv in seen)
+    assert (os.sched_getscheduler(0), os.getpriority(os.PRIO_PROCESS, 0)) == tid_before
+    d = st.as_dict()
+    assert {"steps", "dt", "work_p50", "work_p99", "work_max", "late_p50", "late_p99",
+            "late_max", "deadline_misses", "skipped", "pauses", "paused_s", "wall_s", "cpu_s",
+            "measures", "miss_fraction"} == set(d)
+    json.dumps(d)  # a node writes it into its JSON report
+    assert d["steps"] == 5 and d["skipped"] == 0 and d["pauses"] == 0
+
+
+def test_realtime_loop_option_validation():
+    for kw, match in [({"catch_up": "later"}, "catch_up"), ({"gc_policy": "x"}, "gc_policy"),
+                      ({"priority": 0}, "priority"), ({"cpus": []}, "cpus"),
+                      ({"spin": -1.0}, "spin")]:
+        with pytest.raises(ValueError, match=match):
+            RealtimeLoop(1e-3, lambda k, t: None, **kw)
