@@ -1,6 +1,6 @@
 """Tests of the experiments and the report (``smms reproduce``), in the test-only tiny mode.
 
-The report is built once per module (all of E1–E12, seconds-long runs). Table cells are checked
+The report is built once per module (all of E1–E13, seconds-long runs). Table cells are checked
 against fresh simulations of the exact scenario files the report recorded, through the API and
 through ``smms run --json``.
 """
@@ -227,6 +227,28 @@ def test_e12_certified_h_falls_with_N(report: Path):
     large = [r for r in laws["rows"] if r[1] == "N ≥ 100" and r[2] == "a*g(N)^b"]
     assert large and all(abs(r[4] + 1) < 0.05 for r in large), large
     assert (out / "figures" / "E12_max_h_th1.png").exists()
+
+
+def test_e13_mujoco_agrees_with_the_model(report: Path):
+    """E13's table: both presets on both plants; the MuJoCo runs' events within 1 % of the
+    model's, transmissions equal, the arms' trajectories within 1e-2 rad; its MuJoCo row
+    equals a fresh run_local of the recorded scenario file."""
+    pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
+    from smms.agents import run_local
+
+    out = report.parent
+    tab = _table(out, "E13", "E13_engines")
+    rows = {(r[0], r[2]): dict(zip(tab["columns"], r, strict=True)) for r in tab["rows"]}
+    for preset in ("ur5-etc", "panda-etcom"):
+        a, b = rows[(preset, "smms model")], rows[(preset, "MuJoCo")]
+        assert abs(a["ctrl updates"] - b["ctrl updates"]) <= max(2, 0.01 * a["ctrl updates"])
+        assert (a["fwd tx"], a["bwd tx"]) == (b["fwd tx"], b["bwd tx"])
+        assert 0 < b["max |Δq| between plants"] < 1e-2
+    sc = load_scenario(str(out / "E13" / "scenarios" / "E13.ur5-etc.mujoco.toml"))
+    assert sc.data["plant"]["engine"] == "mujoco"
+    r = run_local(sc)
+    assert sum(r["control_updates"]) == rows[("ur5-etc", "MuJoCo")]["ctrl updates"]
+    assert (out / "figures" / "E13_engines.png").exists()
 
 
 def test_window_rate_and_network_metrics():
