@@ -7,15 +7,15 @@ below and republishes each accepted message on the topics of the node(s) that se
 it, with the schemas and record layouts of :mod:`smms.live.recording` — so one Foxglove layout
 opens both the live view and the recorded files (docs/foxglove.md):
 
-===========================  =====================================  ======================
-key (docs/live.md)           topics (schema ``smms.Message``)        ``t`` of the record
-===========================  =====================================  ======================
-``smms/<run>/m/x``           ``/master/tx``                          ``t_send``
-``smms/<run>/s/<i>/x``       ``/slave<i>/tx``, ``/gateway/rx``        ``t_send`` / arrival
-``smms/<run>/gw/pick``       ``/gateway/tx``, ``/slave<i>/rx`` (∀ i)  ``t_send`` / arrival
-``smms/<run>/net/m/x``       ``/slave<i>/rx`` (∀ i)                   arrival
-``smms/<run>/net/gw/pick``   ``/master/rx``                          arrival
-===========================  =====================================  ======================
+==========================  =======================================  ===================
+key (docs/live.md)          topics (schema ``smms.Message``)         ``t`` of the record
+==========================  =======================================  ===================
+``smms/<run>/m/x``          ``/master/tx``                           ``t_send``
+``smms/<run>/s/<i>/x``      ``/slave<i>/tx``; ``/gateway/rx``        ``t_send``; arrival
+``smms/<run>/gw/pick``      ``/gateway/tx``; ``/slave<i>/rx`` (∀ i)  ``t_send``; arrival
+``smms/<run>/net/m/x``      ``/slave<i>/rx`` (∀ i)                   arrival
+``smms/<run>/net/gw/pick``  ``/master/rx``                           arrival
+==========================  =======================================  ===================
 
 A packet a receiver rejects goes to the receiving nodes' ``/<node>/drops`` (schema
 ``smms.Drop``, ``size`` 0 as the nodes record it). A ``tx`` record's t is the message's
