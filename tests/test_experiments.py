@@ -136,7 +136,7 @@ def test_examples_main(tmp_path: Path, monkeypatch):
 
     monkeypatch.syspath_prepend(str(ROOT / "examples"))
     names = sorted(p.stem for p in (ROOT / "examples").glob("e[0-9]*_*.py"))
-    assert len(names) == 12
+    assert len(names) == 13
     for name in names:
         spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
         mod = importlib.util.module_from_spec(spec)
