@@ -444,7 +444,7 @@ def test_real_live_run_watched_in_chromium(tmp_path):
     """`smms live paper-etc` in real time (every node a process, Zenoh full mesh on loopback)
     watched through start_live_console on the coordinator's session: the page's time
     advances, the counters grow and the sync error of the virtual systems falls. (Watching
-    only: the nodes do not consume the console's commands yet.)"""
+    only; the commands on a real run: tests/test_console_live_browser.py.)"""
     pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
     sync_playwright = _browser_or_skip()
     import threading

@@ -138,7 +138,8 @@ def start_live_console(live: Any, *, port: int = 0):
 
     if live.tr is None:
         raise ValueError("start_live_console: start the LiveRun first (its session is closed)")
-    feed = LiveFeed(live.sc, live.run_name, live.key, live.tr)
+    feed = LiveFeed(live.sc, live.run_name, live.key, live.tr,
+                    recording=bool(getattr(live, "record", True)))
     cmds = Commands(live.tr, live.run_name, live.key, n=live.sc.n, N=live.sc.N)
     return ConsoleServer(feed, cmds, port=port).start()
 

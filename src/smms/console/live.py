@@ -53,17 +53,22 @@ class LiveFeed(Feed):
         Slave figures kept at most.
     clock : callable
         Arrival clock (default :func:`time.monotonic`).
+    recording : bool, optional
+        Whether the nodes record MCAP (``meta()["recording"]``: the page's record button
+        starts as "stop recording" when true); None when unknown.
     """
 
     mode = "live"
 
     def __init__(self, sc: Any, run: str, key: Any, transport: Any, *,
-                 max_slaves: int = MAX_SLAVES_SHOWN, clock=time.monotonic) -> None:
+                 max_slaves: int = MAX_SLAVES_SHOWN, clock=time.monotonic,
+                 recording: bool | None = None) -> None:
         from smms.live.messages import Receiver
         from smms.live.transport import Keys
 
         self.sc = sc
         self.run = run
+        self.recording = recording  # whether the nodes record (the page's record button)
         self.keys = Keys(run)
         self.clock = clock
         self.slaves = list(range(1, min(sc.N, int(max_slaves)) + 1))
@@ -165,7 +170,7 @@ class LiveFeed(Feed):
     # ------------------------------------------------------------------ Feed
     def meta(self) -> dict[str, Any]:
         m = scenario_meta(self.sc, self.agents, "live")
-        m.update(run=self.run, notes=[
+        m.update(run=self.run, recording=self.recording, notes=[
             "live figures are the virtual systems x (only x travels on the wire)",
             "sync error |x_m − (x_si − γ_i)|; ghost: the latest pick released to the master"])
         return json_safe(m)

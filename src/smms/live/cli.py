@@ -105,6 +105,9 @@ def add_live_commands(subparsers) -> None:
                     help="join a running real-time run started at this wall-clock time")
     nd.add_argument("--tag", default="", metavar="TAG",
                     help="suffix of the output files (a restarted incarnation)")
+    nd.add_argument("--paused-s", type=float, default=0.0, metavar="S",
+                    help="real time: seconds the run has been paused before this node "
+                         "joins (a restarted incarnation)")
     nd.set_defaults(func=cmd_node)
 
 
@@ -136,7 +139,8 @@ def cmd_node(args) -> int:
                         overrides=list(args.set), run=args.run, out=Path(args.out),
                         slaves=tuple(args.slaves), slave_processes=args.slave_processes or 0,
                         lockstep=args.lockstep, t0=args.t0, absent_after=args.absent_after,
-                        tag=args.tag, record=not args.no_record, timeout=args.timeout)
+                        tag=args.tag, record=not args.no_record, timeout=args.timeout,
+                        paused_s=args.paused_s)
         if not spec.slave_processes:
             spec.slave_processes = load_spec_scenario(spec).N
         sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
@@ -284,7 +288,26 @@ def human_summary(s: dict) -> str:
                      + (f"{lat['p50'] * 1e3:.3f} / {lat['p99'] * 1e3:.3f}" if lat else "-"))
     if lv.get("links"):
         lines.append("netem " + "; ".join(f"{d}: {v}" for d, v in lv["links"].items()))
+    lines += command_lines(lv.get("commands"))
     return "\n".join(lines)
+
+
+def command_lines(cmds: dict | None) -> list[str]:
+    """The console's commands of the run: applied and refused (by reason) per process."""
+    if not cmds:
+        return []
+    per = dict(cmds.get("nodes") or {})
+    if cmds.get("coordinator"):
+        per["coordinator"] = cmds["coordinator"]
+    out = []
+    for name, r in per.items():
+        if not (r.get("applied") or r.get("refused")):
+            continue
+        app = ", ".join(f"{c} {v}" for c, v in sorted(r.get("applied", {}).items())) or "-"
+        ref = ", ".join(f"{c} {why} {v}" for c, rs in sorted(r.get("refused", {}).items())
+                        for why, v in sorted(rs.items())) or "-"
+        out.append(f"console commands {name}: applied {app}; refused {ref}")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -110,6 +110,19 @@ class Gateway:
         self.events: list[tuple[float, int, str]] = []  # (t, slave, "absent" | "rejoin")
         self._present = np.zeros(self.N, dtype=bool)
 
+    def set_protocol(self, protocol: str) -> None:
+        """Switch the protocol from the next :meth:`instant` on (the console's ``protocol``
+        command); RR continues with ``rr_pick(k, N)`` of the next instant index k."""
+        if protocol not in PROTOCOLS:
+            raise ValueError(f"protocol.protocol = {protocol!r}: must be one of "
+                             f"{', '.join(PROTOCOLS)}")
+        self.protocol = protocol
+
+    def shift_clock(self, dt: float) -> None:
+        """Move every slave's last report ``dt`` s later (after a pause of ``dt`` s no slave
+        is absent for the pause alone)."""
+        self.last_seen = self.last_seen + float(dt)
+
     def update(self, i: int, x: np.ndarray, t: float) -> None:
         """Slave ``i`` (0-based) reported value ``x`` at time ``t`` (it is present again)."""
         if not 0 <= i < self.N:

@@ -4,6 +4,7 @@ the netem (the wide-area link both ways); the role table is in :mod:`smms.live.n
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -48,6 +49,7 @@ class GatewayNode(Node):
         self.instants: list[tuple[float, int, list[int]]] = []  # (t, step, picked slaves)
         self.xhat_log: list[tuple[int, list[float]]] = []
         self.rec = self.recorder("gateway")
+        self.protocol_changes: list[dict[str, Any]] = []
         self._seen = np.zeros(sc.N, dtype=bool)
         self.publisher(self.keys.gw_pick, 1 + spec.slave_processes)
         self.subscribe(self.keys.slaves_x, self._on_report, recs=(self.rec,))
@@ -83,6 +85,28 @@ class GatewayNode(Node):
         hb = bool(sc.data["network"]["heartbeat"]) and self.gw.heartbeat_due(n, sc.h_steps)
         return hb or self.fired
 
+    # ------------------------------------------------------------------ console commands
+    def command_handlers(self) -> dict[str, Any]:
+        h = super().command_handlers()
+        h["protocol"] = self._cmd_protocol
+        return h
+
+    def _cmd_protocol(self, c: dict[str, Any]) -> str | None:
+        """Switch the slave-side protocol (tod | rr) at the next instant."""
+        from smms.live.operator import IGNORED
+
+        with self.lock:
+            if self.gw.protocol == c["protocol"]:
+                return IGNORED
+            self.gw.set_protocol(c["protocol"])
+            self.protocol_changes.append({"step": self.steps_done, "instant": self.gw.k,
+                                          "protocol": c["protocol"]})
+        return None
+
+    def on_resume(self, duration: float) -> None:
+        with self.lock:  # the pause is no absence
+            self.gw.shift_clock(duration)
+
     def delivery(self, n: int) -> int:
         sent = self._instant(n)
         if n % self.sc.log_every == 0:  # x̂ after the step's instant (the network error)
@@ -113,15 +137,17 @@ class GatewayNode(Node):
         self.steps_done = n
         return sent
 
-    def realtime_step(self, k: int, _t: float) -> None:
-        self.delivery(self.start_step + k)
+    def realtime_step(self, n: int) -> None:
+        self.delivery(n)
 
     def report(self) -> dict[str, Any]:
         rep = super().report()
         rep.update({"instants": self.instants, "picks": self.gw.picks.tolist(),
                     "xhat_log": self.xhat_log,
                     "skipped": self.gw.skipped, "events": self.gw.events,
-                    "Q": self.Q.tolist(), "certificate": self.certificate})
+                    "Q": self.Q.tolist(), "certificate": self.certificate,
+                    "protocol": {"initial": self.sc.protocol, "final": self.gw.protocol,
+                                 "changes": self.protocol_changes}})
         return rep
 
 
@@ -146,7 +172,44 @@ class NetemNode(Node):
                        Route(k.gw_pick, k.gw_pick_net, self.links["backward"], 1)]
         self.rec = self.recorder("netem")
         self.fwd = None
-        self.forwarders: list = []
+        self.forwarders: dict[str, Any] = {}  # real time: direction → Forwarder
+        self.network_changes: list[dict[str, Any]] = []
+
+    # ------------------------------------------------------------------ console commands
+    def command_handlers(self) -> dict[str, Any]:
+        h = super().command_handlers()  # record; pause in real time (the run's end moves)
+        h["network"] = self._cmd_network
+        return h
+
+    def _cmd_network(self, c: dict[str, Any]) -> str | None:
+        """New delay bound (:func:`smms.live.netem.rescale_delay`) and/or loss rate of the
+        channel(s); every new model is built first, so a refused value changes nothing."""
+        from smms.live.netem import rescale_delay
+
+        dirs = ("forward", "backward") if c["channel"] == "both" else (c["channel"],)
+        new = {}
+        for d in dirs:
+            lk = self.links[d]
+            delay = rescale_delay(lk.delay, c["delay_bound"]) if "delay_bound" in c else None
+            faults = dataclasses.replace(lk.faults, loss=c["loss"]) if "loss" in c else None
+            new[d] = (delay, faults)
+        for d, (delay, faults) in new.items():
+            fw = self.forwarders.get(d)
+            if fw is not None:  # real time: under the forwarder's lock
+                fw.reconfigure(delay, faults)
+            else:  # lockstep: LockstepForwarder's step hook holds its lock
+                if delay is not None:
+                    self.links[d].delay = delay
+                if faults is not None:
+                    self.links[d].faults = faults
+        self.network_changes.append({"t": self.now(), **{k: v for k, v in c.items()
+                                                          if k not in ("cmd", "seq", "t")}})
+        return None
+
+    def _link_state(self) -> dict[str, Any]:
+        return {d: {"delay": {"kind": lk.delay.kind, "bound": lk.delay.bound,
+                              "rate": lk.delay.rate},
+                    "faults": dataclasses.asdict(lk.faults)} for d, lk in self.links.items()}
 
     def _on_packet(self, route, t: float, data: bytes, copies: int) -> None:
         if copies == 0 and self.rec is not None:
@@ -167,7 +230,8 @@ class NetemNode(Node):
 
         self.fwd = LockstepForwarder(self.tr, self.keys, self.key, self.id, self.routes,
                                      self.dt, first_delivery=1, on_packet=self._on_packet,
-                                     on_forward=self._on_forward)
+                                     on_forward=self._on_forward,
+                                     on_step=lambda _k: self.apply_commands())
         self.lockstep_node = self.fwd.node
         self.fwd.start()
         last, last_t = -2, time.monotonic()
@@ -193,14 +257,17 @@ class NetemNode(Node):
                 self.status = "interrupted" if self.stop_event.is_set() else "error"
                 return
             self.t0 = t0
-        for r in self.routes:
-            self.forwarders.append(Forwarder(
+        for d, r in zip(("forward", "backward"), self.routes, strict=True):
+            self.forwarders[d] = Forwarder(
                 self.tr, r.src, r.dst, r.link, clock=time.time, t0=self.t0,
-                on_forward=lambda t, d, r=r: self._on_forward(r, t, d)))
+                on_forward=lambda t, data, r=r: self._on_forward(r, t, data))
         end = self.t0 + (self.n_steps + 1) * self.dt + LINGER
-        while time.time() < end and not self.stop_event.wait(0.05):
-            pass
-        for f in self.forwarders:
+        # the console's commands every 20 ms; a pause moves the end of the run
+        while not self.stop_event.wait(0.02):
+            self.apply_commands()
+            if not self.paused and time.time() >= end + self.paused_total():
+                break
+        for f in self.forwarders.values():
             f.close()
         if self.stop_event.is_set():
             self.status = "interrupted"
@@ -210,4 +277,7 @@ class NetemNode(Node):
         rep = super().report()
         rep["links"] = {d: lk.stats.as_dict() for d, lk in self.links.items()}
         rep["faults"] = self.faults.__dict__
+        rep["links_final"] = self._link_state()
+        rep["network_changes"] = self.network_changes
         return rep
+

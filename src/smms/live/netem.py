@@ -30,6 +30,7 @@ seeded generator, four uniforms per packet in a fixed order so a run is reproduc
 
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import math
 import threading
@@ -94,6 +95,43 @@ class LinkStats:
 
     def as_dict(self) -> dict[str, int]:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def rescale_delay(model: DelayModel, bound: float) -> DelayModel:
+    """A new delay model of the same kind with delay bound d = ``bound`` (the console's
+    ``network.delay_bound``; the model given is not changed).
+
+    ``none`` and ``constant`` become ``constant`` with value = bound = d; ``sine`` keeps its
+    period and phase (T = d/2 · (1 + sin …), rate π·d/period); ``random`` and ``trace``
+    scale their knots and rate bound by d/d_old.
+
+    Raises
+    ------
+    ValueError
+        If the new rate bound is ≥ 1 (Assumption 3), or a ``random``/``trace`` delay with
+        bound 0 cannot be rescaled (the message names ``network.delay_bound``).
+    """
+    d = float(bound)
+    if not (math.isfinite(d) and d >= 0):
+        raise ValueError(f"network.delay_bound = {bound!r}: must be a finite number ≥ 0 s")
+    kind = model.kind
+    if kind in ("none", "constant"):
+        return DelayModel("constant", d, 0.0, value=d)
+    if kind == "sine":
+        rate = math.pi * d / model.period
+        if rate >= 1.0:
+            raise ValueError(f"network.delay_bound = {d:g}: the sine's rate bound π·d/period "
+                             f"= {rate:.3g} must be < 1 (period {model.period:g} s)")
+        return dataclasses.replace(model, bound=d, rate=rate)
+    if model.bound <= 0:
+        raise ValueError(f"network.delay_bound: the {kind} delay has bound 0, it cannot be "
+                         "rescaled")
+    r = d / model.bound
+    if model.rate * r >= 1.0:
+        raise ValueError(f"network.delay_bound = {d:g}: the {kind} delay's rate bound "
+                         f"{model.rate:g}·{r:.3g} would be ≥ 1")
+    return dataclasses.replace(model, bound=d, rate=model.rate * r,
+                               knots_v=np.asarray(model.knots_v, dtype=float) * r)
 
 
 class Link:
@@ -254,6 +292,17 @@ class Forwarder:
                 if self.on_forward is not None:
                     self.on_forward(self.now(), data)
 
+    def reconfigure(self, delay: DelayModel | None = None,
+                    faults: Faults | None = None) -> None:
+        """Give the link a new delay model and/or faults (between two of its operations;
+        the pending packets are released under the new T(t))."""
+        with self._cv:
+            if delay is not None:
+                self.link.delay = delay
+            if faults is not None:
+                self.link.faults = faults
+            self._cv.notify()
+
     def close(self, timeout: float = 2.0) -> None:
         """Stop the thread (bounded wait) and undeclare the subscriber and publisher."""
         with self._cv:
@@ -306,12 +355,17 @@ class LockstepForwarder:
         ``on_packet(route, t, data, copies)`` after a packet entered a link (``copies`` = 0
         when it was lost) and ``on_forward(route, t, data)`` after each release, for
         recording.
+    on_step : callable, optional
+        ``on_step(k)`` at the start of every lockstep step, before any release, with the
+        links locked (a step boundary: the console's ``network`` command changes the links
+        here).
     """
 
     def __init__(self, transport, keys, key, node_id: int, routes, dt: float, *,
                  first_delivery: int = 0,
                  on_packet: Callable[[Route, float, bytes, int], None] | None = None,
-                 on_forward: Callable[[Route, float, bytes], None] | None = None) -> None:
+                 on_forward: Callable[[Route, float, bytes], None] | None = None,
+                 on_step: Callable[[int], None] | None = None) -> None:
         from smms.live.clock import LockstepNode
 
         if not dt > 0:
@@ -319,7 +373,7 @@ class LockstepForwarder:
         self.routes = list(routes)
         self.dt = float(dt)
         self.first_delivery = int(first_delivery)
-        self.on_packet, self.on_forward = on_packet, on_forward
+        self.on_packet, self.on_forward, self.on_step = on_packet, on_forward, on_step
         self._lock = threading.Lock()
         self._now = 0.0
         self._in_delivery = False
@@ -348,6 +402,9 @@ class LockstepForwarder:
         self.node.note_received(1, sent=len(out) * route.fanout)
 
     def _on_step(self, k: int) -> int:
+        if self.on_step is not None:
+            with self._lock:
+                self.on_step(k)
         j = k - self.first_delivery
         if j < 0 or j % 2:
             with self._lock:

@@ -87,6 +87,9 @@ class NodeSpec:
         Write MCAP.
     timeout : float
         Seconds a node waits for the clock before it gives up.
+    paused_s : float
+        Real time: seconds the run has been paused before this node joins (a restarted
+        incarnation starts at step (wall − t0 − paused_s)/dt, where the others are).
     """
 
     role: str
@@ -103,6 +106,7 @@ class NodeSpec:
     tag: str = ""
     record: bool = True
     timeout: float = 60.0
+    paused_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
@@ -133,6 +137,27 @@ def _quantiles(a: list[float]) -> dict[str, float | int | None]:
     v = np.asarray(a)
     return {"count": int(v.size), "p50": float(np.percentile(v, 50)),
             "p99": float(np.percentile(v, 99)), "max": float(v.max())}
+
+
+def merge_loop_stats(segments: Sequence[Any]) -> dict[str, Any] | None:
+    """One loop-timing dict of the real-time loop's segments (a pause ends a segment): the
+    counts summed, each percentile and maximum the worst segment's (an upper bound)."""
+    if not segments:
+        return None
+    if len(segments) == 1:
+        return segments[0].as_dict()
+    ds = [s.as_dict() for s in segments]
+    out: dict[str, Any] = {}
+    for k, v in ds[0].items():
+        vals = [d.get(k) for d in ds]
+        num = all(isinstance(x, int | float) and not isinstance(x, bool) for x in vals)
+        out[k] = max(vals) if num else v
+    out["steps"] = sum(d["steps"] for d in ds)
+    out["deadline_misses"] = sum(d["deadline_misses"] for d in ds)
+    out["miss_fraction"] = out["deadline_misses"] / out["steps"] if out["steps"] else 0.0
+    out["dt"] = ds[0]["dt"]
+    out["segments"] = len(ds)
+    return out
 
 
 class Diverged(RuntimeError):
@@ -206,6 +231,12 @@ class Node:
         self.steps_done = 0
         self.start_step = 0
         self.vtime = 0.0  # virtual time (lockstep)
+        self.ops = None  # the console's commands (CommandInbox), once linked
+        self.paused = False  # real time: the console's pause holds the node
+        self.paused_s = float(spec.paused_s)  # seconds paused so far (real time)
+        self.pauses = 0
+        self._pause_t = 0.0
+        self._rt_next = 0  # real time: the next base step
         self.receiver = Receiver(key, max_age=None if spec.lockstep else spec.max_age,
                                  clock=self.now)
         self.sender = Sender(key, self.id, clock=self.now)
@@ -282,9 +313,11 @@ class Node:
         return 0
 
     def on_lockstep(self, k: int) -> int:
-        """One lockstep step (module docstring's phase map)."""
+        """One lockstep step (module docstring's phase map); the console's commands are
+        applied first, at the step boundary."""
         if self.stop_event.is_set():
             return 0
+        self.apply_commands()
         try:
             if k == 0:
                 self.vtime = 0.0
@@ -302,8 +335,8 @@ class Node:
             self.stop_event.set()
             return 0
 
-    def realtime_step(self, k: int, _t: float) -> None:
-        n = self.start_step + k
+    def realtime_step(self, n: int) -> None:
+        """Base step ``n`` in real time: its delivery phase, then its compute phase."""
         try:
             self.delivery(n)
             if n < self.n_steps:
@@ -314,6 +347,63 @@ class Node:
             self.stop_event.set()
             if self.loop is not None:
                 self.loop.stop()
+
+    def _tick(self, _k: int, _t: float) -> None:
+        """One tick of the real-time loop: the console's commands at the step boundary,
+        then the next base step, unless paused (then the loop stops; :meth:`run_wall` holds
+        and starts a new loop on resume, so there is no catch-up burst)."""
+        self.apply_commands()
+        if self.paused:
+            if self.loop is not None:
+                self.loop.stop()
+            return
+        n = self._rt_next
+        self.realtime_step(n)
+        self._rt_next = n + 1
+
+    # ------------------------------------------------------------------ commands
+    def command_handlers(self) -> dict[str, Any]:
+        """The console commands this node consumes (docs/console.md): ``record`` always,
+        ``pause`` in real time (in lockstep the coordinator holds the clock)."""
+        h: dict[str, Any] = {"record": self._cmd_record}
+        if not self.spec.lockstep:
+            h["pause"] = self._cmd_pause
+        return h
+
+    def apply_commands(self) -> int:
+        """Apply the queued console commands (call at a step boundary only)."""
+        return self.ops.apply() if self.ops is not None else 0
+
+    def _cmd_record(self, c: dict[str, Any]) -> str | None:
+        if not self.recorders:
+            return "no_recorder"  # --no-record: nothing to start
+        for r in self.recorders.values():
+            r.recording = bool(c["recording"])
+        return None
+
+    def _cmd_pause(self, c: dict[str, Any]) -> str | None:
+        from smms.live.operator import IGNORED
+
+        p = bool(c["paused"])
+        if p == self.paused:
+            return IGNORED
+        now = time.monotonic()
+        if p:
+            self._pause_t = now
+            self.pauses += 1
+        else:
+            d = now - self._pause_t
+            self.paused_s += d
+            self.on_resume(d)
+        self.paused = p
+        return None
+
+    def paused_total(self) -> float:
+        """Seconds paused so far, the current pause included."""
+        return self.paused_s + (time.monotonic() - self._pause_t if self.paused else 0.0)
+
+    def on_resume(self, duration: float) -> None:
+        """Hook: the run resumes after ``duration`` s of pause (real time)."""
 
     # ------------------------------------------------------------------ run
     def _watch_parent(self) -> None:
@@ -353,8 +443,15 @@ class Node:
         return 0 if self.status in ("ok", "interrupted") else 1
 
     def on_linked(self) -> None:
-        """Hook: the node is linked to its peers (subscriptions to keys outside the data
-        mesh, e.g. the console's commands, are declared here so that they propagate)."""
+        """The node is linked to its peers: subscribe to the console's commands it handles
+        (declared now, so that the subscriptions propagate)."""
+        from smms.live.operator import CommandInbox
+
+        handlers = self.command_handlers()
+        if handlers:
+            self.ops = CommandInbox(self.key, handlers, n=self.sc.n, N=self.sc.N,
+                                    clock=self.now, name=self.spec.name)
+            self.ops.subscribe(self.tr, self.spec.run)
 
     def _run_lockstep(self) -> None:
         from smms.live.clock import LockstepNode
@@ -387,7 +484,8 @@ class Node:
                     return
                 raise TimeoutError(f"real time: no START within {self.spec.timeout} s")
             self.t0 = t0
-        self.start_step = max(0, math.ceil((time.time() - self.t0) / self.dt - 1e-9))
+        self.start_step = max(0, math.ceil((time.time() - self.t0 - self.paused_s) / self.dt
+                                           - 1e-9))
         self.run_wall(self.start_step)
 
     def join_phase(self, n: int) -> None:
@@ -397,7 +495,7 @@ class Node:
     def run_wall(self, start: int) -> None:
         from smms.live.clock import RealtimeLoop
 
-        due = self.t0 + start * self.dt
+        due = self.t0 + self.paused_s + start * self.dt
         while time.time() < due - 0.002 and not self.stop_event.is_set():
             time.sleep(min(0.05, max(due - time.time() - 0.002, 0.0)))
         if self.stop_event.is_set():
@@ -407,12 +505,22 @@ class Node:
             self.init_phase()
         else:
             self.join_phase(start)
-        self.loop = RealtimeLoop(self.dt, self.realtime_step)
-        st = self.loop.run(self.n_steps + 1 - start)
-        self.loop_stats = st.as_dict()
+        self._rt_next = start
+        segments = []
+        while self._rt_next <= self.n_steps and not self.stop_event.is_set():
+            self.loop = RealtimeLoop(self.dt, self._tick)
+            segments.append(self.loop.run(self.n_steps + 1 - self._rt_next))
+            self._hold()
+        self.loop_stats = merge_loop_stats(segments)
         self.stop_event.wait(LINGER)  # late packets of the others are still counted
         if self.stop_event.is_set() and self.status == "ok":
             self.status = "interrupted"
+
+    def _hold(self) -> None:
+        """Real time: while paused, the node holds its torques and its step counter; the
+        console's commands are still applied (every 10 ms), the resume among them."""
+        while self.paused and not self.stop_event.wait(0.01):
+            self.apply_commands()
 
     # ------------------------------------------------------------------ report
     def report(self) -> dict[str, Any]:
@@ -422,7 +530,9 @@ class Node:
                 "slaves": list(self.spec.slaves), "loop": self.loop_stats,
                 "channels": self.channels.report(), "receiver": self.receiver.stats(),
                 "key_fingerprint": self.key.fingerprint(),
-                "mcap": {n: str(r.path) for n, r in self.recorders.items()}}
+                "mcap": {n: str(r.path) for n, r in self.recorders.items()},
+                "commands": self.ops.report() if self.ops is not None else None,
+                "pauses": self.pauses, "paused_s": self.paused_total()}
 
     def finish(self) -> None:
         """Close the recordings and write ``<node>.json`` (atomically); close the session."""

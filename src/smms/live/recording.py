@@ -99,6 +99,13 @@ class Recorder:
         ``{name: size}`` of the state arrays :meth:`state` will record.
     log_dt : float, optional
         If given, :meth:`state` records at most one sample per ``log_dt`` of run time.
+
+    Attributes
+    ----------
+    recording : bool
+        While False nothing is written (the console's ``record`` command); the file stays a
+        valid MCAP and :meth:`close` finishes it as always. ``suppressed`` counts the
+        messages not written.
     """
 
     def __init__(self, path: str | Path, node: str, *,
@@ -123,6 +130,8 @@ class Recorder:
         for what, name in TOPIC_SCHEMA.items():
             self._add_channel(what, name, SCHEMAS[name])
         self._closed = False
+        self.recording = True
+        self.suppressed = 0
 
     def _add_channel(self, what: str, schema_name: str, schema: dict) -> None:
         sid = self._writer.register_schema(name=schema_name, encoding="jsonschema",
@@ -137,6 +146,9 @@ class Recorder:
         data = json.dumps(record, separators=(",", ":")).encode()
         with self._lock:
             if self._closed:
+                return
+            if not self.recording:
+                self.suppressed += 1
                 return
             cid = self._channels[what]
             self._writer.add_message(channel_id=cid, log_time=max(int(round(t * 1e9)), 0),

@@ -62,6 +62,7 @@ class _RobotNode(Node):
         self.lock = threading.Lock()
         sizes = {"q": self.n, "dq": self.n, "x": self.n, "dx": self.n, "theta_hat": sc.p,
                  "tau": self.n}
+        self.trigger_changes: list[dict[str, Any]] = []
         self.agent_rec = {k: self.recorder("master" if k == 0 else f"slave{k}", sizes)
                           for k in self.agents}
 
@@ -119,6 +120,30 @@ class _RobotNode(Node):
             elif self.sc.scheme == "periodic":
                 self.kern.take_update(k)
 
+    # ------------------------------------------------------------------ console commands
+    def command_handlers(self) -> dict[str, Any]:
+        h = super().command_handlers()
+        h["trigger"] = self._cmd_trigger
+        return h
+
+    def _cmd_trigger(self, c: dict[str, Any]) -> str | None:
+        """σ (every own agent) and c_m (master) / c_s (slaves) of the console's ``trigger``
+        command through :meth:`AgentKernels.set_trigger`; σ ≥ κ is refused (Algorithm 1
+        needs κ > σ), the whole command with it."""
+        from smms.live.operator import IGNORED
+
+        sigma = c.get("sigma")
+        c_own = c.get("c_m") if self.agents == [0] else c.get("c_s")
+        if sigma is not None:
+            kappa = min(float(self.sc.kappa[k]) for k in self.agents)
+            if sigma >= kappa:
+                return "sigma_ge_kappa"
+        if sigma is None and c_own is None:
+            return IGNORED
+        self.kern.set_trigger(self.agents, sigma=sigma, c=c_own)
+        self.trigger_changes.append({"step": self.steps_done, "sigma": sigma, "c": c_own})
+        return None
+
     def take_inbox(self) -> list[Message]:
         with self.lock:
             out, self.inbox = self.inbox, []
@@ -141,6 +166,9 @@ class _RobotNode(Node):
             "control_times": {str(k): self.control_t[k] for k in self.agents},
             "log_steps": self.log_steps,
             "log_rows": {str(k): self.log_rows[k] for k in self.agents},
+            "trigger": {"changes": self.trigger_changes,
+                        "final": {str(k): {"sigma": self.kern.sigma(k),
+                                           "c": float(self.kern.c[k])} for k in self.agents}},
         })
         return rep
 
@@ -163,24 +191,21 @@ class MasterNode(_RobotNode):
         self.rec = self.agent_rec[0]
         self.publisher(self.keys.master_x, 1)
         self.subscribe(self.keys.gw_pick_net, self._enqueue, recs=(self.rec,))
-        # the operator console's virtual haptic device (docs/console.md: command `target`)
-        from smms.console.commands import CommandReceiver, command_key
-
-        self.commands = CommandReceiver(key, n=n, N=N)
-        self._target_cmd: dict | None = None
         self.targets_applied = 0
-        self._target_key = command_key(spec.run, "target")
 
-    def on_linked(self) -> None:
-        self.tr.subscribe_raw(self._target_key, self._on_target)
+    def command_handlers(self) -> dict[str, Any]:
+        h = super().command_handlers()
+        h["target"] = self._cmd_target  # the console's virtual haptic device
+        return h
 
-    def _on_target(self, data: bytes) -> None:
-        """A console ``target`` command (authenticated, validated, newest wins); applied at
-        the next step start."""
-        cmd = self.commands.accept(data)
-        if isinstance(cmd, dict):
-            with self.lock:
-                self._target_cmd = cmd
+    def _cmd_target(self, c: dict[str, Any]) -> None:
+        """f_m = K (q* − q_m) − D q̇_m while active (:meth:`AgentKernels.set_operator_target`);
+        applied at the step boundary, the newest of a step's targets wins."""
+        self.kern.set_operator_target(c["q"] if c["active"] else None, c["stiffness"],
+                                      c["damping"])
+        self.targets_applied += 1
+        if self.rec is not None:
+            self.rec.event(self.steps_done * self.dt, "operator_target", agent=0)
 
     def _send(self, step: int) -> int:
         self.xbar_m = self.kern.x(0)
@@ -210,14 +235,6 @@ class MasterNode(_RobotNode):
             self.recv_sum += m.x - self.recv_hat[i]
             self.recv_hat[i] = m.x
         self.kern.set_received(mean_slaves=self.recv_sum / N)
-        with self.lock:
-            cmd, self._target_cmd = self._target_cmd, None
-        if cmd is not None:  # f_m = K (q* − q_m) − D q̇_m while active (AgentKernels)
-            self.kern.set_operator_target(cmd["q"] if cmd["active"] else None,
-                                          cmd["stiffness"], cmd["damping"])
-            self.targets_applied += 1
-            if self.rec is not None:
-                self.rec.event(n * self.dt, "operator_target", agent=0)
         n1 = self.advance(n)
         sent = 0
         if self.sc.scheme == "etcom":
@@ -232,8 +249,10 @@ class MasterNode(_RobotNode):
     def report(self) -> dict[str, Any]:
         rep = super().report()
         rep.update({"forward_times": self.forward_t, "stale_picks": self.stale_picks,
-                    "operator_targets": {"applied": self.targets_applied,
-                                         "rejected": dict(self.commands.rejected)}})
+                    "operator_targets": {
+                        "applied": self.targets_applied,
+                        "rejected": dict(self.ops.receivers["target"].rejected)
+                        if self.ops is not None else {}}})
         return rep
 
 

@@ -21,6 +21,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -30,6 +31,7 @@ import numpy as np
 
 from smms.live.messages import SessionKey, generate_key, write_key
 from smms.live.nodes import lockstep_steps, node_id, node_name, read_reports
+from smms.live.operator import merge_command_reports
 from smms.live.transport import Keys, Transport, TransportConfig, free_port, loopback
 
 
@@ -53,6 +55,40 @@ def warm_kernels(sc) -> None:
     k.step_end(every)
     k.comm_fires(0, np.zeros(sc.n), sc.dt)
     k.control_event(0, sc.dt)
+
+
+def pausable_coordinator(resumed: threading.Event, *args, **kwargs):
+    """A :class:`smms.live.clock.LockstepCoordinator` that issues no STEP while ``resumed``
+    is clear (the console's ``pause`` in lockstep): between two steps it waits for the
+    event; the timeout counts from the resume, so a pause is no stall. (The protocol is the
+    clock's; only the gate between steps is added here.)"""
+    from smms.live.clock import LockstepCoordinator, LockstepStats
+    from smms.live.messages import Command, Kind
+
+    class _Pausable(LockstepCoordinator):
+        def run(self, n_steps: int) -> LockstepStats:
+            t_start = time.monotonic()
+            resends = 0
+            with self._cv:
+                self._wait(lambda: all(s.hello for s in self.nodes.values()),
+                           lambda: "no HELLO from nodes "
+                           f"{sorted(i for i, s in self.nodes.items() if not s.hello)}")
+            time.sleep(self.settle)
+            for k in range(int(n_steps)):
+                while not resumed.wait(0.1):  # paused: no STEP until resumed
+                    pass
+
+                def publish(k=k):
+                    self._pub.send(Kind.CONTROL, command=int(Command.STEP), step=k)
+                publish()
+                with self._cv:
+                    resends += self._wait(lambda k=k: self._balanced(k),
+                                          lambda k=k: self._pending(k), on_resend=publish)
+            self._pub.send(Kind.CONTROL, command=int(Command.STOP), step=int(n_steps))
+            return LockstepStats(int(n_steps), time.monotonic() - t_start, resends,
+                                 self.receiver.total_rejected)
+
+    return _Pausable(*args, **kwargs)
 
 
 def child_env() -> dict[str, str]:
@@ -135,6 +171,14 @@ class LiveRun:
         self.interrupted = False
         self.coordinator = None
         self.lockstep_stats = None
+        self.ops = None  # the console's slave and pause commands (CommandInbox)
+        self.resumed = threading.Event()
+        self.resumed.set()
+        self.paused_s = 0.0
+        self.pauses = 0
+        self._pause_t = 0.0
+        self._ops_stop = threading.Event()
+        self._ops_thread: threading.Thread | None = None
 
     # ------------------------------------------------------------------ processes
     def transport_config(self, name: str) -> TransportConfig:
@@ -143,7 +187,8 @@ class LiveRun:
                                connect=tuple(loopback(p) for n, p in self.ports.items()
                                              if n != name))
 
-    def command(self, name: str, *, t0: float | None = None, tag: str = "") -> list[str]:
+    def command(self, name: str, *, t0: float | None = None, tag: str = "",
+                paused_s: float = 0.0) -> list[str]:
         """The child's argument vector (no secret on it: the key is a file path)."""
         role, slaves = self.specs[name]
         cfg = self.transport_config(name)
@@ -165,6 +210,8 @@ class LiveRun:
             cmd += ["--t0", repr(t0)]
         if tag:
             cmd += ["--tag", tag]
+        if paused_s > 0:
+            cmd += ["--paused-s", repr(paused_s)]
         if not self.record:
             cmd.append("--no-record")
         return cmd
@@ -186,9 +233,81 @@ class LiveRun:
         warm_kernels(self.sc)
         self.startup_s = time.perf_counter() - t
         self.tr = Transport(self.transport_config("coordinator"))
+        self.listen_commands()
         for name in self.specs:
             self._spawn(name)
         return self
+
+    # ------------------------------------------------------------------ console commands
+    def listen_commands(self) -> None:
+        """Subscribe (on the coordinator's session) to the console's ``slave`` and ``pause``
+        commands; a thread applies them as they come (every 20 ms)."""
+        from smms.live.operator import CommandInbox
+
+        if self.ops is not None:
+            return
+        self.ops = CommandInbox(self.key, {"slave": self._cmd_slave, "pause": self._cmd_pause},
+                                n=self.sc.n, N=self.sc.N, name="coordinator")
+        self.ops.subscribe(self.tr, self.run_name)
+
+        def loop() -> None:
+            while not self._ops_stop.wait(0.02):
+                self.ops.apply()
+
+        self._ops_thread = threading.Thread(target=loop, name="smms console commands",
+                                            daemon=True)
+        self._ops_thread.start()
+
+    def slave_process(self, i: int) -> str:
+        """The name of the process that runs slave ``i`` (1-based)."""
+        for name, (role, slaves) in self.specs.items():
+            if role == "slave" and i in slaves:
+                return name
+        raise ValueError(f"slave.slave {i}: the scenario has slaves 1..{self.sc.N}")
+
+    def _cmd_slave(self, c: dict[str, Any]) -> str | None:
+        """kill: SIGKILL slave i's process (real time; in lockstep the virtual clock would
+        wait for it forever); restart: a new incarnation (real time, process not running)."""
+        if self.lockstep:
+            return "lockstep"
+        name = self.slave_process(int(c["slave"]))
+        p = self.procs.get(name)
+        running = p is not None and p.poll() is None
+        if c["action"] == "kill":
+            if not running:
+                return "not_running"
+            self.kill(name)
+            return None
+        if running:
+            return "running"
+        if self.t0 is None:
+            return "not_started"
+        if not self.resumed.is_set():
+            return "paused"
+        self.restart(name)
+        return None
+
+    def _cmd_pause(self, c: dict[str, Any]) -> str | None:
+        """Lockstep: hold the STEPs; real time: the nodes hold themselves, the coordinator
+        moves the run's end by the pause."""
+        from smms.live.operator import IGNORED
+
+        if bool(c["paused"]) != self.resumed.is_set():
+            return IGNORED
+        now = time.monotonic()
+        if c["paused"]:
+            self._pause_t = now
+            self.pauses += 1
+            self.resumed.clear()
+        else:
+            self.paused_s += now - self._pause_t
+            self.resumed.set()
+        return None
+
+    def paused_total(self) -> float:
+        """Seconds paused so far, the current pause included."""
+        return self.paused_s + (0.0 if self.resumed.is_set()
+                                else time.monotonic() - self._pause_t)
 
     def node_ids(self) -> list[int]:
         return [node_id(role, sl) for role, sl in self.specs.values()]
@@ -206,7 +325,7 @@ class LiveRun:
         if self.t0 is None:
             raise ValueError("restart: the run has not started")
         self.tags[name] = self.tags.get(name, 0) + 1
-        self._spawn(name, t0=self.t0, tag=f"r{self.tags[name]}")
+        self._spawn(name, t0=self.t0, tag=f"r{self.tags[name]}", paused_s=self.paused_total())
 
     def _check_alive(self) -> None:
         for name, p in self.procs.items():
@@ -218,13 +337,11 @@ class LiveRun:
     # ------------------------------------------------------------------ clock
     def run_clock(self) -> None:
         """Drive the run to its end: the lockstep clock, or START and the real-time wait."""
-        from smms.live.clock import LockstepCoordinator
-
         t_start = time.monotonic()
         ids = self.node_ids()
         if self.lockstep:
-            coord = LockstepCoordinator(self.tr, self.keys, self.key, ids + self.extra,
-                                        timeout=self.timeout, settle=0.3)
+            coord = pausable_coordinator(self.resumed, self.tr, self.keys, self.key,
+                                         ids + self.extra, timeout=self.timeout, settle=0.3)
             self.coordinator = coord
             self.lockstep_stats = coord.run(lockstep_steps(self.sc.n_steps))
         else:
@@ -243,11 +360,11 @@ class LiveRun:
         return self.t0
 
     def finish_realtime(self) -> None:
-        """Sleep until the run's end (t0 + duration)."""
+        """Sleep until the run's end (t0 + duration + the time paused)."""
         end = self.t0 + self.sc.duration
-        while time.time() < end:
-            time.sleep(min(0.1, max(end - time.time(), 0.0)))
-        self.wall_time = self.sc.duration
+        while not self.resumed.is_set() or time.time() < end + self.paused_total():
+            time.sleep(min(0.05, max(end + self.paused_total() - time.time(), 0.01)))
+        self.wall_time = self.sc.duration + self.paused_total()
 
     def wait(self, timeout: float | None = None) -> None:
         """Wait for every node to exit (bounded); a node that does not is stopped."""
@@ -279,6 +396,9 @@ class LiveRun:
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait(5)
+        self._ops_stop.set()
+        if self._ops_thread is not None:
+            self._ops_thread.join(2.0)
         if self.tr is not None:
             self.tr.close()
             self.tr = None
@@ -298,6 +418,10 @@ class LiveRun:
                             wall_time=self.wall_time, interrupted=self.interrupted,
                             key_fingerprint=self.key.fingerprint(), nodes_dir=self.nodes_dir)
         res.summary["startup_s"] = self.startup_s
+        cmds = res.summary["live"]["commands"]
+        cmds["coordinator"] = self.ops.report() if self.ops is not None else None
+        cmds["total"] = merge_command_reports([*cmds["nodes"].values(), cmds["coordinator"]])
+        res.summary["live"]["paused"] = {"pauses": self.pauses, "seconds": self.paused_total()}
         return res
 
 
@@ -489,6 +613,10 @@ def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
                        "mcap": r.get("mcap"), "mcap_counts": r.get("mcap_counts")}
         if "operator_targets" in r:  # the console's haptic-device commands (master)
             nodes[name]["operator_targets"] = r["operator_targets"]
+        nodes[name]["commands"] = r.get("commands")  # the console's commands it consumed
+        for extra in ("trigger", "protocol", "links_final", "network_changes"):
+            if extra in r:
+                nodes[name][extra] = r[extra]
         for key, c in r.get("channels", {}).items():
             ch = channels.setdefault(key, {"sent": 0, "received": 0, "rejected": {},
                                            "latency": None, "receivers": []})
@@ -521,7 +649,9 @@ def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
     for kind, d in (("master", "forward"), ("pick", "backward")):
         if netem.get("links") and kind in kinds:
             kinds[kind]["lost"] = netem["links"][d]["lost"]
+    node_cmds = {name: v["commands"] for name, v in nodes.items() if v.get("commands")}
     out: dict[str, Any] = {
+        "commands": {"nodes": node_cmds, "total": merge_command_reports(node_cmds.values())},
         "mode": mode, "nodes": nodes, "channels": channels, "kinds": kinds,
         "rejected": rejected_total, "links": netem.get("links"), "faults": netem.get("faults"),
         "deadline_misses": sum(v["deadline_misses"] for v in robots) if robots else None,

@@ -330,6 +330,7 @@ function setupOperator() {
   };
   $("ctl-delay").value = m.delay_bound.backward; $("ctl-sigma").value = m.trigger.sigma; $("ctl-c").value = m.trigger.c_s;
   $("ctl-protocol").value = m.protocol === "rr" ? "rr" : "tod";
+  if (m.recording === true) { S.recording = true; $("ctl-record").textContent = "stop recording"; }
   bind("ctl-stiffness", "out-stiffness", () => {});
   bind("ctl-delay", "out-delay", (v) => send({ cmd: "network", channel: "both", delay_bound: v }));
   bind("ctl-loss", "out-loss", (v) => send({ cmd: "network", channel: "both", loss: v }));

@@ -1,0 +1,169 @@
+"""The operator console on a real live run, in headless Chromium (issue 13).
+
+`smms live paper-etc --ui` as the CLI starts it (LiveRun + start_live_console on the
+coordinator's session; every node a process, Zenoh full mesh on loopback, real time): the page
+shows every slave; dragging the master in the 2D view pulls the master (the master node applies
+the `target`) and the slaves' sync error on the page rises; moving the loss slider to 1 makes
+the netem drop every packet, which the page counts (lost_forward); a request without the
+token gets 403. Screenshots: tmp_path and docs/img/console-live.png (the README shows it).
+
+Skips with the reason when /usr/bin/chromium, Playwright or Zenoh is missing."""
+
+from __future__ import annotations
+
+import http.client
+import json
+import math
+import re
+import shutil
+import threading
+import time
+from pathlib import Path
+from urllib.parse import parse_qs, urlparse
+
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+DOC_IMG = Path(__file__).resolve().parents[1] / "docs" / "img" / "console-live.png"
+TIMEOUT = 120.0
+
+
+def _browser_or_skip():
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"{CHROMIUM} missing (Debian package 'chromium')")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (the 'test' extra)")
+    return sync_playwright
+
+
+def _poll(f, cond, timeout: float, what: str):
+    """``f()`` until ``cond(value)`` (bounded); returns the value."""
+    deadline = time.monotonic() + timeout
+    while True:
+        v = f()
+        if cond(v):
+            return v
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout} s waiting for {what} (last {v!r})")
+        time.sleep(0.05)
+
+
+def _sync(page) -> list[float]:
+    """The page's sync read-out |x_m − (x_si − γ_i)| per slave."""
+    return page.evaluate("""() => [...document.querySelectorAll('#sync-now [data-slave]')]
+        .map(e => parseFloat(e.dataset.value))""")
+
+
+def _run_time(page) -> float:
+    return page.evaluate("parseFloat(document.getElementById('time').textContent.slice(4))"
+                         " || 0")
+
+
+def _lost_forward(page) -> int:
+    m = re.search(r"lost_forward (-?\d+)", page.inner_text("#counters"))
+    return int(m[1]) if m else 0
+
+
+def _status(url: str, path: str, method: str = "GET") -> int:
+    u = urlparse(url)
+    c = http.client.HTTPConnection(u.hostname, u.port, timeout=10)
+    try:
+        c.request(method, path, body=b"{}" if method == "POST" else None,
+                  headers={"Content-Type": "application/json"})
+        return c.getresponse().status
+    finally:
+        c.close()
+
+
+def test_console_drives_a_real_live_run(tmp_path):
+    pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
+    sync_playwright = _browser_or_skip()
+    from smms.console.cli import start_live_console
+    from smms.live.run import LiveRun
+
+    t_test = time.monotonic()
+    live = LiveRun("paper-etc", ["duration=15"], nodes_dir=tmp_path / "nodes", record=False,
+                   timeout=TIMEOUT)
+    sc = live.sc
+    with live:
+        live.start()
+        srv = start_live_console(live)
+        token = parse_qs(urlparse(srv.url).query)["token"][0]
+        clock = threading.Thread(target=live.run_clock, daemon=True)
+        try:
+            assert _status(srv.url, "/") == 403
+            assert _status(srv.url, "/api/meta") == 403
+            assert _status(srv.url, "/api/command", "POST") == 403
+            assert _status(srv.url, "/api/meta?token=" + "x" * len(token)) == 403
+            assert _status(srv.url, f"/api/meta?token={token}") == 200
+            with sync_playwright() as p:
+                b = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+                try:
+                    _drive(b.new_page(viewport={"width": 1120, "height": 1000}), srv, sc,
+                           clock, tmp_path)
+                finally:
+                    b.close()
+        finally:
+            srv.stop()
+            live.interrupt()  # the checks are done: stop the run early (nodes flush)
+            live.wait(TIMEOUT)
+        res = live.result()
+    nodes = res.summary["live"]["nodes"]
+    assert nodes["master"]["operator_targets"]["applied"] >= 1
+    assert nodes["master"]["operator_targets"]["rejected"]["forged"] == 0
+    assert nodes["netem"]["commands"]["applied"]["network"] >= 1
+    assert nodes["netem"]["links_final"]["forward"]["faults"]["loss"] == 1.0
+    print(f"browser test wall time {time.monotonic() - t_test:.1f} s")
+
+
+def _drive(page, srv, sc, clock, tmp_path) -> None:
+    page.goto(srv.url, timeout=20000)
+    page.wait_for_selector("body[data-ready='1']", state="attached", timeout=20000)
+    assert page.inner_text("#mode") == "live"
+    clock.start()
+    _poll(lambda: _run_time(page), lambda t: t > 1.5, 60.0, "run time 1.5 s on the page")
+    for lab in ("m", "s1", "s2", "s3"):  # every slave appears
+        assert page.locator(f".agent[data-agent='{lab}'] canvas").count() == 1
+    assert page.locator("#sync-now [data-slave]").count() == sc.N
+    # the team synchronizing before the drag (the virtual systems' error decays from ≈ 1
+    # rad): the largest read-out over 0.5 s once it is below 0.15
+    _poll(lambda: max(_sync(page)), lambda v: v < 0.15, 30.0, "the team to synchronize")
+    before = 0.0
+    for _ in range(10):
+        before = max(before, *_sync(page))
+        time.sleep(0.05)
+    # drag the master's tip to q* = q0 + (1.5, −0.5) (its tip where the mouse is released)
+    meta = json.loads(page.evaluate("fetch('/api/meta?token=' + new URLSearchParams("
+                                    "location.search).get('token')).then(r => r.text())"))
+    (l1, l2), q0 = meta["links"][0], meta["q0"]
+    q = [q0[0] + 1.5, q0[1] - 0.5]
+    tip = (l1 * math.cos(q[0]) + l2 * math.cos(q[0] + q[1]),
+           l1 * math.sin(q[0]) + l2 * math.sin(q[0] + q[1]))
+    box = page.locator("#view-main").bounding_box()
+    k = box["width"] / 520.0  # CSS pixels per canvas pixel
+    s = min(520, 400) * 0.46 / meta["reach"]  # app.js project(): canvas pixels per metre
+    px, py = box["x"] + k * (260 + s * tip[0]), box["y"] + k * (200 - s * tip[1])
+    page.fill("#ctl-stiffness", "100")
+    page.mouse.move(px - 30 * k, py)
+    page.mouse.down()
+    page.mouse.move(px, py, steps=5)
+    page.mouse.up()
+    # without the operator the error keeps decaying; pulled away, the master leads the
+    # slaves and the error rises
+    after = _poll(lambda: max(_sync(page)), lambda v: v > before + 0.1, 20.0,
+                  f"the slaves' sync error to react to the drag (before {before:.4g})")
+    print(f"sync error before the drag {before:.4g}, after {after:.4g} rad")
+    page.screenshot(path=str(tmp_path / "console-live-drag.png"), full_page=True)
+    # the loss slider to 1: the netem drops every packet, the page counts them
+    lost0 = _lost_forward(page)
+    page.fill("#ctl-loss", "1")
+    _poll(lambda: page.inner_text("#ctl-log"), lambda t: "sent network" in t, 10.0,
+          "the page's answer to the loss slider")
+    lost = _poll(lambda: _lost_forward(page), lambda v: v >= lost0 + 20, 20.0,
+                 f"forward packets counted lost (from {lost0})")
+    print(f"lost_forward on the page {lost0} → {lost}")
+    page.screenshot(path=str(tmp_path / "console-live.png"), full_page=True)
+    DOC_IMG.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(tmp_path / "console-live.png", DOC_IMG)
