@@ -20,6 +20,15 @@ from smms.simulate import simulate
     ("e2-teleop", {"duration": 1.0}),
     ("ur5-etc", {}),
     ("panda-etcom", {}),
+    # trigger families (smms.triggers.family_event), both engines
+    ("paper-etc", {"trigger.kind": "dynamic"}),
+    ("paper-etc", {"trigger.kind": "regularized", "trigger.tau_min": 0.002}),
+    ("paper-etc", {"trigger.kind": "mixed"}),
+    ("paper-etcom", {"trigger.comm_kind": "dynamic"}),
+    ("paper-etcom", {"trigger.comm_kind": "regularized", "trigger.tau_min_c": 0.05}),
+    ("paper-etcom", {"trigger.comm_kind": "mixed"}),
+    ("ur5-etc", {"trigger.kind": "dynamic"}),
+    ("panda-etcom", {"trigger.comm_kind": "regularized", "trigger.tau_min_c": 0.05}),
 ])
 def test_run_local_equals_simulate(preset, over):
     """Every agent through AgentKernels: identical events and bit-identical final states."""

@@ -32,7 +32,7 @@ from smms import engine as E
 from smms import lanes as La
 from smms.lanes import _lane, index
 from smms.scenario import Scenario
-from smms.triggers import comm_trigger, control_trigger
+from smms.triggers import TK_DYNAMIC, comm_trigger, control_trigger, family_event
 
 
 @njit(cache=True)
@@ -75,13 +75,8 @@ class AgentKernels:
     """
 
     def __init__(self, sc: Scenario, Q: np.ndarray | None = None):
-        from smms.simulate import build_any
+        from smms.simulate import build_any, trigger_families
 
-        tr = sc.data["trigger"]
-        if tr["kind"] != "paper" or tr["comm_kind"] != "paper":
-            raise NotImplementedError(
-                "trigger.kind / trigger.comm_kind: per-agent kernels (live nodes) support the "
-                f"paper's triggers only so far (got {tr['kind']!r} / {tr['comm_kind']!r})")
         self.sc = sc
         if Q is None and not isinstance(sc.Q, str):
             Q = sc.Q
@@ -99,6 +94,12 @@ class AgentKernels:
             self._targets = np.zeros((self.A, self.n))
         self._operator: tuple[np.ndarray, float, float] | None = None
         self.c = np.array(sc.c, dtype=float)  # ι′ thresholds c_k, changeable at run time
+        # trigger families (smms.triggers.family_event): kinds, parameters, per-agent state
+        self.tkind, self.ckind, self.tpar, self.cpar = trigger_families(sc)
+        self.dynamic_comm = self.ckind == TK_DYNAMIC
+        self.eta_control = np.zeros(self.A)  # η of the control trigger per agent
+        self.eta_comm = np.zeros(self.A)  # η of the communication trigger per agent
+        self.last_control = np.zeros(self.A)  # time of each agent's last controller event
         if not self.closed_form:
             self._op_saved = (self.st.op.K.copy(), self.st.op.B.copy())
         self.engine = sc.data["plant"].get("engine", "model")
@@ -314,26 +315,40 @@ class AgentKernels:
                 return f"agent {k}: state column {int(np.argmax(~(np.abs(s) < divlim)))}"
         return None
 
-    def comm_fires(self, k: int, ref: np.ndarray, t: float) -> bool:
-        """ι′_k ≥ 0 (Algorithm 2): agent k's x against its last sent / sampled value ``ref``."""
+    def comm_fires(self, k: int, ref: np.ndarray, t: float, t_last: float = 0.0) -> bool:
+        """Agent k's communication trigger at a step end (Algorithm 2): ι′_k of its x against
+        its last sent / sampled value ``ref``, through the scenario's trigger family
+        (``trigger.comm_kind``; ``paper``: ι′_k ≥ 0). ``t_last`` is the time of the channel's
+        last event (the master's last send; for a slave the last slave-side instant), which
+        ``regularized`` needs; ``dynamic`` advances agent k's η, so call it once per step end
+        for every slave (as the simulator does)."""
         d = self.x(k) - ref
         v = self.dx(k)
         sc = self.sc
         p = sc.forward.rate if k == 0 else sc.backward.rate
         tr = sc.data["trigger"]
-        return comm_trigger(float(d @ d), float(self.c[k]), p, float(sc.beta[0]),
-                            float(tr["epsilon_c"]), float(tr["nu_c"]), float(v @ v), t) >= 0.0
+        iota = comm_trigger(float(d @ d), float(self.c[k]), p, float(sc.beta[0]),
+                            float(tr["epsilon_c"]), float(tr["nu_c"]), float(v @ v), t)
+        ev, self.eta_comm[k] = family_event(self.ckind, iota, t, t_last, self.eta_comm[k],
+                                            self.cpar, self.dt)
+        return bool(ev)
 
     def control_event(self, k: int, t: float) -> bool:
-        """Algorithm 1: if ι_k ≥ 0 at this step end, hold the new torque; returns whether."""
+        """Algorithm 1: if agent k's control trigger fires at this step end (ι_k ≥ 0 for the
+        paper's family, else ``trigger.kind``'s rule on ι_k), hold the new torque; returns
+        whether."""
         sc = self.sc
         dec = math.exp(-float(sc.nu[k]) * t)
         if self.closed_form:
             part = self._row(k, La.R_CUR + La.C_IOTA)
         else:
             part = float(self.st.ags.iota[k])
-        if control_trigger(part, float(sc.epsilon[k]), dec) >= 0.0:
+        iota = control_trigger(part, float(sc.epsilon[k]), dec)
+        ev, self.eta_control[k] = family_event(self.tkind, iota, t, self.last_control[k],
+                                               self.eta_control[k], self.tpar, self.dt)
+        if ev:
             self.take_update(k)
+            self.last_control[k] = t
             return True
         return False
 
@@ -368,7 +383,7 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
     recv_m = sc.q0[0].copy() if init else np.zeros(n)
     fwd: list[tuple[int, np.ndarray]] = []
     bwd: list[tuple[int, int, np.ndarray]] = []
-    counts = {"fwd": 0, "bwd": 0, "k": 0, "last": 0}
+    counts = {"fwd": 0, "bwd": 0, "k": 0, "last": 0, "t_fwd": 0.0, "t_bwd": 0.0}
     picks = np.zeros(N, dtype=int)
     updates = np.ones(A, dtype=int)
     xbar = {"m": np.zeros(n), "s": np.zeros((N, n))}
@@ -377,6 +392,7 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
         xbar["m"] = kern.x(0)
         fwd.append((step, xbar["m"].copy()))
         counts["fwd"] += 1
+        counts["t_fwd"] = step * dt
 
     def slave_instant(step):
         xs = np.array([kern.x(i + 1) for i in range(N)])
@@ -390,6 +406,7 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
         counts["bwd"] += 1
         counts["k"] += 1
         counts["last"] = step
+        counts["t_bwd"] = step * dt
 
     if trigger:
         kern.set_trigger(every, sigma=trigger.get("sigma"))
@@ -423,10 +440,15 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
         if trace:
             states.append(np.array([kern.state(k) for k in every]))
         if sc.scheme == "etcom":
-            if kern.comm_fires(0, xbar["m"], t1):
+            if kern.comm_fires(0, xbar["m"], t1, counts["t_fwd"]):
                 master_send(n1)
-            fire = sc.data["network"]["heartbeat"] and n1 - counts["last"] >= sc.h_steps
-            fire = fire or any(kern.comm_fires(i + 1, xbar["s"][i], t1) for i in range(N))
+            fire = bool(sc.data["network"]["heartbeat"]) and n1 - counts["last"] >= sc.h_steps
+            if not fire or kern.dynamic_comm:  # dynamic: every slave's η advances every step
+                fired = [kern.comm_fires(i + 1, xbar["s"][i], t1, counts["t_bwd"])
+                         for i in range(N)] if kern.dynamic_comm else \
+                    [any(kern.comm_fires(i + 1, xbar["s"][i], t1, counts["t_bwd"])
+                         for i in range(N))]
+                fire = fire or any(fired)
             if fire:
                 slave_instant(n1)
         elif n1 % sc.h_steps == 0:
