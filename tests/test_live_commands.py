@@ -1,8 +1,8 @@
 """The console's commands as the live processes consume them, without processes: the netem's
 new delay models and loss (a delivered delay measured on a Link), the gateway's protocol
 switch (picks follow RR), the command inbox (applied at the step boundary only, refusals
-counted by reason), recording stopped and started (the MCAP file stays valid), the loop
-timing of a paused real-time node. The same consumers in live runs: tests/test_live_ops.py."""
+counted by reason), recording stopped and started (the MCAP file stays valid), the summary
+lines. The same consumers in live runs: tests/test_live_ops.py."""
 
 from __future__ import annotations
 
@@ -177,21 +177,6 @@ def test_recorder_stop_and_start_keeps_a_valid_file(tmp_path):
     assert read_counts(path)["/n/events"] == 2 and read_counts(path)["/n/drops"] == 0
     assert [r["kind"] for _, _, r in iter_records(path)] == ["a", "c"]
     assert rec.suppressed == 2
-
-
-# --------------------------------------------------------------------------- loop stats
-def test_merge_loop_stats_of_a_paused_node():
-    from smms.live.clock import RealtimeLoop
-    from smms.live.node import merge_loop_stats
-
-    a = RealtimeLoop(0.001, lambda k, t: None).run(20)
-    b = RealtimeLoop(0.001, lambda k, t: time.sleep(0.003) if k == 0 else None).run(10)
-    m = merge_loop_stats([a, b])
-    assert m["steps"] == 30 and m["segments"] == 2
-    assert m["deadline_misses"] == a.deadline_misses + b.deadline_misses >= 1
-    assert m["work_max"] == max(a.work_max, b.work_max) >= 0.003
-    assert merge_loop_stats([]) is None
-    assert merge_loop_stats([a]) == a.as_dict()
 
 
 def test_summary_lines_name_applied_and_refused_commands():

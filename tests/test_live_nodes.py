@@ -287,7 +287,9 @@ def test_kill_and_restart_a_slave(tmp_path):
     assert [k for _, k in after_kill[:2]] == ["absent", "rejoin"], ev
     t_absent, t_back = after_kill[0][0], after_kill[1][0]
     assert t_absent < 1.5 and t_back > t_absent
-    during = [picked for t, _, picked in gw["instants"] if t_absent < t < t_back]
+    # instants carry their step time n·dt, events the wall clock (wall − t0): a gateway
+    # running late performs the instant of t_back − 4 ms after the rejoin, so leave 50 ms
+    during = [picked for t, _, picked in gw["instants"] if t_absent < t < t_back - 0.05]
     assert during and all(1 not in p for p in during)
     after = [picked for t, _, picked in gw["instants"] if t > t_back]
     assert any(1 in p for p in after)

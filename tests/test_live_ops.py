@@ -185,7 +185,7 @@ def test_realtime_delay_change_and_pause(tmp_path):
         assert r["status"] == "ok" and r["steps"] >= sc.n_steps - 1, name
         assert r["pauses"] == 1 and r["paused_s"] >= 0.9, name
         assert r["commands"]["applied"]["pause"] == 2, name
-        assert r["loop"]["segments"] == 2, name
+        assert r["loop"]["pauses"] == 1 and r["loop"]["paused_s"] >= 0.9, name
     # while paused no step advanced: the master's sends keep their h-spacing in steps
     # across a gap of ≈ 1 s of run time (its tx times are wall − t0)
     tx = [(r["t"], r["step"]) for topic, _, r in iter_records(tmp_path / "nodes" /

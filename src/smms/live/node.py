@@ -139,27 +139,6 @@ def _quantiles(a: list[float]) -> dict[str, float | int | None]:
             "p99": float(np.percentile(v, 99)), "max": float(v.max())}
 
 
-def merge_loop_stats(segments: Sequence[Any]) -> dict[str, Any] | None:
-    """One loop-timing dict of the real-time loop's segments (a pause ends a segment): the
-    counts summed, each percentile and maximum the worst segment's (an upper bound)."""
-    if not segments:
-        return None
-    if len(segments) == 1:
-        return segments[0].as_dict()
-    ds = [s.as_dict() for s in segments]
-    out: dict[str, Any] = {}
-    for k, v in ds[0].items():
-        vals = [d.get(k) for d in ds]
-        num = all(isinstance(x, int | float) and not isinstance(x, bool) for x in vals)
-        out[k] = max(vals) if num else v
-    out["steps"] = sum(d["steps"] for d in ds)
-    out["deadline_misses"] = sum(d["deadline_misses"] for d in ds)
-    out["miss_fraction"] = out["deadline_misses"] / out["steps"] if out["steps"] else 0.0
-    out["dt"] = ds[0]["dt"]
-    out["segments"] = len(ds)
-    return out
-
-
 class Diverged(RuntimeError):
     """An agent's state left ``limits.divergence``."""
 
@@ -236,7 +215,8 @@ class Node:
         self.paused_s = float(spec.paused_s)  # seconds paused so far (real time)
         self.pauses = 0
         self._pause_t = 0.0
-        self._rt_next = 0  # real time: the next base step
+        self._step_cmds: tuple[str, ...] = ()  # commands applied at the loop's ticks
+        self._loop_done = threading.Event()
         self.receiver = Receiver(key, max_age=None if spec.lockstep else spec.max_age,
                                  clock=self.now)
         self.sender = Sender(key, self.id, clock=self.now)
@@ -348,18 +328,20 @@ class Node:
             if self.loop is not None:
                 self.loop.stop()
 
-    def _tick(self, _k: int, _t: float) -> None:
-        """One tick of the real-time loop: the console's commands at the step boundary,
-        then the next base step, unless paused (then the loop stops; :meth:`run_wall` holds
-        and starts a new loop on resume, so there is no catch-up burst)."""
-        self.apply_commands()
-        if self.paused:
-            if self.loop is not None:
-                self.loop.stop()
-            return
-        n = self._rt_next
-        self.realtime_step(n)
-        self._rt_next = n + 1
+    def _tick(self, k: int, _t: float) -> None:
+        """One tick of the real-time loop: the console's commands at the step boundary (all
+        but ``pause``, which :meth:`_watch_pause` applies), then base step start + k."""
+        if self.ops is not None:
+            self.ops.apply(only=self._step_cmds)
+        self.realtime_step(self.start_step + k)
+
+    def _watch_pause(self) -> None:
+        """Real time: apply ``pause`` commands as they come (every 10 ms), also while the
+        loop is paused. :meth:`RealtimeLoop.pause` returns once the step in progress has
+        returned, so a pause still lands at a step boundary."""
+        while self.ops is not None and not self.stop_event.wait(0.01) and \
+                not self._loop_done.is_set():
+            self.ops.apply(only=("pause",))
 
     # ------------------------------------------------------------------ commands
     def command_handlers(self) -> dict[str, Any]:
@@ -387,15 +369,18 @@ class Node:
         p = bool(c["paused"])
         if p == self.paused:
             return IGNORED
-        now = time.monotonic()
         if p:
-            self._pause_t = now
+            if self.loop is not None:  # no step after the one in progress, torques held
+                self.loop.pause()
+            self._pause_t = time.monotonic()
             self.pauses += 1
         else:
-            d = now - self._pause_t
+            d = time.monotonic() - self._pause_t
             self.paused_s += d
             self.on_resume(d)
         self.paused = p
+        if not p and self.loop is not None:
+            self.loop.resume()  # no catch-up burst: the schedule restarts from now
         return None
 
     def paused_total(self) -> float:
@@ -452,6 +437,7 @@ class Node:
             self.ops = CommandInbox(self.key, handlers, n=self.sc.n, N=self.sc.N,
                                     clock=self.now, name=self.spec.name)
             self.ops.subscribe(self.tr, self.spec.run)
+            self._step_cmds = tuple(c for c in handlers if c != "pause")
 
     def _run_lockstep(self) -> None:
         from smms.live.clock import LockstepNode
@@ -505,22 +491,18 @@ class Node:
             self.init_phase()
         else:
             self.join_phase(start)
-        self._rt_next = start
-        segments = []
-        while self._rt_next <= self.n_steps and not self.stop_event.is_set():
-            self.loop = RealtimeLoop(self.dt, self._tick)
-            segments.append(self.loop.run(self.n_steps + 1 - self._rt_next))
-            self._hold()
-        self.loop_stats = merge_loop_stats(segments)
+        self.loop = RealtimeLoop(self.dt, self._tick)
+        watcher = threading.Thread(target=self._watch_pause, name="pause", daemon=True)
+        watcher.start()
+        try:
+            st = self.loop.run(self.n_steps + 1 - start)
+        finally:
+            self._loop_done.set()
+            watcher.join(1.0)
+        self.loop_stats = st.as_dict()
         self.stop_event.wait(LINGER)  # late packets of the others are still counted
         if self.stop_event.is_set() and self.status == "ok":
             self.status = "interrupted"
-
-    def _hold(self) -> None:
-        """Real time: while paused, the node holds its torques and its step counter; the
-        console's commands are still applied (every 10 ms), the resume among them."""
-        while self.paused and not self.stop_event.wait(0.01):
-            self.apply_commands()
 
     # ------------------------------------------------------------------ report
     def report(self) -> dict[str, Any]:

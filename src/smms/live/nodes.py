@@ -37,6 +37,9 @@ Each node writes ``<node>.mcap`` (:mod:`smms.live.recording`) and ``<node>.json`
 final states, events, log rows, loop timing, channel counters) into its output directory;
 :func:`smms.live.run.merge_reports` turns the reports into a :class:`smms.result.Result`.
 
+Every process consumes the operator console's commands it is the contract's consumer of
+(:mod:`smms.live.operator`), at a step boundary; its report lists what it applied and refused.
+
 The modules: :mod:`smms.live.node` (the base :class:`Node`, :class:`NodeSpec`, channel
 counters, reports), :mod:`smms.live.robot_nodes` (master, slave), :mod:`smms.live.medium_nodes`
 (gateway, netem); this module re-exports them and runs a node (:func:`run_node`).
