@@ -191,3 +191,25 @@ def test_summary_lines_name_applied_and_refused_commands():
         "sigma_ge_kappa 1",
         "console commands coordinator: applied -; refused slave lockstep 2"]
     assert command_lines(None) == []
+
+
+def test_lockstep_watch_does_not_time_out_while_paused():
+    """A lockstep node gives up after ``timeout`` s without a step — unless the console
+    paused the run (the coordinator then issues no STEP on purpose)."""
+    import threading
+    from types import SimpleNamespace
+
+    from smms.live.node import Node
+
+    ls = SimpleNamespace(stopped=threading.Event(), error=None, done_step=7)
+    me = SimpleNamespace(ops=None, paused=True, spec=SimpleNamespace(timeout=0.5))
+    threading.Timer(1.5, ls.stopped.set).start()
+    t = time.monotonic()
+    Node.watch_lockstep(me, ls)  # paused for 1.5 s > timeout: returns when stopped
+    assert time.monotonic() - t >= 1.4
+    ls.stopped.clear()
+    me.paused = False
+    t = time.monotonic()
+    with pytest.raises(TimeoutError, match="no step for 0.5 s"):
+        Node.watch_lockstep(me, ls)
+    assert time.monotonic() - t < 5.0

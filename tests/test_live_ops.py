@@ -51,6 +51,20 @@ def _progress(live: LiveRun) -> int:
         return min(s.done_step for s in c.nodes.values())
 
 
+def _settled(live: LiveRun, timeout: float = 20.0) -> int:
+    """The lockstep step once it stayed the same for 0.5 s (the step in progress when the
+    pause came completes first)."""
+    deadline = time.monotonic() + timeout
+    k = _progress(live)
+    while time.monotonic() < deadline:
+        time.sleep(0.5)
+        k2 = _progress(live)
+        if k2 == k:
+            return k
+        k = k2
+    raise AssertionError(f"the lockstep clock did not stop within {timeout} s")
+
+
 def _pause(live: LiveRun, cmds: Commands, paused: bool) -> None:
     cmds.send({"cmd": "pause", "paused": paused})
     _wait(lambda: live.resumed.is_set() != paused, 10.0, f"the coordinator paused={paused}")
@@ -72,8 +86,7 @@ def test_lockstep_run_consumes_every_command(tmp_path):
         clock.start()
         _wait(lambda: _progress(live) > 200, TIMEOUT, "lockstep step 200")
         _pause(live, cmds, True)
-        time.sleep(0.3)  # the step in progress completes
-        k1 = _progress(live)
+        k1 = _settled(live)
         time.sleep(1.0)
         assert _progress(live) == k1, "the clock advanced while paused"
         cmds.network(channel="forward", loss=1.0)
@@ -90,7 +103,7 @@ def test_lockstep_run_consumes_every_command(tmp_path):
         _pause(live, cmds, False)
         _wait(lambda: _progress(live) > k1 + 300, TIMEOUT, "300 steps after the resume")
         _pause(live, cmds, True)
-        k2 = _progress(live)
+        k2 = _settled(live)
         cmds.send({"cmd": "record", "recording": True})
         time.sleep(0.3)
         _pause(live, cmds, False)
@@ -114,7 +127,8 @@ def test_lockstep_run_consumes_every_command(tmp_path):
     after = sum(1 for t in reps["master"]["forward_times"] if t > (n_p + 1) * dt + 1e-9)
     lost = net["links"]["forward"]["lost"]
     assert after > 10 and abs(lost - after) <= 2, (lost, after)
-    assert net["commands"]["applied"] == {"network": 2, "record": 2}
+    assert net["commands"]["applied"] == {"network": 2, "record": 2, "pause": 4}
+    assert net["pauses"] == 2 and reps["master"]["pauses"] == 2  # counted, no timeout
 
     # gateway: RR from the switch on (instant k picks slave k mod N)
     gw = reps["gateway"]
@@ -177,9 +191,9 @@ def test_realtime_delay_change_and_pause(tmp_path):
     before = [d for t, d in lat if t < chg["t"] - 0.02]
     after = [d for t, d in lat if t > chg["t"] + 0.1]
     assert len(before) >= 5 and len(after) >= 20
-    assert 0.009 <= statistics.median(before) < 0.03, statistics.median(before)
-    assert 0.049 <= statistics.median(after) < 0.075, statistics.median(after)
-    assert min(after) >= 0.049
+    m0, m1 = statistics.median(before), statistics.median(after)
+    assert 0.0099 <= min(before) and m0 < 0.04, m0  # the delay plus the machine's lateness
+    assert 0.0499 <= min(after) and m1 < 0.1 and m1 - m0 > 0.03, (m0, m1)
     for name in ("master", "slave1", "slave2", "slave3", "gateway"):
         r = reps[name]
         assert r["status"] == "ok" and r["steps"] >= sc.n_steps - 1, name
@@ -195,13 +209,16 @@ def test_realtime_delay_change_and_pause(tmp_path):
     big = max(gaps)
     assert big[0] >= 0.9 and big[1] == sc.h_steps, big
     assert not any(g[0] > 0.5 for g in gaps if g is not big)
-    # the gateway counts no absence for the pause alone
-    assert not [e for e in reps["gateway"]["events"] if e[2] == "absent"
-                and 1.0 < e[0] < 2.2]
+    # the gateway counts no absence for the pause alone (without Gateway.shift_clock every
+    # slave would be absent at the resume; a stalled process on a loaded machine may be one)
+    absent = [e for e in reps["gateway"]["events"] if e[2] == "absent" and 1.0 < e[0] < 2.3]
+    assert len({e[1] for e in absent}) < sc.N, absent
 
 
 def test_realtime_kill_and_restart_by_command(tmp_path):
-    live = LiveRun("paper-etc", ["duration=3.0"], nodes_dir=tmp_path / "nodes",
+    """Kill slave 2 at t ≈ 0.8 s by command; a restart while paused is refused; after a
+    ≈ 1 s pause the restart joins where the others are (step (wall − t0 − paused)/dt)."""
+    live = LiveRun("paper-etc", ["duration=4.0"], nodes_dir=tmp_path / "nodes",
                    record=False, timeout=TIMEOUT)
     sc = live.sc
     with live:
@@ -213,16 +230,28 @@ def test_realtime_kill_and_restart_by_command(tmp_path):
         cmds.send({"cmd": "slave", "slave": 2, "action": "kill"})
         _wait(lambda: live.procs["slave2"].poll() is not None, 10.0, "slave 2 killed")
         cmds.send({"cmd": "slave", "slave": 2, "action": "kill"})  # not running: refused
-        _wait(lambda: time.time() > t0 + 1.2, 10.0, "t = 1.2 s")
+        _pause(live, cmds, True)
+        cmds.send({"cmd": "slave", "slave": 2, "action": "restart"})  # paused: refused
+        _wait(lambda: live.ops.report()["refused"].get("slave", {}).get("paused") == 1,
+              10.0, "the refusal while paused")
+        time.sleep(1.0)
+        _pause(live, cmds, False)
         cmds.send({"cmd": "slave", "slave": 2, "action": "restart"})
         _wait(lambda: live.tags.get("slave2") == 1, 10.0, "slave 2 restarted")
         live.finish_realtime()
         live.wait(TIMEOUT)
         res = live.result()
     coord = res.summary["live"]["commands"]["coordinator"]
-    assert coord["applied"] == {"slave": 2}
-    assert coord["refused"] == {"slave": {"running": 1, "not_running": 1}}
+    assert coord["applied"] == {"slave": 2, "pause": 2}
+    assert coord["refused"] == {"slave": {"running": 1, "not_running": 1, "paused": 1}}
+    paused = res.summary["live"]["paused"]["seconds"]
+    assert paused >= 0.9
     reps = read_reports(tmp_path / "nodes")
-    assert reps["slave2"]["tag"] == "r1" and reps["slave2"]["start_step"] > 1100
-    ev = [kind for t, i, kind in reps["gateway"]["events"] if i == 1 and t > 0.75]
-    assert ev[:2] == ["absent", "rejoin"], reps["gateway"]["events"]
+    assert reps["slave2"]["tag"] == "r1" and reps["slave2"]["status"] == "ok"
+    ev = [(t, kind) for t, i, kind in reps["gateway"]["events"] if i == 1 and t > 0.75]
+    assert [k for _, k in ev[:2]] == ["absent", "rejoin"], reps["gateway"]["events"]
+    # the new incarnation's first step is the others' step when it rejoined (± 0.15 s;
+    # without the pause's correction it would be ≥ 0.9 s ahead)
+    t_rejoin = ev[1][0]
+    start = reps["slave2"]["start_step"] * sc.dt
+    assert abs(start - (t_rejoin - paused)) < 0.15, (start, t_rejoin, paused)

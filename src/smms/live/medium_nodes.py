@@ -104,6 +104,8 @@ class GatewayNode(Node):
         return None
 
     def on_resume(self, duration: float) -> None:
+        if self.spec.lockstep:  # no absence in lockstep
+            return
         with self.lock:  # the pause is no absence
             self.gw.shift_clock(duration)
 
@@ -234,14 +236,7 @@ class NetemNode(Node):
                                      on_step=lambda _k: self.apply_commands())
         self.lockstep_node = self.fwd.node
         self.fwd.start()
-        last, last_t = -2, time.monotonic()
-        while not self.fwd.node.stopped.wait(0.2):
-            if self.fwd.node.error is not None:
-                raise self.fwd.node.error
-            if self.fwd.node.done_step != last:
-                last, last_t = self.fwd.node.done_step, time.monotonic()
-            elif time.monotonic() - last_t > self.spec.timeout:
-                raise TimeoutError(f"lockstep: no step for {self.spec.timeout} s")
+        self.watch_lockstep(self.fwd.node)
         if self.stop_event.is_set():
             self.status = "interrupted"
         self.steps_done = max(0, (self.fwd.node.done_step - 1) // 2)

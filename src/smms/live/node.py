@@ -345,12 +345,10 @@ class Node:
 
     # ------------------------------------------------------------------ commands
     def command_handlers(self) -> dict[str, Any]:
-        """The console commands this node consumes (docs/console.md): ``record`` always,
-        ``pause`` in real time (in lockstep the coordinator holds the clock)."""
-        h: dict[str, Any] = {"record": self._cmd_record}
-        if not self.spec.lockstep:
-            h["pause"] = self._cmd_pause
-        return h
+        """The console commands this node consumes (docs/console.md): ``record`` and
+        ``pause`` (real time: the node holds its loop; lockstep: the coordinator holds the
+        clock, the node only stops counting its no-step timeout)."""
+        return {"record": self._cmd_record, "pause": self._cmd_pause}
 
     def apply_commands(self) -> int:
         """Apply the queued console commands (call at a step boundary only)."""
@@ -445,18 +443,26 @@ class Node:
         self.lockstep_node = LockstepNode(self.tr, self.keys, self.key, self.id,
                                           self.on_lockstep)
         self.lockstep_node.start()
-        last, last_t = -2, time.monotonic()
-        while not self.lockstep_node.stopped.wait(0.2):
-            if self.lockstep_node.error is not None:
-                raise self.lockstep_node.error
-            if self.lockstep_node.done_step != last:
-                last, last_t = self.lockstep_node.done_step, time.monotonic()
-            elif time.monotonic() - last_t > self.spec.timeout:
-                raise TimeoutError(f"lockstep: no step for {self.spec.timeout} s "
-                                   f"(last step {last}); is the coordinator running?")
+        self.watch_lockstep(self.lockstep_node)
         if self.stop_event.is_set() and self.status == "ok":
             self.status = "interrupted"
         self.lockstep_node.join(2.0)
+
+    def watch_lockstep(self, node: Any) -> None:
+        """Wait for a :class:`smms.live.clock.LockstepNode` to stop; raise its error, or a
+        TimeoutError after ``timeout`` s without a step — not counting a console pause
+        (``pause`` commands are applied here every 0.2 s; in lockstep they hold nothing)."""
+        last, last_t = -2, time.monotonic()
+        while not node.stopped.wait(0.2):
+            if node.error is not None:
+                raise node.error
+            if self.ops is not None:
+                self.ops.apply(only=("pause",))
+            if node.done_step != last or self.paused:
+                last, last_t = node.done_step, time.monotonic()
+            elif time.monotonic() - last_t > self.spec.timeout:
+                raise TimeoutError(f"lockstep: no step for {self.spec.timeout} s "
+                                   f"(last step {last}); is the coordinator running?")
 
     def _run_realtime(self) -> None:
         from smms.live.clock import await_start
