@@ -255,3 +255,59 @@ def test_realtime_kill_and_restart_by_command(tmp_path):
     t_rejoin = ev[1][0]
     start = reps["slave2"]["start_step"] * sc.dt
     assert abs(start - (t_rejoin - paused)) < 0.15, (start, t_rejoin, paused)
+
+
+def test_multi_machine_coordinator_holds_the_clock_while_paused(tmp_path):
+    """`smms node coordinator` (the multi-machine clock, here in-process with the six node
+    processes of a LiveRun's mesh): no new STEP while the console paused the run; the run
+    then ends ok."""
+    from argparse import Namespace
+
+    from smms.live.cli import _coordinate
+    from smms.live.messages import Command, Kind, Receiver
+    from smms.live.run import warm_kernels
+    from smms.live.transport import Transport
+
+    live = LiveRun("paper-etc", ["duration=0.3"], lockstep=True, nodes_dir=tmp_path / "nodes",
+                   record=False, timeout=TIMEOUT, extra_sessions=["console"])
+    sc = live.sc
+    steps: list[tuple[float, int]] = []
+
+    def on_step(m, _k) -> None:
+        if m.kind == Kind.CONTROL and m.command == Command.STEP:
+            steps.append((time.monotonic(), int(m.step)))
+
+    def newest() -> int:
+        return max((k for _, k in list(steps)), default=-1)
+
+    rc: list[int] = []
+    with live:
+        live.nodes_dir.mkdir(parents=True, exist_ok=True)
+        warm_kernels(sc)
+        with Transport(live.transport_config("console")) as tr:
+            tr.subscriber(live.keys.ctl("step"), Receiver(live.key), callback=on_step)
+            for name in live.specs:
+                live._spawn(name)
+            args = Namespace(scenario="paper-etc", set=["duration=0.3"], slaves_per_process=1,
+                             run=live.run_name, lockstep=True, timeout=TIMEOUT)
+            coord = threading.Thread(target=lambda: rc.append(_coordinate(
+                args, live.key, live.transport_config("coordinator"))), daemon=True)
+            coord.start()
+            cmds = Commands(tr, live.run_name, live.key, n=sc.n, N=sc.N)
+            _wait(lambda: newest() > 100, TIMEOUT, "lockstep step 100")
+            cmds.send({"cmd": "pause", "paused": True})
+            time.sleep(0.5)  # applied within 20 ms; the step in progress completes
+            k1, t1 = newest(), time.monotonic()
+            time.sleep(1.0)
+            assert [k for t, k in list(steps) if t > t1 and k > k1] == [], "STEP while paused"
+            cmds.send({"cmd": "slave", "slave": 1, "action": "kill"})  # refused: remote
+            cmds.send({"cmd": "pause", "paused": False})
+            coord.join(TIMEOUT)
+            assert not coord.is_alive() and rc == [0]
+            assert newest() == 2 * sc.n_steps + 1  # every lockstep step after the resume
+        live.wait(TIMEOUT)
+    reps = read_reports(tmp_path / "nodes")
+    for name, r in reps.items():
+        assert r["status"] == "ok", (name, r["error"])
+        assert r["pauses"] == 1 and r["paused_s"] >= 1.0, name
+    assert reps["master"]["steps"] == sc.n_steps

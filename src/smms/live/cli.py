@@ -151,12 +151,15 @@ def cmd_node(args) -> int:
 
 
 def _coordinate(args, key, tcfg) -> int:
-    """The clock of a multi-machine run: lockstep steps, or the real-time START."""
+    """The clock of a multi-machine run: lockstep steps, or the real-time START; the
+    console's ``pause`` holds it (``slave`` is refused: the nodes run on other machines)."""
+    import threading
     import time
 
-    from smms.live.clock import LockstepCoordinator, announce_start
+    from smms.live.clock import announce_start
     from smms.live.nodes import lockstep_steps, node_id, node_name
-    from smms.live.run import slave_groups
+    from smms.live.operator import CommandInbox, PauseState
+    from smms.live.run import pausable_coordinator, slave_groups
     from smms.live.transport import Keys, Transport
     from smms.scenario import load_scenario
 
@@ -166,18 +169,40 @@ def _coordinate(args, key, tcfg) -> int:
         [node_id("slave", g) for g in groups]
     names = ["netem", "gateway", "master"] + [node_name("slave", g) for g in groups]
     keys = Keys(args.run)
+    pause = PauseState()
+    done = threading.Event()
     with Transport(tcfg) as tr:
+        ops = CommandInbox(key, {"pause": pause.handle, "slave": lambda c: "remote"},
+                           n=sc.n, N=sc.N, name="coordinator")
+        ops.subscribe(tr, args.run)
+
+        def apply_commands() -> None:
+            while not done.wait(0.02):
+                ops.apply()
+
+        applier = threading.Thread(target=apply_commands, daemon=True)
+        applier.start()
         sys.stderr.write(f"smms coordinator: run {args.run}, waiting for {', '.join(names)}\n")
-        if args.lockstep:
-            st = LockstepCoordinator(tr, keys, key, ids, timeout=args.timeout,
-                                     settle=0.3).run(lockstep_steps(sc.n_steps))
-            sys.stderr.write(f"smms coordinator: {st.steps} lockstep steps in "
-                             f"{st.wall_time_s:.1f} s\n")
-        else:
-            t0 = announce_start(tr, keys, key, ids, timeout=args.timeout)
-            sys.stderr.write(f"smms coordinator: started at epoch {t0:.3f}\n")
-            while time.time() < t0 + sc.duration + 0.5:
-                time.sleep(0.1)
+        try:
+            if args.lockstep:
+                st = pausable_coordinator(pause.resumed, tr, keys, key, ids,
+                                          timeout=args.timeout,
+                                          settle=0.3).run(lockstep_steps(sc.n_steps))
+                sys.stderr.write(f"smms coordinator: {st.steps} lockstep steps in "
+                                 f"{st.wall_time_s:.1f} s\n")
+            else:
+                t0 = announce_start(tr, keys, key, ids, timeout=args.timeout)
+                sys.stderr.write(f"smms coordinator: started at epoch {t0:.3f}\n")
+                while not pause.resumed.is_set() or \
+                        time.time() < t0 + sc.duration + 0.5 + pause.total():
+                    time.sleep(0.05)
+        finally:
+            done.set()
+            applier.join(1.0)
+        rep = ops.report()
+        sys.stderr.write(f"smms coordinator: console commands applied {rep['applied']}, "
+                         f"refused {rep['refused']}; paused {pause.pauses} times, "
+                         f"{pause.total():.1f} s\n")
     return EXIT_OK
 
 

@@ -166,6 +166,44 @@ class CommandInbox:
         self._subs.clear()
 
 
+class PauseState:
+    """The console's ``pause`` as a coordinator keeps it (``smms live`` and the
+    multi-machine ``smms node coordinator``).
+
+    Attributes
+    ----------
+    resumed : threading.Event
+        Clear while paused (the lockstep gate of :func:`smms.live.run.pausable_coordinator`).
+    pauses : int
+        Pauses so far.
+    """
+
+    def __init__(self) -> None:
+        self.resumed = threading.Event()
+        self.resumed.set()
+        self.pauses = 0
+        self._since = 0.0
+        self._total = 0.0
+
+    def handle(self, c: dict[str, Any]) -> str | None:
+        """A validated ``pause`` command (a :class:`CommandInbox` handler)."""
+        if bool(c["paused"]) != self.resumed.is_set():
+            return IGNORED
+        now = time.monotonic()
+        if c["paused"]:
+            self._since = now
+            self.pauses += 1
+            self.resumed.clear()
+        else:
+            self._total += now - self._since
+            self.resumed.set()
+        return None
+
+    def total(self) -> float:
+        """Seconds paused so far, the current pause included."""
+        return self._total + (0.0 if self.resumed.is_set() else time.monotonic() - self._since)
+
+
 def _fields(c: dict[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in c.items() if k not in ("cmd", "seq", "t")
                      and k != "q") or ""

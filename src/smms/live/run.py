@@ -31,7 +31,7 @@ import numpy as np
 
 from smms.live.messages import SessionKey, generate_key, write_key
 from smms.live.nodes import lockstep_steps, node_id, node_name, read_reports
-from smms.live.operator import merge_command_reports
+from smms.live.operator import PauseState, merge_command_reports
 from smms.live.transport import Keys, Transport, TransportConfig, free_port, loopback
 
 
@@ -172,11 +172,8 @@ class LiveRun:
         self.coordinator = None
         self.lockstep_stats = None
         self.ops = None  # the console's slave and pause commands (CommandInbox)
-        self.resumed = threading.Event()
-        self.resumed.set()
-        self.paused_s = 0.0
-        self.pauses = 0
-        self._pause_t = 0.0
+        self.pause = PauseState()
+        self.resumed = self.pause.resumed  # clear while the console paused the run
         self._ops_stop = threading.Event()
         self._ops_thread: threading.Thread | None = None
 
@@ -246,7 +243,7 @@ class LiveRun:
 
         if self.ops is not None:
             return
-        self.ops = CommandInbox(self.key, {"slave": self._cmd_slave, "pause": self._cmd_pause},
+        self.ops = CommandInbox(self.key, {"slave": self._cmd_slave, "pause": self.pause.handle},
                                 n=self.sc.n, N=self.sc.N, name="coordinator")
         self.ops.subscribe(self.tr, self.run_name)
 
@@ -287,27 +284,9 @@ class LiveRun:
         self.restart(name)
         return None
 
-    def _cmd_pause(self, c: dict[str, Any]) -> str | None:
-        """Lockstep: hold the STEPs; real time: the nodes hold themselves, the coordinator
-        moves the run's end by the pause."""
-        from smms.live.operator import IGNORED
-
-        if bool(c["paused"]) != self.resumed.is_set():
-            return IGNORED
-        now = time.monotonic()
-        if c["paused"]:
-            self._pause_t = now
-            self.pauses += 1
-            self.resumed.clear()
-        else:
-            self.paused_s += now - self._pause_t
-            self.resumed.set()
-        return None
-
     def paused_total(self) -> float:
         """Seconds paused so far, the current pause included."""
-        return self.paused_s + (0.0 if self.resumed.is_set()
-                                else time.monotonic() - self._pause_t)
+        return self.pause.total()
 
     def node_ids(self) -> list[int]:
         return [node_id(role, sl) for role, sl in self.specs.values()]
@@ -421,7 +400,8 @@ class LiveRun:
         cmds = res.summary["live"]["commands"]
         cmds["coordinator"] = self.ops.report() if self.ops is not None else None
         cmds["total"] = merge_command_reports([*cmds["nodes"].values(), cmds["coordinator"]])
-        res.summary["live"]["paused"] = {"pauses": self.pauses, "seconds": self.paused_total()}
+        res.summary["live"]["paused"] = {"pauses": self.pause.pauses,
+                                         "seconds": self.paused_total()}
         return res
 
 
