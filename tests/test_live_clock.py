@@ -456,3 +456,40 @@ def test_realtime_loop_option_validation():
                       ({"spin": -1.0}, "spin")]:
         with pytest.raises(ValueError, match=match):
             RealtimeLoop(1e-3, lambda k, t: None, **kw)
+
+
+def test_realtime_loop_others_priority():
+    """``others_priority`` puts the process's other threads under SCHED_FIFO for the run only
+    (or reports the refusal); the loop's own thread gets ``priority``."""
+    import os
+
+    ready, done = threading.Event(), threading.Event()
+    ids: list[int] = []
+
+    def helper() -> None:
+        ids.append(threading.get_native_id())
+        ready.set()
+        done.wait(30.0)
+
+    th = threading.Thread(target=helper, daemon=True)
+    th.start()
+    assert ready.wait(5.0)
+    before = os.sched_getscheduler(ids[0])
+    seen: list[int] = []
+    try:
+        st = RealtimeLoop(1e-3, lambda k, t: seen.append(os.sched_getscheduler(ids[0])),
+                          priority=3, others_priority=2).run(5)
+        after = os.sched_getscheduler(ids[0])
+    finally:
+        done.set()
+        th.join(5.0)
+    m = st.measures
+    if any("other threads" in r for r in m["refused"]):
+        assert m["others_threads"] == 0 and m["others_priority"] is None
+        assert set(seen) == {before}
+    else:
+        assert m["others_threads"] >= 1 and m["others_priority"] == 2
+        assert set(seen) == {os.SCHED_FIFO}
+    assert after == before
+    with pytest.raises(ValueError, match="others_priority"):
+        RealtimeLoop(1e-3, lambda k, t: None, others_priority=100)

@@ -162,12 +162,42 @@ class _GcGuard:
                 cls._policy = "keep"
 
 
+def _other_threads(tid: int) -> list[int]:
+    """The ids of this process's threads other than ``tid`` (Linux; [] elsewhere)."""
+    try:
+        return [int(t) for t in os.listdir("/proc/self/task") if int(t) != tid]
+    except OSError:
+        return []
+
+
+def _fifo_others(tid: int, priority: int, undo: list[Callable[[], None]],
+                 refused: list[str]) -> int:
+    """``SCHED_FIFO`` at ``priority`` for the process's other threads; returns how many."""
+    done = 0
+    for t in _other_threads(tid):
+        try:
+            old = (os.sched_getscheduler(t), os.sched_getparam(t))
+            os.sched_setscheduler(t, os.SCHED_FIFO, os.sched_param(priority))
+        except ProcessLookupError:  # the thread ended meanwhile
+            continue
+        except (OSError, AttributeError) as exc:
+            refused.append(f"SCHED_FIFO {priority} for the other threads: {exc}")
+            break
+        undo.append(lambda t=t, old=old: os.sched_setscheduler(t, *old))
+        done += 1
+    return done
+
+
 def _os_measures(priority: int | None, cpus: tuple[int, ...] | None, nice: int | None,
-                 undo: list[Callable[[], None]]) -> dict[str, Any]:
-    """Apply the scheduling measures to the calling thread; appends their reversal to
-    ``undo``. Returns what is in effect (queried back) and what was refused, with why."""
+                 undo: list[Callable[[], None]],
+                 others_priority: int | None = None) -> dict[str, Any]:
+    """Apply the scheduling measures to the calling thread (and ``others_priority`` to the
+    process's other threads); appends their reversal to ``undo``. Returns what is in effect
+    (queried back) and what was refused, with why."""
     tid = threading.get_native_id()
     refused: list[str] = []
+    others = 0 if others_priority is None else _fifo_others(tid, others_priority, undo,
+                                                              refused)
 
     def attempt(what: str, apply: Callable[[], None], revert: Callable[[], None]) -> None:
         try:
@@ -202,6 +232,8 @@ def _os_measures(priority: int | None, cpus: tuple[int, ...] | None, nice: int |
         out["nice"] = os.getpriority(os.PRIO_PROCESS, tid)
     except (OSError, AttributeError):
         pass
+    out["others_priority"] = others_priority if others else None
+    out["others_threads"] = others
     out["refused"] = refused
     return out
 
@@ -268,7 +300,9 @@ class RealtimeLoop:
         ``step(k, t)`` with t = k·dt the scheduled time since the loop started (pauses not
         counted); it returns nothing.
     spin : float
-        Busy-wait for the last ``spin`` seconds before each due time (0: sleep only).
+        Busy-wait for the last ``spin`` seconds before each due time. Default 0: sleep only
+        (measured: spinning costs CPU the other nodes need and adds misses on a loaded
+        2-core machine; it cuts the start lateness p50 from ≈ 45–100 µs to ≈ 5 µs).
     catch_up : {"burst", "skip"}
         What a late loop does. ``"burst"`` runs every step, back to back until it is on time
         again (those that end after their deadline are misses). ``"skip"`` does not run a
@@ -280,13 +314,22 @@ class RealtimeLoop:
         alive at the start are not scanned again, so no collection walks the whole heap;
         young objects are still collected); ``"off"``: freeze and :func:`gc.disable` (no
         collection at all; cyclic garbage made during the run waits for its end). Restored
-        when the last loop of the process ends. ``"keep"``: leave the GC alone.
+        when the last loop of the process ends. ``"keep"``: leave the GC alone. Default
+        "freeze": a full collection of a running node's heap (≈ 120 000 objects) was
+        measured at 0.13–0.18 s on the loaded machine; frozen, it is not scanned.
     priority : int, optional
         Run the loop's thread under ``SCHED_FIFO`` at this priority (1–99) during the run.
     cpus : sequence of int, optional
         CPU affinity of the loop's thread during the run.
     nice : int, optional
         Nice value of the loop's thread during the run.
+    others_priority : int, optional
+        Run the process's other threads (Zenoh's, subscriber callbacks, …) under
+        ``SCHED_FIFO`` at this priority (1–99; below ``priority``) during the run. A loop
+        thread at ``SCHED_FIFO`` still waits for the GIL and for locks those threads hold;
+        at the normal policy they can be preempted by the machine's other load while they
+        hold them (priority inversion). Measured to halve the misses (``docs/realtime.md``).
+        Threads started during the run inherit it from their parent.
 
     Notes
     -----
@@ -305,9 +348,9 @@ class RealtimeLoop:
     """
 
     def __init__(self, dt: float, step: Callable[[int, float], None], *,
-                 spin: float = 200e-6, catch_up: str = "burst", gc_policy: str = "keep",
+                 spin: float = 0.0, catch_up: str = "burst", gc_policy: str = "freeze",
                  priority: int | None = None, cpus: Sequence[int] | None = None,
-                 nice: int | None = None) -> None:
+                 nice: int | None = None, others_priority: int | None = None) -> None:
         if not dt > 0:
             raise ValueError(f"dt = {dt}: must be > 0")
         if spin < 0:
@@ -316,8 +359,9 @@ class RealtimeLoop:
             raise ValueError(f"catch_up = {catch_up!r}: must be one of {CATCH_UP}")
         if gc_policy not in GC_POLICIES:
             raise ValueError(f"gc_policy = {gc_policy!r}: must be one of {GC_POLICIES}")
-        if priority is not None and not 1 <= int(priority) <= 99:
-            raise ValueError(f"priority = {priority}: must be in 1..99")
+        for name, p in (("priority", priority), ("others_priority", others_priority)):
+            if p is not None and not 1 <= int(p) <= 99:
+                raise ValueError(f"{name} = {p}: must be in 1..99")
         if cpus is not None and not cpus:
             raise ValueError("cpus: must name at least one CPU")
         self.dt = float(dt)
@@ -327,6 +371,7 @@ class RealtimeLoop:
         self.priority = None if priority is None else int(priority)
         self.cpus = None if cpus is None else tuple(int(c) for c in cpus)
         self.nice = None if nice is None else int(nice)
+        self.others_priority = None if others_priority is None else int(others_priority)
         self._stop = threading.Event()
         self._cv = threading.Condition(threading.RLock())  # held while a step runs
         self._paused = False
@@ -364,7 +409,8 @@ class RealtimeLoop:
         undo: list[Callable[[], None]] = []
         gc_in_effect = _GcGuard.enter(self.gc_policy)
         try:
-            measures = _os_measures(self.priority, self.cpus, self.nice, undo)
+            measures = _os_measures(self.priority, self.cpus, self.nice, undo,
+                                    self.others_priority)
             measures = {"spin_us": self.spin_ns / 1e3, "catch_up": self.catch_up,
                         "gc": gc_in_effect, **measures}
             wall0, cpu0 = time.perf_counter_ns(), time.thread_time_ns()
