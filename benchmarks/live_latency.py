@@ -6,7 +6,8 @@ subscriber session, either in one process (two sessions) or across two processes
 receive times are ``time.monotonic()``, which Linux shares between processes of one machine,
 so the cross-process one-way latency is meaningful on loopback. Messages go out at a fixed
 rate (default 1 kHz, the control-loop rate) so the numbers are those of paced traffic, not of
-a burst.
+a burst. The machine's load average (``/proc/loadavg``) before and after is reported with the
+numbers, since the machine may be shared.
 
 Usage::
 
@@ -50,7 +51,17 @@ def publish(port: int, n: int, rate: float, dim: int, key) -> None:
         time.sleep(0.3)
 
 
+def loadavg() -> list[float]:
+    """The 1, 5 and 15 min load averages (``/proc/loadavg``), or [] where there is none."""
+    try:
+        with open("/proc/loadavg") as f:
+            return [float(v) for v in f.read().split()[:3]]
+    except OSError:
+        return []
+
+
 def measure(n: int, rate: float, dim: int, processes: bool) -> dict:
+    load_before = loadavg()
     key = generate_key()
     port = free_port()
     lat = np.full(n, np.nan)
@@ -78,7 +89,8 @@ def measure(n: int, rate: float, dim: int, processes: bool) -> dict:
             "messages": n, "received": int(got.size), "rate_hz": rate, "dim": dim,
             "latency_us_p50": float(np.percentile(us, 50)),
             "latency_us_p99": float(np.percentile(us, 99)),
-            "latency_us_max": float(us.max()), "rejected": rx.total_rejected}
+            "latency_us_max": float(us.max()), "rejected": rx.total_rejected,
+            "load_before": load_before, "load_after": loadavg()}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -100,7 +112,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"{res['transport']}, {res['processes']} process(es), {res['received']}/"
           f"{res['messages']} messages of dim {res['dim']} at {res['rate_hz']:.0f} Hz: "
           f"one-way latency p50 {res['latency_us_p50']:.0f} µs, "
-          f"p99 {res['latency_us_p99']:.0f} µs, max {res['latency_us_max']:.0f} µs")
+          f"p99 {res['latency_us_p99']:.0f} µs, max {res['latency_us_max']:.0f} µs "
+          f"(load {'/'.join(map(str, res['load_before']))})")
 
 
 if __name__ == "__main__":
