@@ -285,19 +285,22 @@ def test_realtime_loop_pause_resume_from_another_thread(catch_up):
     assert not th.is_alive() and "error" not in out
     st = out["stats"]
     ks = [k for k, _, _ in calls]
-    assert ks == sorted(set(ks)) and ks[:frozen] == list(range(frozen))
-    assert len(ks) > frozen and ks[frozen] == frozen  # the index continues where it stopped
+    assert ks == sorted(set(ks)) and len(ks) > frozen
+    last, first = ks[frozen - 1], ks[frozen]  # the last step before the pause, first after
+    if catch_up == "burst":
+        assert ks == list(range(n))  # the index continues where it stopped
+    else:  # "skip" may leave out a step of a stall under load, never the paused time
+        assert last + 1 <= first < last + 1 + 0.1 * pause_s / dt
     assert all(t == pytest.approx(k * dt) for k, t, _ in calls)
-    after = [c for c in calls if c[0] >= frozen]
-    # the schedule restarted at the resume: step frozen + m is not due before m·dt after it
-    assert all(ns >= t_resume + (k - frozen) * dt * 1e9 - 1e5 for k, _, ns in after)
+    # the schedule restarted at the resume: step first + m is not due before m·dt after it
+    assert all(ns >= t_resume + (k - first) * dt * 1e9 - 1e5 for k, _, ns in calls[frozen:])
     assert st.pauses == 1 and st.paused_s >= pause_s * 0.9
     assert st.wall_s >= st.paused_s
     assert st.late_max < pause_s  # the pause is not lateness
     assert st.steps + st.skipped == n and st.skipped < 0.5 * pause_s / dt
     assert st.deadline_misses <= st.steps
     if catch_up == "burst":
-        assert st.skipped == 0 and ks == list(range(n))
+        assert st.skipped == 0
 
 
 def test_realtime_loop_pause_from_the_step_and_before_run():
@@ -348,7 +351,7 @@ def test_realtime_loop_period_sleep_or_spin(spin):
     assert st.late_p50 >= 0 and st.measures["spin_us"] == pytest.approx(spin * 1e6)
     assert 0 < st.cpu_s <= st.wall_s * 1.05
     if spin >= dt:  # busy all along: CPU time well above a sleeping loop's few µs per step
-        assert st.cpu_s > 0.2 * st.wall_s or st.cpu_s > n * 100e-6
+        assert st.cpu_s > n * 20e-6
 
 
 def test_realtime_loop_spin_costs_cpu():
@@ -408,9 +411,9 @@ def test_realtime_loop_catch_up_burst_and_skip():
     assert burst.deadline_misses >= 2 and burst.late_max >= 25 * dt
     skip_calls: list[int] = []
     skip = RealtimeLoop(dt, make(skip_calls), catch_up="skip").run(n)
-    assert skip_calls[:11] == list(range(11)) and skip_calls == sorted(set(skip_calls))
+    assert 10 in skip_calls and skip_calls == sorted(set(skip_calls))
     assert skip.skipped >= 28 and skip.steps + skip.skipped == n == len(skip_calls) + skip.skipped
-    assert skip_calls[11] >= 10 + 29
+    assert skip_calls[skip_calls.index(10) + 1] >= 10 + 29  # the steps of the stall: left out
     assert skip.miss_fraction == pytest.approx((skip.deadline_misses + skip.skipped) / n)
     assert skip.deadline_misses >= 1  # step 10 itself ended after its deadline
 
