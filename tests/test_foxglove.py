@@ -349,3 +349,22 @@ def test_missing_extra_names_it(monkeypatch):
     monkeypatch.setitem(sys.modules, "foxglove", None)  # `import foxglove` fails
     with pytest.raises(ImportError, match=r"pip install 'smms\[foxglove\]'"):
         FoxgloveBridge(sc, "r", KEY, None, port=0).start()
+
+
+def test_smms_live_foxglove_flag(tmp_path):
+    """``smms live --foxglove 0``: the URL of the live view on a loopback port is printed,
+    the run completes; a bad port is a usage error naming the option."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    smms = Path(sys.executable).with_name("smms")
+    cp = subprocess.run([str(smms), "live", "paper-etc", "--lockstep", "--foxglove", "0",
+                         "--duration", "0.1", "--out", str(tmp_path / "out"), "--no-plots"],
+                        capture_output=True, text=True, timeout=120)
+    assert cp.returncode == 0, cp.stderr
+    line = next(x for x in cp.stderr.splitlines() if "Foxglove live view at" in x)
+    assert "ws://127.0.0.1:" in line and ":0 " not in line
+    cp = subprocess.run([str(smms), "live", "paper-etc", "--foxglove", "port"],
+                        capture_output=True, text=True, timeout=60)
+    assert cp.returncode == 2 and "--foxglove 'port'" in cp.stderr

@@ -53,7 +53,7 @@ def _same_as_run(res, preset: str, over: dict) -> None:
 
 
 def _lockstep(tmp_path, preset: str, over: dict, **kw):
-    sets = [f"{k}={v!r}" for k, v in over.items()]
+    sets = [f"{k}={json.dumps(v)}" for k, v in over.items()]  # TOML values
     live = LiveRun(preset, sets, lockstep=True, nodes_dir=tmp_path / "nodes",
                    timeout=TIMEOUT, **kw)
     return live
@@ -99,6 +99,32 @@ def test_lockstep_etc_equals_smms_run_and_mcap(tmp_path):
     assert oc["/master/tx"] == c["/master/tx"] and oc["/gateway/tx"] == g["/gateway/tx"]
     assert oc["/master/events"] == c["/master/events"]
     assert oc["/master/state"] == c["/master/state"]
+
+
+# small thresholds and no heartbeat: the communication triggers decide every transmission
+_CHATTY = {"duration": 1.0, "trigger.c_m": 0.001, "trigger.c_s": 0.001,
+           "trigger.epsilon_c": 0.0, "network.heartbeat": False}
+
+
+@pytest.mark.parametrize("preset,over", [
+    # 21 transmissions each way against the paper family's 45
+    ("paper-etcom", {**_CHATTY, "trigger.comm_kind": "regularized",
+                     "trigger.tau_min_c": 0.05}),
+    # 40 / 41 against 45 / 45
+    ("paper-etcom", {**_CHATTY, "trigger.comm_kind": "dynamic"}),
+    ("paper-etc", {"duration": 0.4, "trigger.kind": "dynamic"}),
+])
+def test_lockstep_trigger_families_equal_smms_run(tmp_path, preset, over):
+    """Trigger families in the nodes (per-agent η and last-event times in AgentKernels; the
+    master's last send, a slave's last instant): lockstep equals smms run bit for bit."""
+    live = _lockstep(tmp_path, preset, over)
+    try:
+        live.start()
+        live.run_clock()
+        live.wait(TIMEOUT)
+    finally:
+        live.close()
+    _same_as_run(live.result(), preset, over)
 
 
 def test_lockstep_serial_chain_equals_smms_run(tmp_path):

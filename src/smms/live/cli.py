@@ -57,6 +57,17 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-record", action="store_true", help="write no MCAP recordings")
 
 
+def _fox_port(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--foxglove {text!r}: not a port number") from None
+    if not 0 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"--foxglove {v}: must be in 0..65535 (0: a free "
+                                         "port)")
+    return v
+
+
 def add_live_commands(subparsers) -> None:
     """Register ``live`` and ``node`` on the main parser's subparsers."""
     lv = subparsers.add_parser(
@@ -71,6 +82,10 @@ def add_live_commands(subparsers) -> None:
     from smms.console.cli import add_ui_arguments
 
     add_ui_arguments(lv)
+    lv.add_argument("--foxglove", nargs="?", const=8765, default=None, type=_fox_port,
+                    metavar="PORT",
+                    help="serve the run live to Foxglove (WebSocket on 127.0.0.1:PORT, "
+                         "default 8765; 0 = a free port; the foxglove extra)")
     lv.add_argument("--duration", type=_positive, default=None, metavar="S",
                     help="run length in seconds (the scenario's duration key)")
     lv.add_argument("--slaves-per-process", type=int, default=1, metavar="K",
@@ -237,9 +252,16 @@ def cmd_live(args) -> int:
                          f"({', '.join(live.specs)}), "
                          f"{'lockstep' if live.lockstep else 'real time'}, run "
                          f"{live.run_name}, key fingerprint {live.key.fingerprint()}\n")
-    console = None
+    console = bridge = None
     try:
         live.start()
+        if getattr(args, "foxglove", None) is not None:
+            from smms.live.foxglove import start_foxglove
+
+            bridge = start_foxglove(live, port=args.foxglove)
+            sys.stderr.write(f"smms live: Foxglove live view at {bridge.url} (open it in "
+                             f"Foxglove: Open connection → Foxglove WebSocket)\n")
+            sys.stderr.flush()
         if getattr(args, "ui", False):
             from smms.console.cli import start_live_console
 
@@ -252,14 +274,17 @@ def cmd_live(args) -> int:
             live.interrupt()
         live.wait()
     except KeyboardInterrupt:
+        bridge = _close_bridge(bridge)
         live.interrupt()
         live.close()
     except Exception as exc:  # noqa: BLE001 - every failure is reported with the node logs
+        bridge = _close_bridge(bridge)
         live.close()
         return _err(f"live run failed: {exc} (node logs in {nodes_dir})")
     finally:
         if console is not None:
             console.stop()
+        _close_bridge(bridge)
     try:
         res = live.result()
     except ValueError as exc:
@@ -276,6 +301,15 @@ def cmd_live(args) -> int:
     st = res.summary["status"]
     return {"ok": EXIT_OK, "diverged": EXIT_DIVERGED,
             "interrupted": EXIT_INTERRUPTED}.get(st, EXIT_ERROR)
+
+
+def _close_bridge(bridge) -> None:
+    """Stop the Foxglove view (before the run's session closes); never hides the run's end."""
+    if bridge is not None:
+        try:
+            bridge.close()
+        except Exception as exc:  # noqa: BLE001
+            sys.stderr.write(f"smms live: closing the Foxglove view: {exc}\n")
 
 
 def _f(v, spec: str = ".4g") -> str:

@@ -41,11 +41,6 @@ class _RobotNode(Node):
 
         super().__init__(spec, key, transport)
         sc = self.sc
-        trig = sc.data["trigger"]
-        for k in ("kind", "comm_kind"):
-            if trig.get(k, "paper") != "paper":
-                raise ValueError(f"trigger.{k} = {trig[k]!r}: the live nodes run the paper's "
-                                 "triggers only (AgentKernels.control_event/comm_fires)")
         self.agents = [int(a) for a in agents]
         bad = [a for a in self.agents if not 0 <= a <= sc.N]
         if bad:
@@ -169,8 +164,16 @@ class _RobotNode(Node):
             "trigger": {"changes": self.trigger_changes,
                         "final": {str(k): {"sigma": self.kern.sigma(k),
                                            "c": float(self.kern.c[k])} for k in self.agents}},
+            "plant_engine": self.kern.engine,
         })
         return rep
+
+    def finish(self) -> None:
+        """Release the agents' external plants (a real arm: stop), then the base's finish."""
+        try:
+            self.kern.close()
+        finally:
+            super().finish()
 
 
 class MasterNode(_RobotNode):
@@ -238,7 +241,7 @@ class MasterNode(_RobotNode):
         n1 = self.advance(n)
         sent = 0
         if self.sc.scheme == "etcom":
-            if self.kern.comm_fires(0, self.xbar_m, n1 * self.dt):
+            if self.kern.comm_fires(0, self.xbar_m, n1 * self.dt, self.forward_t[-1]):
                 sent += self._send(n1)
         elif n1 % self.sc.h_steps == 0:
             sent += self._send(n1)
@@ -324,7 +327,8 @@ class SlaveNode(_RobotNode):
         etcom = self.sc.scheme == "etcom"
         if etcom or n1 % self.sc.h_steps == 0:
             for k in self.agents:
-                fired = etcom and self.kern.comm_fires(k, self.ref[k], t1)
+                fired = etcom and self.kern.comm_fires(
+                    k, self.ref[k], t1, max(self.last_instant, 0) * self.dt)
                 sent += self._report_x(k, n1, fired)
         self.control(n1)
         self.log(n1)
