@@ -33,11 +33,16 @@ from smms.live.foxglove import (  # noqa: E402
     channel_topics,
     check_host,
     check_port,
-    message_record,
     start_foxglove,
 )
 from smms.live.messages import Command, Kind, Message, Sender, SessionKey, encode  # noqa: E402
-from smms.live.recording import SCHEMAS, Recorder, iter_records, read_schemas  # noqa: E402
+from smms.live.recording import (  # noqa: E402
+    SCHEMAS,
+    Recorder,
+    iter_records,
+    message_record,
+    read_schemas,
+)
 from smms.live.run import LiveRun  # noqa: E402
 from smms.live.transport import Keys, Transport, TransportConfig, free_port, loopback  # noqa: E402
 from smms.scenario import load_scenario  # noqa: E402

@@ -39,13 +39,12 @@ from __future__ import annotations
 
 import ipaddress
 import json
-import math
 import threading
 import time
 from collections.abc import Callable
 from typing import Any
 
-from smms.live.recording import SCHEMAS, topic
+from smms.live.recording import SCHEMAS, message_record, topic
 
 DEFAULT_PORT = 8765
 #: the WebSocket subprotocol foxglove-sdk 0.30 accepts (the older ``foxglove.websocket.v1`` of
@@ -97,18 +96,6 @@ def channel_topics(N: int) -> dict[str, str]:  # noqa: N803 - the paper's N
         out[topic(node, "rx")] = "smms.Message"
         out[topic(node, "drops")] = "smms.Drop"
     return out
-
-
-def message_record(t: float, key: str, msg: Any, latency: float | None = None) -> dict:
-    """A message's record, field for field as :meth:`smms.live.recording.Recorder.message`
-    writes it (``latency`` for received messages)."""
-    rec = {"t": float(t), "key": key, "kind": msg.kind.name.lower(), "sender": msg.sender,
-           "seq": msg.seq, "t_send": msg.t_send, "step": msg.step, "slave": msg.slave,
-           "x": [float(a) for a in msg.x]}
-    if latency is not None:
-        lat = float(latency)
-        rec["latency"] = lat if math.isfinite(lat) else None
-    return rec
 
 
 class RunClock:

@@ -86,6 +86,18 @@ def _finite(v: float) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def message_record(t: float, key: str, msg, latency: float | None = None) -> dict:
+    """The record of a :class:`~smms.live.messages.Message` on a ``tx``/``rx`` channel (the
+    layout of the ``smms.Message`` schema; ``latency`` for received messages, non-finite
+    written as null) — shared by the recordings and the Foxglove live view."""
+    rec = {"t": float(t), "key": key, "kind": msg.kind.name.lower(), "sender": msg.sender,
+           "seq": msg.seq, "t_send": msg.t_send, "step": msg.step, "slave": msg.slave,
+           "x": [float(a) for a in msg.x]}
+    if latency is not None:
+        rec["latency"] = _finite(float(latency))
+    return rec
+
+
 class Recorder:
     """Writes one node's MCAP file (thread-safe; context manager, :meth:`close` flushes).
 
@@ -182,12 +194,7 @@ class Recorder:
         at run time ``t``."""
         if direction not in ("tx", "rx"):
             raise ValueError(f"recorder message direction {direction!r}: must be tx or rx")
-        rec = {"t": float(t), "key": key, "kind": msg.kind.name.lower(), "sender": msg.sender,
-               "seq": msg.seq, "t_send": msg.t_send, "step": msg.step, "slave": msg.slave,
-               "x": [float(a) for a in msg.x]}
-        if latency is not None:
-            rec["latency"] = _finite(float(latency))
-        self._write(direction, t, rec)
+        self._write(direction, t, message_record(t, key, msg, latency))
 
     def event(self, t: float, kind: str, *, agent: int = -1, slave: int = -1,
               info: str = "") -> None:
