@@ -266,6 +266,13 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
         loop = lv["nodes"][name]["loop"]
         assert loop["steps"] > 0 and loop["work_p50"] <= loop["work_p99"] <= loop["work_max"]
         assert 0 <= loop["deadline_misses"] <= loop["steps"]
+        # the default real-time measures: in effect, or each refusal named (docs/realtime.md)
+        m = loop["measures"]
+        assert m["gc"] == "freeze" and m["spin_us"] == 0
+        if m["sched"] == "fifo":
+            assert m["priority"] == 10 and m["others_priority"] == 5
+        else:
+            assert m["refused"], m
     assert lv["links"]["forward"]["lost"] + lv["links"]["backward"]["lost"] > 0
     assert lv["rejected"].get("replayed", 0) + lv["rejected"].get("forged", 0) > 0
     ch = lv["channels"][live.keys.gw_pick_net]

@@ -45,6 +45,16 @@ def _positive(text: str) -> float:
     return v
 
 
+def _fifo(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: not an integer priority") from None
+    if not 0 <= v <= 99:
+        raise argparse.ArgumentTypeError(f"{v}: a SCHED_FIFO priority is 1..99 (0: off)")
+    return v
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a dotted scenario key (repeatable)")
@@ -55,6 +65,13 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=_positive, default=60.0, metavar="S",
                    help="longest wait for a node or the clock (default 60)")
     p.add_argument("--no-record", action="store_true", help="write no MCAP recordings")
+    p.add_argument("--rt-priority", type=_fifo, default=10, metavar="P",
+                   help="real time: SCHED_FIFO priority of each node's control loop (1-99; "
+                        "0: normal scheduling; default 10; without the permission the node "
+                        "runs normally and its report says so; docs/realtime.md)")
+    p.add_argument("--rt-others-priority", type=_fifo, default=5, metavar="Q",
+                   help="real time: SCHED_FIFO priority of the node's other threads (Zenoh, "
+                        "callbacks) while the loop runs (0: normal; default 5)")
 
 
 def _fox_port(text: str) -> int:
@@ -155,7 +172,8 @@ def cmd_node(args) -> int:
                         slaves=tuple(args.slaves), slave_processes=args.slave_processes or 0,
                         lockstep=args.lockstep, t0=args.t0, absent_after=args.absent_after,
                         tag=args.tag, record=not args.no_record, timeout=args.timeout,
-                        paused_s=args.paused_s)
+                        paused_s=args.paused_s, rt_priority=args.rt_priority,
+                        rt_others_priority=args.rt_others_priority)
         if not spec.slave_processes:
             spec.slave_processes = load_spec_scenario(spec).N
         sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
@@ -244,7 +262,9 @@ def cmd_live(args) -> int:
         live = LiveRun(args.scenario or "paper-etc", overrides, lockstep=args.lockstep,
                        nodes_dir=nodes_dir, slaves_per_process=args.slaves_per_process,
                        absent_after=args.absent_after, run=args.run,
-                       record=not args.no_record, timeout=args.timeout)
+                       record=not args.no_record, timeout=args.timeout,
+                       rt_priority=args.rt_priority,
+                       rt_others_priority=args.rt_others_priority)
     except (ValueError, ScenarioError) as exc:
         return _err(str(exc))
     if not args.json:
@@ -338,6 +358,7 @@ def human_summary(s: dict) -> str:
                          f"({100 * lp['miss_fraction']:.2f} %)")
         else:
             lines.append(f"{name:<11} {nd['steps']:>5}  (event-driven or lockstep)")
+    lines += scheduling_lines(lv["nodes"])
     lines.append("channel                         sent  recv  rejected  latency p50/p99 (ms)")
     for key, ch in sorted(lv["channels"].items()):
         lat = ch["latency"]
@@ -349,6 +370,28 @@ def human_summary(s: dict) -> str:
         lines.append("netem " + "; ".join(f"{d}: {v}" for d, v in lv["links"].items()))
     lines += command_lines(lv.get("commands"))
     return "\n".join(lines)
+
+
+def scheduling_lines(nodes: dict) -> list[str]:
+    """What real-time measures the loops ran with (RealtimeLoop's ``measures``), once when
+    every node had the same, else per node; refusals always named."""
+    seen = {}
+    for name, nd in nodes.items():
+        m = (nd.get("loop") or {}).get("measures")
+        if m:
+            sched = (f"SCHED_FIFO {m['priority']}" if m.get("sched") == "fifo" else
+                     "normal scheduling")
+            if m.get("others_priority"):
+                sched += f", other threads FIFO {m['others_priority']}"
+            sched += f", GC {m.get('gc')}, spin {m.get('spin_us', 0):g} µs"
+            if m.get("refused"):
+                sched += f" (refused: {'; '.join(map(str, m['refused']))})"
+            seen[name] = sched
+    if not seen:
+        return []
+    if len(set(seen.values())) == 1:
+        return [f"loops      {next(iter(seen.values()))} (docs/realtime.md)"]
+    return [f"loop {name:<6} {v}" for name, v in seen.items()]
 
 
 def command_lines(cmds: dict | None) -> list[str]:

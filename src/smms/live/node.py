@@ -90,6 +90,10 @@ class NodeSpec:
     paused_s : float
         Real time: seconds the run has been paused before this node joins (a restarted
         incarnation starts at step (wall − t0 − paused_s)/dt, where the others are).
+    rt_priority, rt_others_priority : int
+        Real time: SCHED_FIFO priorities of the control loop's thread and of the process's
+        other threads while it runs (0: normal scheduling); refused ones are reported in
+        the loop's ``measures`` (:class:`smms.live.clock.RealtimeLoop`, docs/realtime.md).
     """
 
     role: str
@@ -107,6 +111,8 @@ class NodeSpec:
     record: bool = True
     timeout: float = 60.0
     paused_s: float = 0.0
+    rt_priority: int = 10
+    rt_others_priority: int = 5
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
@@ -497,7 +503,9 @@ class Node:
             self.init_phase()
         else:
             self.join_phase(start)
-        self.loop = RealtimeLoop(self.dt, self._tick)
+        spec = self.spec
+        self.loop = RealtimeLoop(self.dt, self._tick, priority=spec.rt_priority or None,
+                                 others_priority=spec.rt_others_priority or None)
         watcher = threading.Thread(target=self._watch_pause, name="pause", daemon=True)
         watcher.start()
         try:

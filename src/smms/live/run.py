@@ -126,6 +126,9 @@ class LiveRun:
         MCAP recordings.
     timeout : float
         Seconds any wait may take (start, clock progress, shutdown).
+    rt_priority, rt_others_priority : int
+        Real time: SCHED_FIFO priorities of every node's loop thread and its other threads
+        (0: normal scheduling; :class:`smms.live.node.NodeSpec`).
     extra_lockstep_nodes : sequence of int
         Sender ids of further lockstep participants (a test's packet injector).
     extra_sessions : sequence of str
@@ -136,6 +139,7 @@ class LiveRun:
     def __init__(self, scenario: str, overrides: Sequence[str] = (), *, lockstep: bool = False,
                  nodes_dir: str | Path, slaves_per_process: int = 1, absent_after: float = 0.1,
                  run: str | None = None, record: bool = True, timeout: float = 60.0,
+                 rt_priority: int = 10, rt_others_priority: int = 5,
                  extra_lockstep_nodes: Sequence[int] = (),
                  extra_sessions: Sequence[str] = ()) -> None:
         from smms.scenario import load_scenario
@@ -151,6 +155,8 @@ class LiveRun:
         self.keys = Keys(self.run_name)
         self.record = bool(record)
         self.timeout = float(timeout)
+        self.rt_priority = int(rt_priority)
+        self.rt_others_priority = int(rt_others_priority)
         self.extra = [int(i) for i in extra_lockstep_nodes]
         self.key: SessionKey = generate_key()
         self._keydir = Path(tempfile.mkdtemp(prefix="smms-key-"))  # 0700
@@ -211,6 +217,8 @@ class LiveRun:
             cmd += ["--paused-s", repr(paused_s)]
         if not self.record:
             cmd.append("--no-record")
+        cmd += ["--rt-priority", str(self.rt_priority),
+                "--rt-others-priority", str(self.rt_others_priority)]
         return cmd
 
     def _spawn(self, name: str, **kw) -> subprocess.Popen:
