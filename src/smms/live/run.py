@@ -569,14 +569,19 @@ def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_tim
             if st in xh:
                 d = np.asarray(xh[st]).reshape(N, n) - full[r, 1:, 2 * n:3 * n]
                 net[r] = np.linalg.norm(d, axis=1)
-        nmax = np.nanmax(net, axis=1) if L else np.zeros(0)
-        nmean = np.nanmean(net, axis=1) if L else np.zeros(0)
+        seen = ~np.all(np.isnan(net), axis=1)  # rows the gateway logged (absent: NaN)
+        nmax = np.full(L, np.nan)
+        nmean = np.full(L, np.nan)
+        nmax[seen] = np.nanmax(net[seen], axis=1)
+        nmean[seen] = np.nanmean(net[seen], axis=1)
         extra = {"net_err_max": nmax, "net_err_mean": nmean}
+        ok = nmax[seen]
         summary["network_error"] = {
-            "max": float(np.nanmax(nmax)) if L else None,
-            "mean": float(np.nanmean(nmean)) if L else None,
-            "rms_of_max": float(math.sqrt(np.nanmean(nmax ** 2))) if L else None,
-            "final_max": float(nmax[-1]) if L else None}
+            "max": float(ok.max()) if ok.size else None,
+            "mean": float(nmean[seen].mean()) if ok.size else None,
+            "rms_of_max": float(math.sqrt(np.mean(ok ** 2))) if ok.size else None,
+            "final_max": float(nmax[-1]) if L and seen[-1] else None,
+            "rows_without_gateway_log": int(L - int(seen.sum()))}
     return Result(scenario=sc, t=t, q=sel[:, :, :n].copy(), dq=sel[:, :, n:2 * n].copy(),
                   x=sel[:, :, 2 * n:3 * n].copy(), dx=sel[:, :, 3 * n:4 * n].copy(),
                   theta_hat=sel[:, :, 4 * n:width].copy(), tau=sel[:, :, width:].copy(),
