@@ -493,12 +493,17 @@ class LockstepCoordinator:
         Re-publish the current STEP after this many seconds without progress.
     settle : float
         Seconds to wait after the last HELLO before step 0.
+    gate : threading.Event, optional
+        While clear, no further STEP is issued (a pause between two steps; the timeout of the
+        next step's wait starts after the resume, so a pause is not a stall).
     """
 
     def __init__(self, transport, keys, key: SessionKey, nodes: Sequence[int], *,
-                 timeout: float = 10.0, resend: float = 0.5, settle: float = 0.2) -> None:
+                 timeout: float = 10.0, resend: float = 0.5, settle: float = 0.2,
+                 gate: threading.Event | None = None) -> None:
         if not nodes:
             raise ValueError("lockstep: no nodes")
+        self.gate = gate  # clear: no STEP is issued (the console's pause)
         self.nodes = {int(i): _NodeState() for i in nodes}
         self.timeout, self.resend, self.settle = float(timeout), float(resend), float(settle)
         self._cv = threading.Condition()
@@ -563,6 +568,9 @@ class LockstepCoordinator:
                        f"{sorted(i for i, s in self.nodes.items() if not s.hello)}")
         time.sleep(self.settle)
         for k in range(int(n_steps)):
+            while self.gate is not None and not self.gate.wait(0.1):
+                pass  # paused between two steps; each wait's timeout starts after the resume
+
             def publish(k=k):
                 self._pub.send(Kind.CONTROL, command=int(Command.STEP), step=k)
             publish()

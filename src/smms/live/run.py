@@ -59,36 +59,10 @@ def warm_kernels(sc) -> None:
 
 def pausable_coordinator(resumed: threading.Event, *args, **kwargs):
     """A :class:`smms.live.clock.LockstepCoordinator` that issues no STEP while ``resumed``
-    is clear (the console's ``pause`` in lockstep): between two steps it waits for the
-    event; the timeout counts from the resume, so a pause is no stall. (The protocol is the
-    clock's; only the gate between steps is added here.)"""
-    from smms.live.clock import LockstepCoordinator, LockstepStats
-    from smms.live.messages import Command, Kind
+    is clear (the console's ``pause`` in lockstep): its ``gate``."""
+    from smms.live.clock import LockstepCoordinator
 
-    class _Pausable(LockstepCoordinator):
-        def run(self, n_steps: int) -> LockstepStats:
-            t_start = time.monotonic()
-            resends = 0
-            with self._cv:
-                self._wait(lambda: all(s.hello for s in self.nodes.values()),
-                           lambda: "no HELLO from nodes "
-                           f"{sorted(i for i, s in self.nodes.items() if not s.hello)}")
-            time.sleep(self.settle)
-            for k in range(int(n_steps)):
-                while not resumed.wait(0.1):  # paused: no STEP until resumed
-                    pass
-
-                def publish(k=k):
-                    self._pub.send(Kind.CONTROL, command=int(Command.STEP), step=k)
-                publish()
-                with self._cv:
-                    resends += self._wait(lambda k=k: self._balanced(k),
-                                          lambda k=k: self._pending(k), on_resend=publish)
-            self._pub.send(Kind.CONTROL, command=int(Command.STOP), step=int(n_steps))
-            return LockstepStats(int(n_steps), time.monotonic() - t_start, resends,
-                                 self.receiver.total_rejected)
-
-    return _Pausable(*args, **kwargs)
+    return LockstepCoordinator(*args, gate=resumed, **kwargs)
 
 
 def child_env() -> dict[str, str]:
