@@ -52,6 +52,17 @@ def _same_as_run(res, preset: str, over: dict) -> None:
     assert np.array_equal(res.q, e.q) and np.array_equal(res.sync_max, e.sync_max)
 
 
+def _run_through(live: LiveRun):
+    """Start a live run, run its clock to the end, stop every process; the Result."""
+    try:
+        live.start()
+        live.run_clock()
+        live.wait(TIMEOUT)
+    finally:
+        live.close()
+    return live.result()
+
+
 def _lockstep(tmp_path, preset: str, over: dict, **kw):
     sets = [f"{k}={json.dumps(v)}" for k, v in over.items()]  # TOML values
     live = LiveRun(preset, sets, lockstep=True, nodes_dir=tmp_path / "nodes",
@@ -63,13 +74,7 @@ def test_lockstep_etc_equals_smms_run_and_mcap(tmp_path):
     """paper-etc (N = 3, sine delays both ways) as six processes on the lockstep clock."""
     over = {"duration": 0.4}
     live = _lockstep(tmp_path, "paper-etc", over)
-    try:
-        live.start()
-        live.run_clock()
-        live.wait(TIMEOUT)
-    finally:
-        live.close()
-    res = live.result()
+    res = _run_through(live)
     _same_as_run(res, "paper-etc", over)
     s = res.summary
     assert s["live"]["mode"] == "lockstep" and s["live"]["rejected"] == {}
@@ -117,27 +122,13 @@ _CHATTY = {"duration": 1.0, "trigger.c_m": 0.001, "trigger.c_s": 0.001,
 def test_lockstep_trigger_families_equal_smms_run(tmp_path, preset, over):
     """Trigger families in the nodes (per-agent η and last-event times in AgentKernels; the
     master's last send, a slave's last instant): lockstep equals smms run bit for bit."""
-    live = _lockstep(tmp_path, preset, over)
-    try:
-        live.start()
-        live.run_clock()
-        live.wait(TIMEOUT)
-    finally:
-        live.close()
-    _same_as_run(live.result(), preset, over)
+    _same_as_run(_run_through(_lockstep(tmp_path, preset, over)), preset, over)
 
 
 def test_lockstep_serial_chain_equals_smms_run(tmp_path):
     """ur5-etc (6-DOF chains through the robot-generic engine, N = 2) on the lockstep clock."""
     over = {"duration": 0.2}
-    live = _lockstep(tmp_path, "ur5-etc", over)
-    try:
-        live.start()
-        live.run_clock()
-        live.wait(TIMEOUT)
-    finally:
-        live.close()
-    _same_as_run(live.result(), "ur5-etc", over)
+    _same_as_run(_run_through(_lockstep(tmp_path, "ur5-etc", over)), "ur5-etc", over)
 
 
 class Injector:
@@ -250,13 +241,7 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
     sets = ["duration=1.5", "network.faults.loss=0.1", "network.faults.duplicate=0.05",
             "network.faults.reorder=0.05", "network.faults.corrupt=0.05"]
     live = LiveRun("paper-etc", sets, nodes_dir=tmp_path / "nodes", timeout=TIMEOUT)
-    try:
-        live.start()
-        live.run_clock()
-        live.wait(TIMEOUT)
-    finally:
-        live.close()
-    res = live.result()
+    res = _run_through(live)
     s = res.summary
     assert s["status"] == "ok"
     assert s["final_sync_error"] < 0.8 * s["sync_error_initial"]
