@@ -61,6 +61,12 @@ def _run_time(page) -> float:
                          " || 0")
 
 
+def _loop_counts(page) -> dict[str, tuple[int, int]]:
+    """{node: (misses, steps)} of the counters' per-node deadline-miss row."""
+    return {m[1]: (int(m[2]), int(m[3])) for m in re.finditer(
+        r"\b(master|slave\d+|gateway) (\d+)/(\d+)", page.inner_text("#counters"))}
+
+
 def _lost_forward(page) -> int:
     m = re.search(r"lost_forward (-?\d+)", page.inner_text("#counters"))
     return int(m[1]) if m else 0
@@ -127,6 +133,13 @@ def _drive(page, srv, sc, clock, tmp_path) -> None:
     for lab in ("m", "s1", "s2", "s3"):  # every slave appears
         assert page.locator(f".agent[data-agent='{lab}'] canvas").count() == 1
     assert page.locator("#sync-now [data-slave]").count() == sc.N
+    # the nodes' loops report while the run goes on: steps and deadline misses per node
+    loops = _poll(lambda: _loop_counts(page), lambda d: len(d) == sc.N + 2 and all(
+        st > 0 for _, st in d.values()), 10.0, "every loop's status on the page")
+    assert all(0 <= m <= st for m, st in loops.values()), loops
+    per = re.search(r"sent / periodic \(saved\): fwd, bwd\s+(\d+) / (\d+)",
+                    page.inner_text("#counters"))
+    assert per and 0 < int(per[1]) <= int(per[2]) + 1, page.inner_text("#counters")
     # the team synchronizing before the drag (the virtual systems' error decays from ≈ 1
     # rad): the largest read-out over 0.5 s once it is below 0.15
     _poll(lambda: max(_sync(page)), lambda v: v < 0.15, 30.0, "the team to synchronize")

@@ -30,9 +30,6 @@ authenticates, validates and refuses replays; a node needs only it.
 
 from __future__ import annotations
 
-import hashlib
-import hmac
-import json
 import math
 import threading
 import time
@@ -160,10 +157,9 @@ def validate(obj: Any, *, n: int | None = None, N: int | None = None) -> dict[st
 
 def encode_command(body: dict[str, Any], key: Any) -> bytes:
     """``json(body) ‖ HMAC-SHA256(key, json(body))`` (``key``: a SessionKey or raw bytes)."""
-    raw = json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
-    mac = key.mac(raw) if hasattr(key, "mac") else hmac.new(bytes(key), raw,
-                                                             hashlib.sha256).digest()
-    return raw + mac
+    from smms.live.messages import encode_signed_json
+
+    return encode_signed_json(body, key)
 
 
 class CommandReceiver:
@@ -194,11 +190,6 @@ class CommandReceiver:
         self.last_error = ""
         self._lock = threading.Lock()
 
-    def _mac(self, raw: bytes) -> bytes:
-        k = self._key
-        return k.mac(raw) if hasattr(k, "mac") else hmac.new(bytes(k), raw,
-                                                             hashlib.sha256).digest()
-
     def accept(self, data: bytes) -> dict[str, Any] | str:
         """The validated command (with ``seq`` and ``t``), or the reason it was refused."""
         with self._lock:
@@ -208,13 +199,12 @@ class CommandReceiver:
             return reason
 
     def _accept(self, data: bytes) -> dict[str, Any] | str:
-        if len(data) <= MAC_BYTES or len(data) > MAX_PACKET:
-            return "truncated"
-        raw, mac = data[:-MAC_BYTES], data[-MAC_BYTES:]
-        if not hmac.compare_digest(self._mac(raw), mac):
-            return "forged"
+        from smms.live.messages import decode_signed_json
+
+        obj = decode_signed_json(data, self._key, MAX_PACKET)
+        if isinstance(obj, str):
+            return obj
         try:
-            obj = json.loads(raw)
             seq = obj["seq"]
             t = float(obj["t"])
             if obj.get("v") != PROTOCOL_VERSION or not isinstance(seq, int):

@@ -22,6 +22,7 @@ rejections per key plus ``lost`` = sent − delivered on each link.
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from collections import deque
@@ -34,6 +35,13 @@ from smms.console.feeds import MAX_SLAVES_SHOWN, Feed, scenario_meta
 from smms.result import json_safe
 
 RATE_WINDOW = 1.0  # s, sliding window of the live rates
+
+
+def periodic_count(sc: Any, t: float) -> int:
+    """Packets a periodic scheme would have sent per channel by run time t: one at t = 0 and
+    one every h (the saving of Algorithm 2 is measured against it)."""
+    h = sc.h_steps * sc.dt
+    return int(math.floor(t / h + 1e-9)) + 1 if t >= 0 else 0
 
 
 class LiveFeed(Feed):
@@ -101,6 +109,10 @@ class LiveFeed(Feed):
             rx = Receiver(key, max_age=None)
             self.receivers[name] = rx
             transport.subscriber(key_expr, rx, callback=handler)
+        from smms.live.status import StatusReceiver, status_key
+
+        self.status = StatusReceiver(key)  # the nodes' loop status (deadline misses)
+        transport.subscribe_raw(status_key(run), self.status.accept)
 
     # ------------------------------------------------------------------ handlers
     def _mark(self, what: str, now: float) -> None:
@@ -206,7 +218,12 @@ class LiveFeed(Feed):
                  for name, rx in self.receivers.items()}
         drops["lost_forward"] = counts["forward_sent"] - counts["forward_delivered"]
         drops["lost_backward"] = counts["backward_sent"] - counts["backward_delivered"]
+        if any(self.status.rejected.values()):
+            drops["status"] = dict(self.status.rejected)
+        loops = {name: {f: st[f] for f in ("steps", "misses", "skipped", "paused")}
+                 for name, st in sorted(self.status.snapshot().items())}
         return json_safe({"t": t, "pose": {k: np.round(v, 6) for k, v in pose.items()},
                           "sync": sync, "counts": counts, "picks": picks,
                           "recent_picks": recent, "rates": rates, "latency": lat,
-                          "drops": drops})
+                          "drops": drops, "loops": loops,
+                          "periodic": periodic_count(sc, t)})

@@ -375,6 +375,7 @@ class RealtimeLoop:
         self._stop = threading.Event()
         self._cv = threading.Condition(threading.RLock())  # held while a step runs
         self._paused = False
+        self._rec: _Record | None = None
 
     def stop(self) -> None:
         """Ask a running loop to return after its current step (thread-safe, not blocking)."""
@@ -403,9 +404,17 @@ class RealtimeLoop:
         """Whether the loop is paused."""
         return self._paused
 
+    def progress(self) -> tuple[int, int, int]:
+        """(steps run, deadline misses, skipped steps) so far in the current or last run
+        (thread-safe reads of counters only the loop's thread writes)."""
+        rec = self._rec
+        if rec is None:
+            return 0, 0, 0
+        return int(rec.i), int(rec.misses), int(rec.skipped)
+
     def run(self, n_steps: int) -> LoopStats:
         """Run steps 0 … ``n_steps`` − 1 (or until :meth:`stop`) and return their timing."""
-        rec = _Record(int(n_steps))
+        rec = self._rec = _Record(int(n_steps))
         undo: list[Callable[[], None]] = []
         gc_in_effect = _GcGuard.enter(self.gc_policy)
         try:

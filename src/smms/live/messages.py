@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import json
 import math
 import os
 import secrets
@@ -44,6 +45,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -323,6 +325,36 @@ def decode(data: bytes | bytearray | memoryview, key: SessionKey, *,
     values = fs.unpack_from(buf, HEADER_SIZE + 8 * n)
     fields = {name: int(v) for (name, _), v in zip(KIND_FIELDS[kind], values, strict=True)}
     return Message(kind, sender, seq, t_send, x, **fields)
+
+
+# --------------------------------------------------------------------------- signed JSON
+def _mac_with(key: Any, raw: bytes) -> bytes:
+    """HMAC-SHA256 under a :class:`SessionKey` or raw key bytes."""
+    return key.mac(raw) if hasattr(key, "mac") else hmac.new(bytes(key), raw,
+                                                             hashlib.sha256).digest()
+
+
+def encode_signed_json(body: dict[str, Any], key: Any) -> bytes:
+    """``json(body) ‖ HMAC-SHA256(key, json(body))``: the packet of the console's commands
+    (docs/console.md) and of the nodes' status (:mod:`smms.live.status`)."""
+    raw = json.dumps(body, separators=(",", ":"), allow_nan=False).encode()
+    return raw + _mac_with(key, raw)
+
+
+def decode_signed_json(data: bytes, key: Any, max_size: int) -> dict[str, Any] | str:
+    """The JSON object of a signed packet, or why it is refused: ``truncated`` (no room for
+    the MAC, or longer than ``max_size``), ``forged`` (MAC), ``malformed`` (not a JSON
+    object)."""
+    if len(data) <= MAC_SIZE or len(data) > max_size:
+        return "truncated"
+    raw, mac = bytes(data[:-MAC_SIZE]), bytes(data[-MAC_SIZE:])
+    if not hmac.compare_digest(_mac_with(key, raw), mac):
+        return "forged"
+    try:
+        obj = json.loads(raw)
+    except ValueError:
+        return "malformed"
+    return obj if isinstance(obj, dict) else "malformed"
 
 
 class ReplayWindow:

@@ -27,6 +27,7 @@ from smms.live.messages import (
     Sender,
     SessionKey,
 )
+from smms.live.status import StatusPublisher
 from smms.live.transport import Keys, Transport, TransportConfig
 
 ROLES = ("master", "slave", "gateway", "netem")
@@ -508,11 +509,14 @@ class Node:
                                  others_priority=spec.rt_others_priority or None)
         watcher = threading.Thread(target=self._watch_pause, name="pause", daemon=True)
         watcher.start()
+        status = StatusPublisher(self.tr, self.spec.run, self.spec.file_stem, self.key,
+                                 self.loop).start()
         try:
             st = self.loop.run(self.n_steps + 1 - start)
         finally:
             self._loop_done.set()
             watcher.join(1.0)
+            status.close()
         self.loop_stats = st.as_dict()
         self.stop_event.wait(LINGER)  # late packets of the others are still counted
         if self.stop_event.is_set() and self.status == "ok":

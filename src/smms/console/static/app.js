@@ -205,9 +205,12 @@ function counters() {
     rows.push(["drops by kind", "0 (offline: no faults)"]);
     rows.push(["deadline misses", "n/a (offline)"]);
   } else if (S.snap) {
-    const c = S.snap.counts, d = S.snap.drops, lat = S.snap.latency;
+    const c = S.snap.counts, d = S.snap.drops, lat = S.snap.latency, per = S.snap.periodic;
+    const pct = (v) => (per ? (100 * (1 - v / per)).toFixed(1) + " %" : "–");
     rows.push(["forward sent / delivered", `${c.forward_sent} / ${c.forward_delivered}`]);
     rows.push(["backward picks sent / delivered", `${c.backward_sent} / ${c.backward_delivered}`]);
+    rows.push(["sent / periodic (saved): fwd, bwd",
+               `${c.forward_sent} / ${per} (${pct(c.forward_sent)}), ${c.backward_sent} / ${per} (${pct(c.backward_sent)})`]);
     rows.push(["slave reports", `${c.reports}`]);
     rows.push(["TOD/RR picks per slave", S.snap.picks.join(" / ")]);
     const kinds = [];
@@ -217,7 +220,10 @@ function counters() {
     }
     rows.push(["drops by kind", kinds.join(", ") || "0"]);
     rows.push(["one-way latency fwd / bwd (median)", `${fmt(lat.forward)} / ${fmt(lat.backward)} s`]);
-    rows.push(["deadline misses", "n/a (reported by the nodes at the end)"]);
+    const loops = Object.entries(S.snap.loops || {});
+    rows.push(["deadline misses (per node loop)", loops.length
+      ? loops.map(([k, v]) => `${k} ${v.misses}/${v.steps}` + (v.skipped ? ` +${v.skipped} skipped` : "")).join(", ")
+      : "– (no node status yet; lockstep has no deadlines)"]);
   }
   $("counters").tBodies[0].innerHTML = rows.map((r, k) => `<tr data-row="${k}"><th>${r[0]}</th><td>${r[1]}</td></tr>`).join("");
 }
