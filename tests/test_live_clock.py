@@ -1,5 +1,5 @@
-"""The runtime's clocks (smms.live.clock): the lockstep protocol with dummy nodes exchanging
-counters over real Zenoh, and the real-time loop's timing statistics."""
+"""The runtime's clocks (smms.live.coordinator, smms.live.clock): the lockstep protocol with
+dummy nodes exchanging counters over real Zenoh, and the real-time loop's timing statistics."""
 
 from __future__ import annotations
 
@@ -12,11 +12,11 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
 
-from smms.live.clock import (  # noqa: E402
+from smms.live.clock import RealtimeLoop  # noqa: E402
+from smms.live.coordinator import (  # noqa: E402
     LockstepCoordinator,
     LockstepNode,
     LockstepTimeout,
-    RealtimeLoop,
 )
 from smms.live.messages import (  # noqa: E402
     SENDER_COORDINATOR,

@@ -21,7 +21,7 @@ import pytest
 pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
 pytest.importorskip("mcap", reason="mcap is not installed (the 'live' extra)")
 
-from smms.live.clock import LockstepNode  # noqa: E402
+from smms.live.coordinator import LockstepNode  # noqa: E402
 from smms.live.messages import (  # noqa: E402
     Kind,
     Message,

@@ -189,7 +189,7 @@ def _coordinate(args, key, tcfg) -> int:
     import threading
     import time
 
-    from smms.live.clock import announce_start
+    from smms.live.coordinator import announce_start
     from smms.live.nodes import lockstep_steps, node_id, node_name
     from smms.live.operator import CommandInbox, PauseState
     from smms.live.run import pausable_coordinator, slave_groups

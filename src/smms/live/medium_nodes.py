@@ -242,7 +242,7 @@ class NetemNode(Node):
         self.steps_done = max(0, (self.fwd.node.done_step - 1) // 2)
 
     def _run_realtime(self) -> None:
-        from smms.live.clock import await_start
+        from smms.live.coordinator import await_start
         from smms.live.netem import Forwarder
 
         if self.t0 is None:

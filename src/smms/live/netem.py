@@ -337,13 +337,13 @@ class LockstepForwarder:
     the receiver rejects it). A packet that arrives *during* a delivery phase, after this
     node's release, and is already due (the gateway's pick of instant n on a link whose delay
     T(t_n) is 0) is forwarded at once and its deliveries are reported with the arrival
-    (:meth:`smms.live.clock.LockstepNode.note_received`), so zero delays keep the engine's
+    (:meth:`smms.live.coordinator.LockstepNode.note_received`), so zero delays keep the engine's
     step. Links should use ``tol = 1e-9·dt`` to reproduce the engine's step cutoff.
 
     Parameters
     ----------
     transport, keys, key
-        As for :class:`smms.live.clock.LockstepNode`.
+        As for :class:`smms.live.coordinator.LockstepNode`.
     node_id : int
         Its sender id on the control keys (e.g. ``SENDER_NETEM``).
     routes : sequence of Route
@@ -366,7 +366,7 @@ class LockstepForwarder:
                  on_packet: Callable[[Route, float, bytes, int], None] | None = None,
                  on_forward: Callable[[Route, float, bytes], None] | None = None,
                  on_step: Callable[[int], None] | None = None) -> None:
-        from smms.live.clock import LockstepNode
+        from smms.live.coordinator import LockstepNode
 
         if not dt > 0:
             raise ValueError(f"dt = {dt}: must be > 0")

@@ -445,7 +445,7 @@ class Node:
             self._step_cmds = tuple(c for c in handlers if c != "pause")
 
     def _run_lockstep(self) -> None:
-        from smms.live.clock import LockstepNode
+        from smms.live.coordinator import LockstepNode
 
         self.lockstep_node = LockstepNode(self.tr, self.keys, self.key, self.id,
                                           self.on_lockstep)
@@ -456,7 +456,7 @@ class Node:
         self.lockstep_node.join(2.0)
 
     def watch_lockstep(self, node: Any) -> None:
-        """Wait for a :class:`smms.live.clock.LockstepNode` to stop; raise its error, or a
+        """Wait for a :class:`smms.live.coordinator.LockstepNode` to stop; raise its error, or a
         TimeoutError after ``timeout`` s without a step — not counting a console pause
         (``pause`` commands are applied here every 0.2 s; in lockstep they hold nothing)."""
         last, last_t = -2, time.monotonic()
@@ -472,7 +472,7 @@ class Node:
                                    f"(last step {last}); is the coordinator running?")
 
     def _run_realtime(self) -> None:
-        from smms.live.clock import await_start
+        from smms.live.coordinator import await_start
 
         if self.t0 is None:
             t0 = await_start(self.tr, self.keys, self.key, self.id, timeout=self.spec.timeout,

@@ -35,7 +35,7 @@ are run time t = wall − t0 (one machine, or synchronised clocks).
 
 Each node writes ``<node>.mcap`` (:mod:`smms.live.recording`) and ``<node>.json`` (its report:
 final states, events, log rows, loop timing, channel counters) into its output directory;
-:func:`smms.live.run.merge_reports` turns the reports into a :class:`smms.result.Result`.
+:func:`smms.live.merge.merge_reports` turns the reports into a :class:`smms.result.Result`.
 
 Every process consumes the operator console's commands it is the contract's consumer of
 (:mod:`smms.live.operator`), at a step boundary; its report lists what it applied and refused.

@@ -13,8 +13,6 @@ environment or in a log); only its fingerprint is printed.
 
 from __future__ import annotations
 
-import dataclasses
-import math
 import os
 import shutil
 import signal
@@ -29,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from smms.live.merge import live_stats, merge_reports  # noqa: F401 - re-exported
 from smms.live.messages import SessionKey, generate_key, write_key
 from smms.live.nodes import lockstep_steps, node_id, node_name, read_reports
 from smms.live.operator import PauseState, merge_command_reports
@@ -58,9 +57,9 @@ def warm_kernels(sc) -> None:
 
 
 def pausable_coordinator(resumed: threading.Event, *args, **kwargs):
-    """A :class:`smms.live.clock.LockstepCoordinator` that issues no STEP while ``resumed``
+    """A :class:`smms.live.coordinator.LockstepCoordinator` that issues no STEP while ``resumed``
     is clear (the console's ``pause`` in lockstep): its ``gate``."""
-    from smms.live.clock import LockstepCoordinator
+    from smms.live.coordinator import LockstepCoordinator
 
     return LockstepCoordinator(*args, gate=resumed, **kwargs)
 
@@ -312,7 +311,7 @@ class LiveRun:
 
     def start_realtime(self) -> float:
         """Wait for every node's HELLO and publish START; returns the epoch t0."""
-        from smms.live.clock import announce_start
+        from smms.live.coordinator import announce_start
 
         self.t0 = announce_start(self.tr, self.keys, self.key, self.node_ids(),
                                  timeout=self.timeout)
@@ -386,246 +385,3 @@ class LiveRun:
                                          "seconds": self.paused_total()}
         return res
 
-
-# --------------------------------------------------------------------------- merge
-def _ie(times: Sequence[float]) -> dict[str, Any]:
-    """Inter-event statistics as the engine accumulates them (sequential sum of t − last)."""
-    c = len(times)
-    if c < 2:
-        return {"count": c, "min": None, "mean": None, "max": None}
-    lo, hi, total = math.inf, -math.inf, 0.0
-    last = float(times[0])
-    for t in times[1:]:
-        d = float(t) - last
-        lo, hi, total, last = min(lo, d), max(hi, d), total + d, float(t)
-    return {"count": c, "min": lo, "mean": total / (c - 1), "max": hi}
-
-
-def _rows_by_step(rep: dict, k: int) -> dict[int, list[float]]:
-    out: dict[int, list[float]] = {}
-    for r in [*rep.get("incarnations", []), rep]:
-        steps = r.get("log_steps", [])
-        rows = r.get("log_rows", {}).get(str(k), [])
-        out.update(zip(steps, rows, strict=False))
-    return out
-
-
-def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_time: float,
-                  interrupted: bool = False, key_fingerprint: str | None = None,
-                  nodes_dir: Path | None = None):
-    """A :class:`smms.result.Result` with every field of ``smms run --json`` built from the
-    node reports as :meth:`smms.result.Result.from_state` builds it from the engine, plus
-    ``summary["live"]``: mode, per-node loop timing (p50/p99/max, deadline misses), per
-    channel packets sent/received/rejected and one-way latency, netem link counters, per
-    kind totals.
-
-    Raises
-    ------
-    ValueError
-        If the master's report is missing (the run produced nothing to merge).
-    """
-    from smms.result import EVENT_KINDS, Result, final_sync_errors, settling_time
-
-    if "master" not in reports:
-        raise ValueError("live run: no report from the master node (see its log)")
-    N, n, A = sc.N, sc.n, sc.N + 1
-    width = 4 * n + sc.p
-    agent_rep: dict[int, dict] = {}
-    for rep in reports.values():
-        for k in rep.get("agents", []):
-            agent_rep[int(k)] = rep
-    S = np.full((A, width), np.nan)
-    for k, rep in agent_rep.items():
-        S[k] = rep["final_state"][str(k)]
-    master = reports["master"]
-    gw = reports.get("gateway", {})
-    steps = int(master["steps"])
-    log_steps = list(master["log_steps"])
-    L = len(log_steps)
-    full = np.full((L, A, width + n), np.nan)
-    for k, rep in agent_rep.items():
-        rows = _rows_by_step(rep, k)
-        for r, st in enumerate(log_steps):
-            if st in rows:
-                full[r, k] = rows[st]
-    t = np.asarray(log_steps, dtype=float) * sc.dt
-    q = full[:, :, :n]
-    e2 = ((q[:, :1, :] - (q[:, 1:, :] - sc.offsets[None, 1:, :])) ** 2).sum(axis=2)
-    err = np.sqrt(e2)  # as the engine's log: sqrt of the summed squares, mean of e2 / N
-    sync_max = np.sqrt(np.nanmax(e2, axis=1)) if L else np.zeros(0)
-    sync_ms = np.nansum(e2, axis=1) / np.sum(np.isfinite(e2), axis=1) if L else np.zeros(0)
-    la = np.asarray(sc.log_agents, dtype=np.int64)
-    sel = full[:, la, :]
-
-    ctrl = [int(agent_rep[k]["control_updates"][str(k)]) if k in agent_rep else 0
-            for k in range(A)]
-    etc = sc.scheme == "etc"
-    ev: list[tuple[float, int, int, int]] = []
-    ctrl_ie = []
-    for k in range(A):
-        times = agent_rep[k]["control_times"][str(k)] if k in agent_rep else []
-        if etc:
-            ev += [(tt, k, 0, -1) for tt in times]
-            ctrl_ie.append(_ie(times))
-        else:  # an update at every step end (t = n·dt, as the engine's clock)
-            ctrl_ie.append(_ie([j * sc.dt for j in range(ctrl[k])]))
-    fwd_t = master.get("forward_times", [])
-    ev += [(tt, 0, 1, -1) for tt in fwd_t]
-    inst = gw.get("instants", [])
-    for tt, _step, picked in inst:
-        p = picked[0] + 1 if len(picked) == 1 else -2
-        ev += [(tt, p if p > 0 else -1, 2, p)]
-    ev.sort(key=lambda e: (e[0], e[2]))
-    events = {"t": np.array([e[0] for e in ev], dtype=float),
-              "agent": np.array([e[1] for e in ev], dtype=np.int64),
-              "kind": np.array([e[2] for e in ev], dtype=np.int64),
-              "slave": np.array([e[3] for e in ev], dtype=np.int64)}
-    fwd, bwd = len(fwd_t), len(inst)
-    periodic = steps // sc.h_steps + 1
-    errs = final_sync_errors(S, sc.offsets)
-    statuses = {name: r.get("status") for name, r in reports.items()}
-    if any(s == "diverged" for s in statuses.values()):
-        status = "diverged"
-    elif interrupted or any(s == "interrupted" for s in statuses.values()):
-        status = "interrupted"
-    elif any(s == "error" for s in statuses.values()):
-        status = "error"
-    else:
-        status = "ok"
-    picks = gw.get("picks", [0] * N)
-    summary: dict[str, Any] = {
-        "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
-        "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
-        "log_dt_effective": sc.log_every * sc.dt,
-        "status": status, "t_end": steps * sc.dt, "steps": steps,
-        "final_sync_error": float(np.nanmax(errs)) if N else 0.0,
-        "sync_error_rms": float(math.sqrt(np.nanmean(sync_ms))) if L else None,
-        "sync_error_max": float(np.nanmax(sync_max)) if L else None,
-        "sync_error_initial": float(sync_max[0]) if L else None,
-        "settling_time": settling_time(t, sync_max),
-        "control_updates": ctrl, "control_updates_total": int(sum(ctrl)),
-        "transmissions": {"forward": fwd, "backward": bwd},
-        "periodic_transmissions": periodic,
-        "transmissions_saved_pct": {"forward": 100.0 * (1 - fwd / periodic),
-                                    "backward": 100.0 * (1 - bwd / periodic)},
-        "control_updates_saved_pct": 100.0 * (1 - sum(ctrl) / (A * (steps + 1))),
-        "tod_picks": [int(v) for v in picks],
-        "min_inter_event": {"control": [d["min"] for d in ctrl_ie],
-                            "forward": _ie(fwd_t)["min"],
-                            "backward": _ie([i[0] for i in inst])["min"]},
-        "inter_event": {"control": ctrl_ie, "forward": _ie(fwd_t),
-                        "backward": _ie([i[0] for i in inst])},
-        "theta_error_final": np.linalg.norm(S[:, 4 * n:] - sc.theta, axis=1).tolist(),
-        "Q": gw.get("Q"), "events_logged": len(ev), "events_total": len(ev),
-        "events_truncated": False, "wall_time_s": wall_time,
-        "robot_steps_per_s": A * steps / wall_time if wall_time > 0 else None,
-    }
-    trig = sc.data["trigger"]
-    if "kind" in trig:  # the trigger families of the engine (the nodes run "paper")
-        summary["triggers"] = {"control": trig["kind"],
-                               "communication": trig.get("comm_kind", "paper")}
-    if gw.get("certificate") is not None:
-        summary["certificate"] = gw["certificate"]
-    errors = {name: r["error"] for name, r in reports.items() if r.get("error")}
-    if status == "diverged":
-        msg = next(v for name, v in errors.items() if statuses[name] == "diverged")
-        summary["divergence"] = {"time": steps * sc.dt, "agent": None, "quantity": None,
-                                 "message": msg}
-    summary["live"] = live_stats(reports, mode=mode, key_fingerprint=key_fingerprint,
-                                 nodes_dir=nodes_dir, errors=errors)
-    assert EVENT_KINDS == ("control", "forward", "backward")
-    extra = {}
-    if {"net_err_max", "net_err_mean"} <= {f.name for f in dataclasses.fields(Result)}:
-        # the network-induced error |x̂_i − x_si| at the log rows (x̂ after the instant)
-        xh = dict((int(st), v) for st, v in gw.get("xhat_log", []))
-        net = np.full((L, N), np.nan)
-        for r, st in enumerate(log_steps):
-            if st in xh:
-                d = np.asarray(xh[st]).reshape(N, n) - full[r, 1:, 2 * n:3 * n]
-                net[r] = np.linalg.norm(d, axis=1)
-        seen = ~np.all(np.isnan(net), axis=1)  # rows the gateway logged (absent: NaN)
-        nmax = np.full(L, np.nan)
-        nmean = np.full(L, np.nan)
-        nmax[seen] = np.nanmax(net[seen], axis=1)
-        nmean[seen] = np.nanmean(net[seen], axis=1)
-        extra = {"net_err_max": nmax, "net_err_mean": nmean}
-        ok = nmax[seen]
-        summary["network_error"] = {
-            "max": float(ok.max()) if ok.size else None,
-            "mean": float(nmean[seen].mean()) if ok.size else None,
-            "rms_of_max": float(math.sqrt(np.mean(ok ** 2))) if ok.size else None,
-            "final_max": float(nmax[-1]) if L and seen[-1] else None,
-            "rows_without_gateway_log": int(L - int(seen.sum()))}
-    return Result(scenario=sc, t=t, q=sel[:, :, :n].copy(), dq=sel[:, :, n:2 * n].copy(),
-                  x=sel[:, :, 2 * n:3 * n].copy(), dx=sel[:, :, 3 * n:4 * n].copy(),
-                  theta_hat=sel[:, :, 4 * n:width].copy(), tau=sel[:, :, width:].copy(),
-                  log_agents=la, sync=err[:, :min(N, 64)].copy(), sync_max=sync_max,
-                  sync_ms=sync_ms, events=events, summary=summary, theta=sc.theta.copy(),
-                  offsets=sc.offsets.copy(), final_state=S, **extra)
-
-
-def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
-               key_fingerprint: str | None = None, nodes_dir: Path | None = None,
-               errors: dict[str, str] | None = None) -> dict[str, Any]:
-    """The timing and network part of a live summary (see :func:`merge_reports`)."""
-    nodes = {}
-    channels: dict[str, dict[str, Any]] = {}
-    rejected_total: dict[str, int] = {}
-    for name, r in sorted(reports.items()):
-        loop = r.get("loop")
-        nodes[name] = {"role": r["role"], "status": r["status"], "steps": r["steps"],
-                       "start_step": r.get("start_step", 0),
-                       "incarnations": 1 + len(r.get("incarnations", [])),
-                       "loop": loop, "receiver": r.get("receiver"),
-                       "mcap": r.get("mcap"), "mcap_counts": r.get("mcap_counts")}
-        if "operator_targets" in r:  # the console's haptic-device commands (master)
-            nodes[name]["operator_targets"] = r["operator_targets"]
-        nodes[name]["commands"] = r.get("commands")  # the console's commands it consumed
-        for extra in ("trigger", "protocol", "links_final", "network_changes"):
-            if extra in r:
-                nodes[name][extra] = r[extra]
-        for key, c in r.get("channels", {}).items():
-            ch = channels.setdefault(key, {"sent": 0, "received": 0, "rejected": {},
-                                           "latency": None, "receivers": []})
-            ch["sent"] += c["sent"]
-            ch["received"] += c["received"]
-            for why, v in c["rejected"].items():
-                ch["rejected"][why] = ch["rejected"].get(why, 0) + v
-                rejected_total[why] = rejected_total.get(why, 0) + v
-            if c["received"]:
-                ch["receivers"].append({"node": name, **c["latency"]})
-    for ch in channels.values():  # the worst receiver's latency is the channel's
-        lat = [x for x in ch["receivers"] if x["count"]]
-        if lat:
-            ch["latency"] = {"p50": max(x["p50"] for x in lat),
-                             "p99": max(x["p99"] for x in lat),
-                             "max": max(x["max"] for x in lat)}
-    robots = [v["loop"] for v in nodes.values() if v["loop"]]
-    netem = reports.get("netem", {})
-    kinds: dict[str, dict[str, Any]] = {}
-    for key, ch in channels.items():  # one message kind per key (see smms.live.transport)
-        tail = key.split("/", 2)[-1]
-        kind = "master" if tail.endswith("m/x") else "pick" if tail.endswith("gw/pick") \
-            else "slave"
-        kd = kinds.setdefault(kind, {"sent": 0, "received": 0, "rejected": 0, "lost": 0})
-        if not tail.startswith("net/"):  # the original publication, not the netem's copy
-            kd["sent"] += ch["sent"]
-        if tail.startswith("net/") or kind == "slave":  # accepted at the route's end
-            kd["received"] += ch["received"]
-        kd["rejected"] += sum(ch["rejected"].values())
-    for kind, d in (("master", "forward"), ("pick", "backward")):
-        if netem.get("links") and kind in kinds:
-            kinds[kind]["lost"] = netem["links"][d]["lost"]
-    node_cmds = {name: v["commands"] for name, v in nodes.items() if v.get("commands")}
-    out: dict[str, Any] = {
-        "commands": {"nodes": node_cmds, "total": merge_command_reports(node_cmds.values())},
-        "mode": mode, "nodes": nodes, "channels": channels, "kinds": kinds,
-        "rejected": rejected_total, "links": netem.get("links"), "faults": netem.get("faults"),
-        "deadline_misses": sum(v["deadline_misses"] for v in robots) if robots else None,
-        "loop_p99_max": max(v["work_p99"] for v in robots) if robots else None,
-        "key_fingerprint": key_fingerprint,
-        "recordings": str(nodes_dir) if nodes_dir is not None else None,
-    }
-    if errors:
-        out["errors"] = errors
-    return out
