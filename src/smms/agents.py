@@ -360,6 +360,84 @@ class AgentKernels:
             CE.take_update(self.st.ags, int(k))
 
 
+class _LocalNetwork:
+    """The simulator's network contract in plain Python for :func:`run_local` (DESIGN §1):
+    the master's sends and the slave-side instants (TOD/RR picks into x̂), both channels'
+    delayed zero-order holds, and what each side last sent (x̄_m, x̄_s)."""
+
+    def __init__(self, sc: Scenario, kern: AgentKernels) -> None:
+        from smms.network import rr_pick, tod_pick
+
+        self.sc, self.kern = sc, kern
+        N, n = sc.N, sc.n  # noqa: N806
+        init = sc.data["network"]["hold_init"] == "initial"
+        self.xhat = sc.q0[1:].copy() if init else np.zeros((N, n))
+        self.recv_hat = self.xhat.copy()
+        self.recv_sum = self.xhat.sum(axis=0)  # kept incrementally, as the engine does
+        self.recv_m = sc.q0[0].copy() if init else np.zeros(n)
+        self.fwd: list[tuple[int, np.ndarray]] = []
+        self.bwd: list[tuple[int, int, np.ndarray]] = []
+        self.sent = {"forward": 0, "backward": 0}
+        self.k = self.last = 0  # instants so far; step of the last one
+        self.t_fwd = self.t_bwd = 0.0  # times of the last send / instant
+        self.picks = np.zeros(N, dtype=int)
+        self.xbar_m, self.xbar_s = np.zeros(n), np.zeros((N, n))
+        Q = np.asarray(sc.Q, dtype=float)  # noqa: N806
+        self._pick = (lambda eta, k: tod_pick(eta, Q)) if sc.protocol == "tod" else \
+            (lambda eta, k: rr_pick(k, N))
+
+    def master_send(self, step: int) -> None:
+        self.xbar_m = self.kern.x(0)
+        self.fwd.append((step, self.xbar_m.copy()))
+        self.sent["forward"] += 1
+        self.t_fwd = step * self.sc.dt
+
+    def slave_instant(self, step: int) -> None:
+        xs = np.array([self.kern.x(i + 1) for i in range(self.sc.N)])
+        i = self._pick(self.xhat - xs, self.k)
+        self.xhat[i] = xs[i]
+        self.xbar_s = xs
+        self.bwd.append((step, i, xs[i].copy()))
+        self.picks[i] += 1
+        self.sent["backward"] += 1
+        self.k += 1
+        self.last = step
+        self.t_bwd = step * self.sc.dt
+
+    def deliver(self, step: int) -> None:
+        """Release what the delays let through by step n into the agents' held inputs."""
+        sc, dt, t = self.sc, self.sc.dt, step * self.sc.dt
+        cut_f = math.floor(step - sc.forward(t) / dt + 1e-9)
+        cut_b = math.floor(step - sc.backward(t) / dt + 1e-9)
+        while self.fwd and self.fwd[0][0] <= cut_f:
+            self.recv_m = self.fwd.pop(0)[1]
+        while self.bwd and self.bwd[0][0] <= cut_b:
+            _, i, v = self.bwd.pop(0)
+            for j in range(sc.n):
+                self.recv_sum[j] += v[j] - self.recv_hat[i, j]
+                self.recv_hat[i, j] = v[j]
+        self.kern.set_received(mean_slaves=self.recv_sum / sc.N, master=self.recv_m)
+
+    def step_end(self, n1: int) -> None:
+        """The transmissions at step end n1: Algorithm 2's triggers and heartbeat (etcom),
+        else every h."""
+        sc, kern, t1 = self.sc, self.kern, n1 * self.sc.dt
+        if sc.scheme != "etcom":
+            if n1 % sc.h_steps == 0:
+                self.master_send(n1)
+                self.slave_instant(n1)
+            return
+        if kern.comm_fires(0, self.xbar_m, t1, self.t_fwd):
+            self.master_send(n1)
+        fire = bool(sc.data["network"]["heartbeat"]) and n1 - self.last >= sc.h_steps
+        if not fire or kern.dynamic_comm:  # dynamic: every slave's η advances every step
+            each = (kern.comm_fires(i + 1, self.xbar_s[i], t1, self.t_bwd)
+                    for i in range(sc.N))
+            fire = fire | (any(list(each)) if kern.dynamic_comm else any(each))
+        if fire:
+            self.slave_instant(n1)
+
+
 def run_local(sc: Scenario, operator_target: tuple | None = None,
               trigger: dict[str, float] | None = None, trace: bool = False) -> dict:
     """Every agent through :class:`AgentKernels` in one process, the network as plain Python
@@ -369,45 +447,12 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
     for the whole run; ``trigger`` = {"sigma", "c_m", "c_s"} sets those constants at t = 0
     (:meth:`AgentKernels.set_trigger`); ``trace`` adds ``states`` (n_steps + 1, A, ·), every
     agent's state at every step. ``plant.engine = "mujoco"`` runs the arms in MuJoCo."""
-    from smms.network import rr_pick, tod_pick
-
     if sc.protocol not in ("tod", "rr"):
         raise NotImplementedError("run_local: protocols tod and rr")
     kern = AgentKernels(sc)
-    N, n, A, dt = sc.N, sc.n, sc.N + 1, sc.dt
+    A, dt = sc.N + 1, sc.dt
     every = range(A)
-    init = sc.data["network"]["hold_init"] == "initial"
-    xhat = sc.q0[1:].copy() if init else np.zeros((N, n))
-    recv_hat = xhat.copy()
-    recv_sum = xhat.sum(axis=0)  # kept incrementally, as the engine does
-    recv_m = sc.q0[0].copy() if init else np.zeros(n)
-    fwd: list[tuple[int, np.ndarray]] = []
-    bwd: list[tuple[int, int, np.ndarray]] = []
-    counts = {"fwd": 0, "bwd": 0, "k": 0, "last": 0, "t_fwd": 0.0, "t_bwd": 0.0}
-    picks = np.zeros(N, dtype=int)
     updates = np.ones(A, dtype=int)
-    xbar = {"m": np.zeros(n), "s": np.zeros((N, n))}
-
-    def master_send(step):
-        xbar["m"] = kern.x(0)
-        fwd.append((step, xbar["m"].copy()))
-        counts["fwd"] += 1
-        counts["t_fwd"] = step * dt
-
-    def slave_instant(step):
-        xs = np.array([kern.x(i + 1) for i in range(N)])
-        eta = xhat - xs
-        i = tod_pick(eta, np.asarray(sc.Q, dtype=float)) if sc.protocol == "tod" else \
-            rr_pick(counts["k"], N)
-        xhat[i] = xs[i]
-        xbar["s"] = xs
-        bwd.append((step, i, xs[i].copy()))
-        picks[i] += 1
-        counts["bwd"] += 1
-        counts["k"] += 1
-        counts["last"] = step
-        counts["t_bwd"] = step * dt
-
     if trigger:
         kern.set_trigger(every, sigma=trigger.get("sigma"))
         kern.set_trigger([0], c=trigger.get("c_m"))
@@ -415,22 +460,12 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
     kern.initialize(every)
     if operator_target is not None:
         kern.set_operator_target(*operator_target)
-    master_send(0)
-    slave_instant(0)
+    net = _LocalNetwork(sc, kern)
+    net.master_send(0)
+    net.slave_instant(0)
     states = [np.array([kern.state(k) for k in every])] if trace else None
-    tol = 1e-9
     for step in range(sc.n_steps):
-        t = step * dt
-        cut_f = math.floor(step - sc.forward(t) / dt + tol)
-        cut_b = math.floor(step - sc.backward(t) / dt + tol)
-        while fwd and fwd[0][0] <= cut_f:
-            recv_m = fwd.pop(0)[1]
-        while bwd and bwd[0][0] <= cut_b:
-            _, i, v = bwd.pop(0)
-            for j in range(n):
-                recv_sum[j] += v[j] - recv_hat[i, j]
-                recv_hat[i, j] = v[j]
-        kern.set_received(mean_slaves=recv_sum / N, master=recv_m)
+        net.deliver(step)
         kern.step(step, every)
         n1 = step + 1
         t1 = n1 * dt
@@ -439,21 +474,7 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
             raise RuntimeError(f"diverged at t = {t1:g}: {bad}")
         if trace:
             states.append(np.array([kern.state(k) for k in every]))
-        if sc.scheme == "etcom":
-            if kern.comm_fires(0, xbar["m"], t1, counts["t_fwd"]):
-                master_send(n1)
-            fire = bool(sc.data["network"]["heartbeat"]) and n1 - counts["last"] >= sc.h_steps
-            if not fire or kern.dynamic_comm:  # dynamic: every slave's η advances every step
-                fired = [kern.comm_fires(i + 1, xbar["s"][i], t1, counts["t_bwd"])
-                         for i in range(N)] if kern.dynamic_comm else \
-                    [any(kern.comm_fires(i + 1, xbar["s"][i], t1, counts["t_bwd"])
-                         for i in range(N))]
-                fire = fire or any(fired)
-            if fire:
-                slave_instant(n1)
-        elif n1 % sc.h_steps == 0:
-            master_send(n1)
-            slave_instant(n1)
+        net.step_end(n1)
         if sc.scheme == "etc":
             for k in every:
                 updates[k] += kern.control_event(k, t1)
@@ -463,9 +484,8 @@ def run_local(sc: Scenario, operator_target: tuple | None = None,
     if sc.scheme != "etc":
         updates[:] = sc.n_steps + 1
     out = {"final_state": np.array([kern.state(k) for k in every]),
-           "control_updates": updates.tolist(),
-           "transmissions": {"forward": counts["fwd"], "backward": counts["bwd"]},
-           "tod_picks": picks.tolist()}
+           "control_updates": updates.tolist(), "transmissions": dict(net.sent),
+           "tod_picks": net.picks.tolist()}
     if trace:
         out["states"] = np.array(states)
     kern.close()
