@@ -295,6 +295,7 @@ def test_a_corrupt_manifest_is_named_as_such(tmp_path):
 
 def test_a_failed_start_leaves_nothing_that_blocks_the_corrected_sweep(tmp_path, monkeypatch):
     import smms.sweep as S
+    import smms.sweep.execute as S_execute
 
     sweep = _write(tmp_path, TINY.format(certify="false"))
     out = tmp_path / "new" / "o"
@@ -302,7 +303,7 @@ def test_a_failed_start_leaves_nothing_that_blocks_the_corrected_sweep(tmp_path,
     def broken(*a, **k):
         raise S.SweepOptionError("--scheduler", "tcp://nowhere:1", "could not connect")
 
-    monkeypatch.setattr(S, "_execute", broken)
+    monkeypatch.setattr(S_execute, "_execute", broken)
     with pytest.raises(S.SweepOptionError):
         run_sweep(sweep, out=out, progress=False)
     assert not (tmp_path / "new").exists()  # no manifest, no sweep.toml, no directories
