@@ -445,10 +445,52 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         t = raw.get(s, {})
         sec[s] = _check_keys(s, t, set(schema))
 
-    # ---- plant
     plant = sec["plant"]
-    model_name = _choice("plant.model", plant.get("model", "planar2"), model_names())
+    model_name, model, robot_out = _plant_model(plant, base_dir)
     gravity = _num("plant.gravity", plant.get("gravity", 9.81))
+    # independent random streams per use (initial spread, forward delay, backward delay)
+    ss_spread, ss_fwd, ss_bwd = np.random.SeedSequence(seed).spawn(3)
+    plant_out, master, theta, q0, dq0 = _parse_arms(plant, model, ss_spread,
+                                                    {"model": model_name, "gravity": gravity,
+                                                     **robot_out})
+    N = q0.shape[0] - 1  # noqa: N806
+    A = N + 1  # noqa: N806
+    n, p = model.n, model.p
+
+    form_out, offsets = _parse_formation(sec["formation"], N, n)
+
+    gains_out, G = _parse_gains(sec["gains"], model_name, A, N, n, p, theta)
+
+    trig_out, sigma, epsilon, nu, c = _parse_trigger(sec["trigger"], A, N)
+
+    net_out, h_steps, Q, forward, backward = _parse_network(  # noqa: N806
+        sec["network"], N, dt, duration, (ss_fwd, ss_bwd), base_dir)
+
+    op_out = _parse_operator(sec["operator"], n, master["q0"], duration)
+
+    env_out = _parse_walls(sec["environment"], N, n)
+
+    dist_out = _parse_disturbance(sec["disturbance"], N, n)
+
+    lim_out, tau_max = _parse_limits(sec["limits"], A)
+    log_out, log_agents, log_every = _parse_log(sec["log"], A, N, n_steps, log_every)
+
+    d.update(plant=plant_out, formation=form_out, gains=gains_out, trigger=trig_out,
+             network=net_out, operator=op_out, environment=env_out, disturbance=dist_out,
+             limits=lim_out, log=log_out)
+    return Scenario(
+        data=d, source=source, N=N, n=n, p=p, scheme=scheme, n_steps=n_steps, h_steps=h_steps,
+        log_every=log_every, theta=theta, q0=q0, dq0=dq0, offsets=offsets,
+        **G, sigma=sigma, epsilon=epsilon, nu=nu, c=c, Q=Q, forward=forward,
+        backward=backward,
+        tau_max=tau_max, log_agents=log_agents.astype(np.int64), model=model,
+    )
+
+
+def _plant_model(plant: dict, base_dir: Path | None):
+    """``plant.model`` (and its robot keys), ``plant.engine``, ``plant.substeps``: (model
+    name, RobotModel, the resolved robot keys)."""
+    model_name = _choice("plant.model", plant.get("model", "planar2"), model_names())
     robot_out: dict[str, Any] = {}
     if model_name != "planar2":
         from smms.robots.chain import model_from_plant
@@ -467,22 +509,25 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
               "(model = urdf, dh or a shipped robot); planar2 is the closed form — describe "
               "it as model = 'dh' (two revolute links about z)")
     robot_out.update(engine=engine, substeps=substeps)
+    return model_name, model, robot_out
+
+
+def _parse_arms(plant: dict, model, ss_spread: np.random.SeedSequence, head: dict):
+    """``plant.master`` and ``[[plant.slaves]]`` / ``[plant.slave]``: (resolved ``[plant]``
+    starting with ``head``, the master's table, θ (A, p), q0 and q̇0 (A, n))."""
+    rng = np.random.default_rng(ss_spread)
     if "master" not in plant:
         _fail("plant.master", "missing (the master arm's parameters)")
     master = _parse_arm("plant.master", plant["master"], model)
     if ("slaves" in plant) == ("slave" in plant):
         _fail("plant.slaves", "give either [[plant.slaves]] (a list) or [plant.slave] with "
               "count, not both and not neither")
-    # independent random streams per use (initial spread, forward delay, backward delay)
-    ss_spread, ss_fwd, ss_bwd = np.random.SeedSequence(seed).spawn(3)
-    rng = np.random.default_rng(ss_spread)
     if "slaves" in plant:
         if not isinstance(plant["slaves"], list) or not plant["slaves"]:
             _fail("plant.slaves", "must be a non-empty list of tables")
         slaves = [_parse_arm(f"plant.slaves[{i}]", t, model)
                   for i, t in enumerate(plant["slaves"])]
-        plant_out = {"model": model_name, "gravity": gravity, **robot_out,
-                     "master": master, "slaves": slaves}
+        plant_out = {**head, "master": master, "slaves": slaves}
         slave_q0 = np.array([s["q0"] for s in slaves])
         slave_dq0 = np.array([s["dq0"] for s in slaves])
         slave_theta = np.array([model.theta(s) for s in slaves])
@@ -492,21 +537,20 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         spread = _num("plant.slave.q0_spread", st.get("q0_spread", 0.0), nonneg=True)
         st["count"] = count
         st["q0_spread"] = spread
-        plant_out = {"model": model_name, "gravity": gravity, **robot_out,
-                     "master": master, "slave": st}
+        plant_out = {**head, "master": master, "slave": st}
         base = np.array(st["q0"])
         slave_q0 = base + rng.uniform(-spread, spread, size=(count, model.n)) * (spread > 0)
         slave_dq0 = np.tile(st["dq0"], (count, 1))
         slave_theta = np.tile(model.theta(st), (count, 1))
-    N = slave_q0.shape[0]
-    A = N + 1
-    n, p = model.n, model.p
     theta = np.vstack([model.theta(master), slave_theta])
     q0 = np.vstack([master["q0"], slave_q0])
     dq0 = np.vstack([master["dq0"], slave_dq0])
+    return plant_out, master, theta, q0, dq0
 
-    # ---- formation
-    form = sec["formation"]
+
+
+def _parse_formation(form: dict, N: int, n: int) -> tuple[dict, np.ndarray]:  # noqa: N803
+    """``[formation]``: (resolved table, offsets γ (A, n), the master's row zero)."""
     if "offsets" in form and "radius" in form:
         _fail("formation", "give offsets or radius, not both")
     if "offsets" in form:
@@ -533,8 +577,13 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         form_out = {}
     offsets = np.vstack([np.zeros(n), offs])
 
-    # ---- gains
-    gsec = {**_SECTIONS["gains"], **sec["gains"]}
+    return form_out, offsets
+
+
+def _parse_gains(gains: dict, model_name: str, A: int, N: int, n: int, p: int,  # noqa: N803
+                 theta: np.ndarray) -> tuple[dict, dict[str, np.ndarray]]:
+    """``[gains]``: (resolved table, the Scenario's gain arrays)."""
+    gsec = {**_SECTIONS["gains"], **gains}
     kappa_joint = _agent_joint("gains.kappa", gsec["kappa"], A, n)
     lam_joint = _agent_joint("gains.lam", gsec["lam"], A, n)
     for key, v in (("gains.kappa", kappa_joint), ("gains.lam", lam_joint)):
@@ -563,8 +612,15 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
                  "alpha_m": alpha_m, "alpha_s": _compact(alpha_s), "beta_m": beta_m,
                  "beta_s": _compact(beta_s), "theta0": th0}
 
-    # ---- trigger
-    tsec = {**_SECTIONS["trigger"], **sec["trigger"]}
+    arrays = {"kappa": kappa, "lam": lam, "kappa_joint": kappa_joint, "lam_joint": lam_joint,
+              "Gamma": Gamma, "alpha": np.concatenate([[alpha_m], alpha_s]),
+              "beta": np.concatenate([[beta_m], beta_s]), "theta0": theta0}
+    return gains_out, arrays
+
+
+def _parse_trigger(trigger: dict, A: int, N: int):  # noqa: N803
+    """``[trigger]``: (resolved table, σ, ε, ν (A,), c = (c_m, c_s…) (A,))."""
+    tsec = {**_SECTIONS["trigger"], **trigger}
     sigma = _vec("trigger.sigma", tsec["sigma"], A, positive=True)
     epsilon = _vec("trigger.epsilon", tsec["epsilon"], A, nonneg=True)
     nu = _vec("trigger.nu", tsec["nu"], A, positive=True)
@@ -581,8 +637,15 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     for k in ("lambda_eta", "theta_eta", "lambda_eta_c", "theta_eta_c"):
         trig_out[k] = _num(f"trigger.{k}", tsec[k], positive=True)
 
-    # ---- network
-    nsec = {**_SECTIONS["network"], **sec["network"]}
+    return trig_out, sigma, epsilon, nu, np.concatenate([[c_m], c_s])
+
+
+def _parse_network(network: dict, N: int, dt: float, duration: float,  # noqa: N803
+                   seeds: tuple, base_dir: Path | None):
+    """``[network]``: (resolved table, h in steps, Q, forward and backward delay models);
+    ``seeds`` are the forward and backward delays' random streams."""
+    ss_fwd, ss_bwd = seeds
+    nsec = {**_SECTIONS["network"], **network}
     protocol = _choice("network.protocol", nsec["protocol"], PROTOCOLS)
     h = _num("network.h", nsec["h"], positive=True)
     h_steps = _multiple("network.h", h, dt)
@@ -614,8 +677,11 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
             faults[k] = v
         net_out["faults"] = faults
 
-    # ---- operator
-    osec = sec["operator"]
+    return net_out, h_steps, Q, forward, backward
+
+
+def _parse_operator(osec: dict, n: int, master_q0: list, duration: float) -> dict:
+    """``[operator]``: the resolved table (kind none, spring or pulse)."""
     kind = _choice("operator.kind", osec.get("kind", "none"), ("none", "spring", "pulse"))
     op_out: dict[str, Any] = {"kind": kind}
     if kind == "none":
@@ -633,7 +699,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         op_out["amplitude"] = _compact(_vec("operator.amplitude", osec.get("amplitude", 0.3), n))
         op_out["frequency"] = _num("operator.frequency", osec.get("frequency", 0.2), nonneg=True)
         op_out["phase"] = _compact(_vec("operator.phase", osec.get("phase", 0.0), n))
-        op_out["center"] = _list("operator.center", osec.get("center", master["q0"]), n).tolist()
+        op_out["center"] = _list("operator.center", osec.get("center", master_q0), n).tolist()
         op_out["t_on"] = _num("operator.t_on", osec.get("t_on", 0.0), nonneg=True)
         op_out["t_off"] = _num("operator.t_off", osec.get("t_off", duration / 2), nonneg=True)
         if op_out["t_off"] <= op_out["t_on"]:
@@ -646,8 +712,11 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         op_out["t_on"] = _num("operator.t_on", osec.get("t_on", 1.0), nonneg=True)
         op_out["width"] = _num("operator.width", osec.get("width", 1.0), positive=True)
 
-    # ---- environment
-    esec = sec["environment"]
+    return op_out
+
+
+def _parse_walls(esec: dict, N: int, n: int) -> dict:  # noqa: N803
+    """``[environment]``: the resolved table (``[[environment.walls]]``, one per joint)."""
     walls_in = esec.get("walls", [])
     if not isinstance(walls_in, list):
         _fail("environment.walls", "must be a list of tables ([[environment.walls]])")
@@ -679,8 +748,12 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
         seen.add((wall["slave"], wall["joint"]))
     env_out = {"walls": walls} if walls else {}
 
-    # ---- disturbance
-    dsec = {**_SECTIONS["disturbance"], **sec["disturbance"]}
+    return env_out
+
+
+def _parse_disturbance(disturbance: dict, N: int, n: int) -> dict:  # noqa: N803
+    """``[disturbance]``: the resolved table."""
+    dsec = {**_SECTIONS["disturbance"], **disturbance}
     dist_out = {
         "amplitude": _compact(_vec("disturbance.amplitude", dsec["amplitude"], n)),
         "frequency": _num("disturbance.frequency", dsec["frequency"], nonneg=True),
@@ -698,8 +771,11 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     else:
         _fail("disturbance.agents", "must be 'all', 'master', 'slaves' or a list of indices")
 
-    # ---- limits and log
-    lsec = sec["limits"]
+    return dist_out
+
+
+def _parse_limits(lsec: dict, A: int):  # noqa: N803
+    """``[limits]``: (resolved table, τ_max (A,) or None)."""
     tau_max = None
     if lsec.get("tau_max") is not None:
         tau_max = _vec("limits.tau_max", lsec["tau_max"], A, positive=True)
@@ -710,7 +786,11 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     lim_out = {"divergence": divergence}
     if tau_max is not None:
         lim_out["tau_max"] = _compact(tau_max)
-    gsec_log = sec["log"]
+    return lim_out, tau_max
+
+
+def _parse_log(gsec_log: dict, A: int, N: int, n_steps: int, log_every: int):  # noqa: N803
+    """``[log]``: (resolved table, logged agents, log every k steps, capped to max_rows)."""
     agents = gsec_log.get("agents")
     if agents is None:
         log_agents = np.arange(min(A, 17))
@@ -736,18 +816,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     # log_every_eff steps instead (reported as log_dt_effective in the summary)
     log_every = max(log_every, -(-n_steps // (max_rows - 1)))
 
-    d.update(plant=plant_out, formation=form_out, gains=gains_out, trigger=trig_out,
-             network=net_out, operator=op_out, environment=env_out, disturbance=dist_out,
-             limits=lim_out, log=log_out)
-    return Scenario(
-        data=d, source=source, N=N, n=n, p=p, scheme=scheme, n_steps=n_steps, h_steps=h_steps,
-        log_every=log_every, theta=theta, theta0=theta0, q0=q0, dq0=dq0, offsets=offsets,
-        kappa=kappa, lam=lam, kappa_joint=kappa_joint, lam_joint=lam_joint, Gamma=Gamma,
-        alpha=np.concatenate([[alpha_m], alpha_s]),
-        beta=np.concatenate([[beta_m], beta_s]), sigma=sigma, epsilon=epsilon, nu=nu,
-        c=np.concatenate([[c_m], c_s]), Q=Q, forward=forward, backward=backward,
-        tau_max=tau_max, log_agents=log_agents.astype(np.int64), model=model,
-    )
+    return log_out, log_agents, log_every
 
 
 def _agent_joint(key: str, v: Any, A: int, n: int) -> np.ndarray:
