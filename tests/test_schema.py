@@ -251,7 +251,10 @@ def test_schema_key_sets_equal_the_validators(schema, monkeypatch):
         seen.setdefault(_norm(key), set()).update(allowed)
         return real(key, table, allowed)
 
-    monkeypatch.setattr(S, "_check_keys", record)
+    from smms import scenario_sections
+
+    for module in (S, scenario_sections):  # from_dict and the section parsers
+        monkeypatch.setattr(module, "_check_keys", record)
     for raw in _coverage_scenarios():
         S.from_dict(raw, base_dir=PRESETS[0].parent)
     keys = schema_keys(schema)
