@@ -50,7 +50,7 @@ def _controller_args(q, dq, x, dx, lam, w):
         w.rr[j] = dq[j] + w.b[j]
 
 
-@njit(**NO_REFCOUNT)
+@njit(**NO_REFCOUNT, inline="always")
 def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, out):
     """The controller at state ``s``: τ into ``w.u`` (held τ(t_k), eq. (tol_c), or unless
     ``continuous`` the continuous −κ r − Yθ̂, eq. (tol_event)) and the adaptation law
@@ -79,7 +79,7 @@ def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, o
         th_rate[c] *= gam
 
 
-@njit(**NO_REFCOUNT)
+@njit(**NO_REFCOUNT, inline="always")
 def _applied_torque(agp, op, k, q, dq, stage, j, walls, w):
     """``w.y`` = saturated τ (``w.u``) plus disturbance, (``walls``) the joint-space walls and
     (master) the operator's force: the plant's input of eqs. (1)-(2)."""
@@ -97,7 +97,7 @@ def _applied_torque(agp, op, k, q, dq, stage, j, walls, w):
         w.y[i] = min(max(w.u[i], -lim), lim) + f
 
 
-@njit(**NO_REFCOUNT)
+@njit(**NO_REFCOUNT, inline="always")
 def _observer_rates(agp, k, s, target, n, out):
     """ẋ and ẍ of the virtual system ((virtual_m_c) / (virtual_si_c)) into ``out[2n:4n]``."""
     al = agp.alpha[k]
