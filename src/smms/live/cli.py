@@ -45,14 +45,17 @@ def _positive(text: str) -> float:
     return v
 
 
-def _fifo(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: not an integer priority") from None
-    if not 0 <= v <= 99:
-        raise argparse.ArgumentTypeError(f"{v}: a SCHED_FIFO priority is 1..99 (0: off)")
-    return v
+def _int_in(option: str, lo: int, hi: int, what: str):
+    """An argparse type: an integer in lo..hi; errors name the option and what it is."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{option} {text!r}: not an integer") from None
+        if not lo <= v <= hi:
+            raise argparse.ArgumentTypeError(f"{option} {v}: must be in {lo}..{hi} ({what})")
+        return v
+    return parse
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -65,24 +68,17 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=_positive, default=60.0, metavar="S",
                    help="longest wait for a node or the clock (default 60)")
     p.add_argument("--no-record", action="store_true", help="write no MCAP recordings")
-    p.add_argument("--rt-priority", type=_fifo, default=10, metavar="P",
+    p.add_argument("--rt-priority", default=10,
+                   type=_int_in("--rt-priority", 0, 99, "a SCHED_FIFO priority; 0: off"),
+                   metavar="P",
                    help="real time: SCHED_FIFO priority of each node's control loop (1-99; "
                         "0: normal scheduling; default 10; without the permission the node "
                         "runs normally and its report says so; docs/realtime.md)")
-    p.add_argument("--rt-others-priority", type=_fifo, default=5, metavar="Q",
+    p.add_argument("--rt-others-priority", default=5,
+                   type=_int_in("--rt-others-priority", 0, 99,
+                                "a SCHED_FIFO priority; 0: off"), metavar="Q",
                    help="real time: SCHED_FIFO priority of the node's other threads (Zenoh, "
                         "callbacks) while the loop runs (0: normal; default 5)")
-
-
-def _fox_port(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--foxglove {text!r}: not a port number") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"--foxglove {v}: must be in 0..65535 (0: a free "
-                                         "port)")
-    return v
 
 
 def add_live_commands(subparsers) -> None:
@@ -99,8 +95,8 @@ def add_live_commands(subparsers) -> None:
     from smms.console.cli import add_ui_arguments
 
     add_ui_arguments(lv)
-    lv.add_argument("--foxglove", nargs="?", const=8765, default=None, type=_fox_port,
-                    metavar="PORT",
+    lv.add_argument("--foxglove", nargs="?", const=8765, default=None, metavar="PORT",
+                    type=_int_in("--foxglove", 0, 65535, "a port; 0: a free one"),
                     help="serve the run live to Foxglove (WebSocket on 127.0.0.1:PORT, "
                          "default 8765; 0 = a free port; the foxglove extra)")
     lv.add_argument("--duration", type=_positive, default=None, metavar="S",
