@@ -385,3 +385,23 @@ def test_cli_registers_and_validates(tmp_path, capsys):
     assert oct(kf.stat().st_mode & 0o777) == "0o600"
     assert main(["node", "slave", "paper-etc", "--run", "r", "--key-file", str(kf)]) == 1
     assert "--slaves" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("lockstep", [True, False])
+def test_a_node_that_dies_fails_the_clock_at_once(tmp_path, lockstep):
+    """A node process that crashes before the clock runs (here: SIGTERM from outside, not
+    LiveRun.kill) ends run_clock within seconds with its name and exit code, not after the
+    40 s timeout waiting for its HELLO."""
+    live = LiveRun("paper-etc", ["duration=0.5"], lockstep=lockstep,
+                   nodes_dir=tmp_path / "nodes", timeout=TIMEOUT)
+    try:
+        live.start()
+        p = live.procs["slave2"]
+        p.send_signal(signal.SIGTERM)
+        p.wait(10)
+        t0 = time.monotonic()
+        with pytest.raises(RuntimeError, match=r"live node slave2 exited with code -15"):
+            live.run_clock()
+        assert time.monotonic() - t0 < 10.0
+    finally:
+        live.close()

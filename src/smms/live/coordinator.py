@@ -83,14 +83,19 @@ class LockstepCoordinator:
     gate : threading.Event, optional
         While clear, no further STEP is issued (a pause between two steps; the timeout of the
         next step's wait starts after the resume, so a pause is not a stall).
+    check : callable, optional
+        Called while waiting (at least every ``resend`` s); raises to end the wait at once
+        (``LiveRun``: a node process that exited), instead of after ``timeout``.
     """
 
     def __init__(self, transport, keys, key: SessionKey, nodes: Sequence[int], *,
                  timeout: float = 10.0, resend: float = 0.5, settle: float = 0.2,
-                 gate: threading.Event | None = None) -> None:
+                 gate: threading.Event | None = None,
+                 check: Callable[[], None] | None = None) -> None:
         if not nodes:
             raise ValueError("lockstep: no nodes")
         self.gate = gate  # clear: no STEP is issued (the console's pause)
+        self.check = check  # raises when the run cannot go on (a node process died)
         self.nodes = {int(i): _NodeState() for i in nodes}
         self.timeout, self.resend, self.settle = float(timeout), float(resend), float(settle)
         self._cv = threading.Condition()
@@ -124,6 +129,8 @@ class LockstepCoordinator:
         now = time.monotonic()
         deadline, next_resend = now + self.timeout, now + self.resend
         while not cond():
+            if self.check is not None:
+                self.check()
             now = time.monotonic()
             if now >= deadline:
                 raise LockstepTimeout(f"lockstep: no progress for {self.timeout} s: {what()}")
@@ -284,11 +291,13 @@ class LockstepNode:
 
 # --------------------------------------------------------------------------- real-time start
 def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
-                   timeout: float = 60.0, lead: float = 0.5, settle: float = 0.3) -> float:
+                   timeout: float = 60.0, lead: float = 0.5, settle: float = 0.3,
+                   check: Callable[[], None] | None = None) -> float:
     """Coordinator side of a real-time start: wait for ``HELLO`` from every node in
     ``nodes`` (at most ``timeout`` s; :class:`LockstepTimeout` names the silent ones), then
     publish ``START`` with the run's epoch t0 = now + ``lead`` (wall clock, seconds) as the
-    message's ``t_send``, three times. Returns t0."""
+    message's ``t_send``, three times. Returns t0. ``check`` is called every 0.2 s while
+    waiting and raises to give up at once (a node process that exited)."""
     seen: set[int] = set()
     cv = threading.Condition()
     want = {int(i) for i in nodes}
@@ -303,10 +312,16 @@ def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
     sub = transport.subscriber(keys.ctl("done"), rx, callback=on_ctl)
     pub = transport.publisher(keys.ctl("step"), Sender(key, SENDER_COORDINATOR))
     try:
+        deadline = time.monotonic() + timeout
         with cv:
-            if not cv.wait_for(lambda: want <= seen, timeout):
-                raise LockstepTimeout(f"real-time start: no HELLO within {timeout} s from "
-                                      f"nodes {sorted(want - seen)}")
+            while not want <= seen:
+                if check is not None:
+                    check()
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise LockstepTimeout(f"real-time start: no HELLO within {timeout} s "
+                                          f"from nodes {sorted(want - seen)}")
+                cv.wait(min(left, 0.2))
         time.sleep(settle)
         t0 = time.time() + lead
         for _ in range(3):

@@ -142,6 +142,7 @@ class LiveRun:
         names = ["coordinator", *self.specs, *extra_sessions]
         self.ports = {name: free_port() for name in names}
         self.procs: dict[str, subprocess.Popen] = {}
+        self.killed: set[str] = set()  # killed on purpose (LiveRun.kill), not crashed
         self.tags: dict[str, int] = {}
         self.t0: float | None = None
         self.tr: Transport | None = None
@@ -275,6 +276,7 @@ class LiveRun:
     def kill(self, name: str) -> None:
         """SIGKILL one node's process (a crash: it writes nothing more)."""
         p = self.procs[name]
+        self.killed.add(name)
         p.kill()
         p.wait(10)
 
@@ -285,11 +287,17 @@ class LiveRun:
         if self.t0 is None:
             raise ValueError("restart: the run has not started")
         self.tags[name] = self.tags.get(name, 0) + 1
+        self.killed.discard(name)
         self._spawn(name, t0=self.t0, tag=f"r{self.tags[name]}", paused_s=self.paused_total())
 
     def _check_alive(self) -> None:
+        """Raise, with the tail of its log, if a node process exited with an error (one killed
+        on purpose or stopped by Ctrl-C is not an error): the clock then fails at once
+        instead of waiting out its timeout for the node's HELLO or DONE."""
+        if self.interrupted:
+            return
         for name, p in self.procs.items():
-            if p.poll() is not None and p.returncode != 0:
+            if name not in self.killed and p.poll() is not None and p.returncode != 0:
                 log = self.nodes_dir / f"{name}.log"
                 tail = log.read_text(errors="replace")[-2000:] if log.exists() else ""
                 raise RuntimeError(f"live node {name} exited with code {p.returncode}:\n{tail}")
@@ -301,7 +309,8 @@ class LiveRun:
         ids = self.node_ids()
         if self.lockstep:
             coord = pausable_coordinator(self.resumed, self.tr, self.keys, self.key,
-                                         ids + self.extra, timeout=self.timeout, settle=0.3)
+                                         ids + self.extra, timeout=self.timeout, settle=0.3,
+                                         check=self._check_alive)
             self.coordinator = coord
             self.lockstep_stats = coord.run(lockstep_steps(self.sc.n_steps))
         else:
@@ -314,7 +323,7 @@ class LiveRun:
         from smms.live.coordinator import announce_start
 
         self.t0 = announce_start(self.tr, self.keys, self.key, self.node_ids(),
-                                 timeout=self.timeout)
+                                 timeout=self.timeout, check=self._check_alive)
         sys.stderr.write(f"smms live: started (t0 = {self.t0:.3f})\n")
         sys.stderr.flush()
         return self.t0
