@@ -44,9 +44,9 @@ def _step_planar2(ag, agents, lg, e0, e1, e2, opk, tgt, dt, g, continuous):
 
 
 @njit(cache=True)
-def _measured_input(ch, cst, agp, op, ags, k, stage, continuous, w, scr):
+def _measured_input(ch, cst, agp, op, ags, k, stage, continuous, w):
     """The plant input of agent k for the coming period (a measured plant, no walls)."""
-    CE.measured_input(ch, cst, agp, op, k, ags.S, ags.tau[k], stage, continuous, w, scr)
+    CE.measured_input(ch, cst, agp, op, k, ags.S, ags.tau[k], stage, continuous, w)
 
 
 @njit(cache=True)
@@ -283,12 +283,29 @@ class AgentKernels:
         st.ags.S[k, :self.n] = q
         st.ags.S[k, self.n:2 * self.n] = dq
         _measured_input(ch, st.cst, st.agp, st.op, st.ags, k, st.scr.stage, self.continuous,
-                        st.work, st.scr)
+                        st.work)
         robot.write(st.work.y)
         robot.advance(self.dt)
         q1, dq1 = robot.read()
         _controller_step(ch, st.cst, st.agp, st.ags, k, self._targets[k], q1, dq1,
                          self.continuous, st.work, st.scr)
+
+    def warm(self, agents) -> None:
+        """Call every kernel a node uses once, on this (throwaway) instance: loading or
+        compiling the code (≈ 2 s) then happens before a clock starts, not in its first
+        steps, and node processes never race to write Numba's cache."""
+        agents = list(agents)
+        self.initialize(agents)
+        self.set_received(mean_slaves=np.zeros(self.n), master=np.zeros(self.n))
+        self.step(0, agents)
+        self.step_end(agents)
+        for k in agents:
+            self.comm_fires(k, np.zeros(self.n), self.dt, 0.0)
+            self.control_event(k, self.dt)
+            self.take_update(k)
+            self.state(k)
+            self.tau(k)
+        self.close()
 
     def close(self) -> None:
         """Release the external plants."""
@@ -315,7 +332,7 @@ class AgentKernels:
                 return f"agent {k}: state column {int(np.argmax(~(np.abs(s) < divlim)))}"
         return None
 
-    def comm_fires(self, k: int, ref: np.ndarray, t: float, t_last: float = 0.0) -> bool:
+    def comm_fires(self, k: int, ref: np.ndarray, t: float, t_last: float) -> bool:
         """Agent k's communication trigger at a step end (Algorithm 2): ι′_k of its x against
         its last sent / sampled value ``ref``, through the scenario's trigger family
         (``trigger.comm_kind``; ``paper``: ι′_k ≥ 0). ``t_last`` is the time of the channel's
@@ -430,10 +447,11 @@ class _LocalNetwork:
         if kern.comm_fires(0, self.xbar_m, t1, self.t_fwd):
             self.master_send(n1)
         fire = bool(sc.data["network"]["heartbeat"]) and n1 - self.last >= sc.h_steps
-        if not fire or kern.dynamic_comm:  # dynamic: every slave's η advances every step
-            each = (kern.comm_fires(i + 1, self.xbar_s[i], t1, self.t_bwd)
-                    for i in range(sc.N))
-            fire = fire | (any(list(each)) if kern.dynamic_comm else any(each))
+        each = (kern.comm_fires(i + 1, self.xbar_s[i], t1, self.t_bwd) for i in range(sc.N))
+        if kern.dynamic_comm:  # every slave's η advances every step, heartbeat or not
+            fire = any([*each]) or fire
+        elif not fire:  # the other families are stateless: the first event decides
+            fire = any(each)
         if fire:
             self.slave_instant(n1)
 

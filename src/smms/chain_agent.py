@@ -51,10 +51,10 @@ def _controller_args(q, dq, x, dx, lam, w):
 
 
 @njit(**NO_REFCOUNT, inline="always")
-def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, out):
-    """The controller at state ``s``: τ into ``w.u`` (held τ(t_k), eq. (tol_c), or unless
-    ``continuous`` the continuous −κ r − Yθ̂, eq. (tol_event)) and the adaptation law
-    θ̂̇ = Γ Yᵀ r into ``out[4n:]`` ((tol_c)); ``with_plant`` also prepares the plant's pass."""
+def _controller_torque(ch, cst, agp, k, s, held_tau, continuous, with_plant, w):
+    """The controller at state ``s``: τ into ``w.u`` (held τ(t_k), eq. (tol_c), or if
+    ``continuous`` the continuous −κ r − Yθ̂, eq. (tol_event)), with the forward pass the
+    adaptation law reads; ``with_plant`` also prepares the plant's pass."""
     n = held_tau.shape[0]
     p = agp.theta.shape[1]
     q = s[0:n]
@@ -72,6 +72,15 @@ def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, o
     else:
         for i in range(n):
             w.u[i] = held_tau[i]
+
+
+@njit(**NO_REFCOUNT, inline="always")
+def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, out):
+    """:func:`_controller_torque`, then the adaptation law θ̂̇ = Γ Yᵀ r into ``out[4n:]``
+    ((tol_c))."""
+    _controller_torque(ch, cst, agp, k, s, held_tau, continuous, with_plant, w)
+    n = held_tau.shape[0]
+    p = agp.theta.shape[1]
     th_rate = out[4 * n:4 * n + p]
     regressor_transpose(ch, w, w.a, w.rr, th_rate)
     gam = agp.Gamma[k]
@@ -136,14 +145,14 @@ def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w,
 
 
 @njit(**NO_REFCOUNT)
-def measured_input(ch, cst, agp, op, k, S, held_tau, stage, continuous, w, scr):  # noqa: N803
+def measured_input(ch, cst, agp, op, k, S, held_tau, stage, continuous, w):  # noqa: N803
     """The plant input to hold over the coming period when the plant is measured, not
     integrated (:mod:`smms.plants.interface`): τ at the row's (measured) state — τ(t_k), or
     the continuous law at t — saturated, plus disturbance and the master's operator force at
     the period's start; no walls (the external plant has its own). Returned in ``w.y``."""
     row = S[k]
     n = held_tau.shape[0]
-    _controller_rates(ch, cst, agp, k, row, held_tau, continuous, False, w, scr.k1)
+    _controller_torque(ch, cst, agp, k, row, held_tau, continuous, False, w)
     _applied_torque(agp, op, k, row[0:n], row[n:2 * n], stage, 0, False, w)
 
 

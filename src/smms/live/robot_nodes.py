@@ -17,21 +17,6 @@ from smms.live.transport import TransportConfig
 STATE_FIELDS = ("q", "dq", "x", "dx", "theta_hat", "tau")
 
 
-def _warm_robot(kern, agents: list[int]) -> None:
-    """Call every kernel a node uses once on a throwaway copy, so that loading the compiled
-    code (≈ 2 s here) happens before the clock starts, not in the first steps."""
-    kern.initialize(agents)
-    kern.set_received(mean_slaves=np.zeros(kern.n), master=np.zeros(kern.n))
-    kern.step(0, agents)
-    kern.step_end(agents)
-    for k in agents:
-        kern.comm_fires(k, np.zeros(kern.n), kern.dt)
-        kern.control_event(k, kern.dt)
-        kern.take_update(k)
-        kern.state(k)
-        kern.tau(k)
-
-
 class _RobotNode(Node):
     """A node that owns some agents (``agents``: 0 = master, i = slave i)."""
 
@@ -47,7 +32,7 @@ class _RobotNode(Node):
             raise ValueError(f"--slaves {bad}: the scenario has slaves 1..{sc.N}")
         Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)
         self.kern = AgentKernels(sc, Q=Q)
-        _warm_robot(AgentKernels(sc, Q=Q), self.agents)
+        AgentKernels(sc, Q=Q).warm(self.agents)  # a throwaway copy
         self.n = sc.n
         self.updates = {k: 1 for k in self.agents}  # t = 0 counts (as the engine)
         self.control_t: dict[int, list[float]] = {k: [0.0] for k in self.agents}

@@ -43,17 +43,11 @@ def slave_groups(N: int, per_process: int) -> list[tuple[int, ...]]:  # noqa: N8
 
 def warm_kernels(sc) -> None:
     """Compile (or load) the per-agent kernels once in this process, so the node processes
-    never race to write Numba's cache."""
+    never race to write Numba's cache (:meth:`smms.agents.AgentKernels.warm`)."""
     from smms.agents import AgentKernels
 
-    Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)
-    k = AgentKernels(sc, Q=Q)
-    every = range(sc.N + 1)
-    k.initialize(every)
-    k.step(0, every)
-    k.step_end(every)
-    k.comm_fires(0, np.zeros(sc.n), sc.dt)
-    k.control_event(0, sc.dt)
+    Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)  # noqa: N806
+    AgentKernels(sc, Q=Q).warm(range(sc.N + 1))
 
 
 def pausable_coordinator(resumed: threading.Event, *args, **kwargs):
