@@ -58,25 +58,10 @@ def _f(v) -> str:
 
 
 def _quat(rotation: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (Shepperd's method)."""
-    R = np.asarray(rotation, dtype=float)  # noqa: N806
-    tr = np.trace(R)
-    cands = [tr, R[0, 0], R[1, 1], R[2, 2]]
-    i = int(np.argmax(cands))
-    if i == 0:
-        s = 2.0 * np.sqrt(1.0 + tr)
-        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
-    elif i == 1:
-        s = 2.0 * np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
-        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
-    elif i == 2:
-        s = 2.0 * np.sqrt(1.0 - R[0, 0] + R[1, 1] - R[2, 2])
-        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 - R[0, 0] - R[1, 1] + R[2, 2])
-        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
-    q = np.asarray(q)
-    return q / np.linalg.norm(q)
+    """Unit quaternion (w, x, y, z) of a rotation matrix (MuJoCo's ``mju_mat2Quat``)."""
+    out = np.zeros(4)
+    require_mujoco().mju_mat2Quat(out, np.ascontiguousarray(rotation, dtype=float).ravel())
+    return out
 
 
 def _inertial(pi: np.ndarray) -> str:
@@ -159,6 +144,7 @@ class MujocoPlant:
         mujoco = require_mujoco()
         self._mj = mujoco
         self.n = desc.n
+        self.dt = float(dt)
         self.substeps = int(substeps)
         self.xml = mjcf(desc, theta, dt=dt, gravity=gravity, substeps=substeps, walls=walls,
                         wall_mass=wall_mass)
@@ -174,7 +160,12 @@ class MujocoPlant:
     def write(self, tau: np.ndarray) -> None:
         self.data.qfrc_applied[:] = tau
 
-    def advance(self, dt: float) -> None:  # noqa: ARG002 - the period is the model's
+    def advance(self, dt: float) -> None:
+        """``substeps`` MuJoCo steps: one control period (the model's; another ``dt`` is an
+        error, not silently a different step)."""
+        if abs(dt - self.dt) > 1e-12 * self.dt:
+            raise ValueError(f"MujocoPlant.advance: dt = {dt!r}, the model is built for "
+                             f"{self.dt!r}")
         self._mj.mj_step(self.model, self.data, nstep=self.substeps)
 
     def close(self) -> None:
