@@ -22,20 +22,10 @@ from pathlib import Path
 from urllib.parse import parse_qs, urlparse
 
 import pytest
+from test_console import CHROMIUM, _browser_or_skip  # one skip rule for both
 
-CHROMIUM = "/usr/bin/chromium"
 DOC_IMG = Path(__file__).resolve().parents[1] / "docs" / "img" / "console-live.png"
 TIMEOUT = 120.0
-
-
-def _browser_or_skip():
-    if not Path(CHROMIUM).exists():
-        pytest.skip(f"{CHROMIUM} missing (Debian package 'chromium')")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        pytest.skip("playwright is not installed (the 'test' extra)")
-    return sync_playwright
 
 
 def _poll(f, cond, timeout: float, what: str):
