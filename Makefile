@@ -4,7 +4,9 @@ VENV   ?= .venv
 PY      = $(VENV)/bin/python
 OUT    ?= out/default
 
-.PHONY: run test bench bench-certify lint reproduce reproduce-quick clean
+.PHONY: run test bench bench-certify lint docs reproduce reproduce-quick clean
+# pytest-xdist workers of `make test` (2 = this project's 2-core reference machine)
+TEST_WORKERS ?= 2
 
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,8 +33,17 @@ $(CHROMIUM):
 	  >/dev/null 2>&1 || echo "chromium could not be installed: browser tests will skip"; \
 	else echo "chromium missing (needs root + apt): browser tests will skip"; fi
 
+# the suite on TEST_WORKERS processes: each test module is one group (its fixtures, e.g. the
+# experiment report, are built once) and the live modules share one group, so that one live
+# run at a time meets its deadlines (tests/conftest.py); prints how long it took
 test: $(VENV)/.stamp-test | $(CHROMIUM)
-	$(PY) -m pytest -rs -q
+	@start=$$(date +%s); $(PY) -m pytest -rs -q -n $(TEST_WORKERS) --dist loadgroup; rc=$$?; \
+	  echo "make test: pytest took $$(( $$(date +%s) - start )) s (exit $$rc)"; exit $$rc
+
+# refresh the README's screenshots: the browser tests write them to build/screenshots/
+docs: $(VENV)/.stamp-test | $(CHROMIUM)
+	$(PY) -m pytest -rs -q tests/test_console.py tests/test_console_live_browser.py
+	mkdir -p docs/img && cp build/screenshots/console-*.png docs/img/
 
 bench: $(VENV)/.stamp-test
 	$(PY) benchmarks/run_all.py --write docs/performance.md

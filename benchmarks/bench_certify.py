@@ -1,4 +1,4 @@
-"""Benchmark of the LMI certificates (``smms.stability``).
+"""Benchmark of the LMI certificates (``smms.certify.stability``).
 
 Run: ``python benchmarks/bench_certify.py [--json OUT.json] [--full-timeout 60]``.
 
@@ -8,7 +8,7 @@ max-h search for 100 heterogeneous slaves (target <= 30 s); max-h searches (wide
 for N = 10**3, 10**4, 10**5 identical slaves with the paper-etc gains (target <= 3 s each); the
 full-matrix cvxpy formulation (method "full", n = 2) at N = 10, 20, 50 in a subprocess with a
 time and memory limit, and its ratio to the reduced form; max h against N from 2 to 10**5
-(paper-etc gains) with the fitted growth laws (``smms.stability.max_h_versus_N``), and for the
+(paper-etc gains) with the fitted growth laws (``smms.certify.search.max_h_versus_N``), and for the
 gains of golden case 1 (/work/shared/reference/certify-golden.json).
 """
 
@@ -24,7 +24,8 @@ import time
 
 import numpy as np
 
-from smms.stability import Design, certify, max_h, max_h_versus_N
+from smms.certify.search import max_h, max_h_versus_N
+from smms.certify.stability import Design, certify
 
 GOLDEN1 = dict(alpha_m=6.0, alpha_s=6.0, beta_m=3.0, beta_s=3.0, d_m=0.05, d_s=0.05, p_m=0.0,
                p_s=0.1)

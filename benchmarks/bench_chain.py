@@ -20,7 +20,8 @@ def bench_preset(preset: str, duration: float, repeats: int = 3,
     import tomllib
 
     from smms.scenario import apply_overrides, from_dict, preset_path
-    from smms.simulate import build_any, run_state
+    from smms.sim.build import build_any
+    from smms.simulate import run_state
 
     raw = tomllib.loads(preset_path(preset).read_text())
     if slave is not None:
@@ -42,7 +43,8 @@ def versus_pinocchio(scheme: str, duration: float) -> tuple[float, float]:
     from pinocchio_loop import simulate_pinocchio
 
     from smms.scenario import load_scenario
-    from smms.simulate import build_any, run_state
+    from smms.sim.build import build_any
+    from smms.simulate import run_state
 
     sc = load_scenario("panda-etc", {"scheme": scheme, "operator": {"kind": "none"},
                                      "duration": duration,

@@ -53,7 +53,8 @@ def scenario(scheme: str, N: int, duration: float, **over):
 
 def bench_engine(sc, repeats: int = 3) -> dict:
     """Best-of-``repeats`` engine time for scenario ``sc`` (after a warm-up that compiles)."""
-    from smms.simulate import build_state, run_state
+    from smms.sim.build import build_state
+    from smms.simulate import run_state
 
     st = build_state(sc)
     run_state(st, min(sc.n_steps, 10))
@@ -235,7 +236,8 @@ def main(argv: list[str] | None = None) -> int:
     Ts = [1.0, 2.0, 4.0, 8.0] if not quick else [0.5, 1.0, 2.0]
     out("Least-squares exponents of wall time ∝ N^a (N = " + ", ".join(map(str, Ns))
         + "; 1 s) and ∝ T^b (N = 100; T = " + ", ".join(f"{t:g}" for t in Ts) + " s).")
-    out("The agent kernel runs 4 (N ≤ 3) or 8 agents per SIMD block (`smms.lanes`); the per-step")
+    out("The agent kernel runs 4 (N ≤ 3) or 8 agents per SIMD block (`smms.sim.lanes`); "
+        "the per-step")
     out("network and trigger bookkeeping is a fixed cost plus O(N) scans, so a ≤ 1.")
     out()
     out("| scheme | a (in N) | b (in duration) |")

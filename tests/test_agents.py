@@ -1,4 +1,4 @@
-"""Per-agent kernels (smms.agents): a process that steps some agents through AgentKernels and
+"""Per-agent kernels (smms.sim.agents): a process that steps some agents through AgentKernels and
 does the network bookkeeping itself reproduces smms.simulate bit for bit (the property a
 lockstep live run relies on)."""
 
@@ -7,8 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from smms.agents import AgentKernels, run_local
 from smms.scenario import load_scenario
+from smms.sim.agents import AgentKernels, run_local
 from smms.simulate import simulate
 
 
@@ -20,7 +20,7 @@ from smms.simulate import simulate
     ("e2-teleop", {"duration": 1.0}),
     ("ur5-etc", {}),
     ("panda-etcom", {}),
-    # trigger families (smms.triggers.family_event), both engines
+    # trigger families (smms.laws.triggers.family_event), both engines
     ("paper-etc", {"trigger.kind": "dynamic"}),
     ("paper-etc", {"trigger.kind": "regularized", "trigger.tau_min": 0.002}),
     ("paper-etc", {"trigger.kind": "mixed"}),

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from smms.certificates import certified_status, certify_scenario, design_from_scenario
+from smms.certify.certificates import certified_status, certify_scenario, design_from_scenario
 from smms.scenario import ScenarioError, load_scenario
 from smms.simulate import simulate
 
@@ -157,16 +157,17 @@ class _JointGains:
 def test_per_joint_gains_all_joints_certified(monkeypatch):
     """kappa differs across joints, all above sigma: certified, max h as with uniform gains
     (kappa enters only kappa > sigma, so the two joints share one search), every joint named."""
-    from smms import search, stability
-    from smms.certificates import joint_designs, search_scenario
+    from smms.certify import search, stability
+    from smms.certify.certificates import joint_designs, search_scenario
 
     calls = []
+    real_max_h = search.max_h
 
     def counting(*a, **k):
         calls.append(a[0])
-        return search.max_h(*a, **k)
+        return real_max_h(*a, **k)
 
-    monkeypatch.setattr(stability, "max_h", counting, raising=False)
+    monkeypatch.setattr(search, "max_h", counting)
 
     sc = _JointGains(load_scenario("paper-etc", {"duration": 0.5}), [5.0, 3.0])
     groups = joint_designs(sc)
@@ -184,7 +185,7 @@ def test_per_joint_gains_all_joints_certified(monkeypatch):
 
 def test_per_joint_gains_failing_joint_binds():
     """Joint 2 has kappa <= sigma (0.5 < 0.8): not certified, and the reason names joint 2."""
-    from smms.certificates import search_scenario
+    from smms.certify.certificates import search_scenario
 
     sc = _JointGains(load_scenario("paper-etc", {"duration": 0.5}), [5.0, 0.5])
     cert = certify_scenario(sc)

@@ -274,12 +274,12 @@ def test_ctrl_c_during_a_sweep_says_what_was_kept(tmp_path):
 
 
 def test_ctrl_c_in_certify_is_one_line(monkeypatch, capsys):
-    import smms.certificates
+    import smms.certify.certificates
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(smms.certificates, "certify_scenario", interrupted)
+    monkeypatch.setattr(smms.certify.certificates, "certify_scenario", interrupted)
     code = cli.main(["certify", "paper-etc"])
     err = capsys.readouterr().err
     assert code == 130 and "smms: interrupted; nothing was written" in err
@@ -462,7 +462,7 @@ def test_any_toml_document_exits_0_2_or_3(tmp_path, capsys, data):
 # --------------------------------------------------------------------------- the estimates
 @given(v=st.integers(1, 10**6), unit=st.sampled_from(["", "K", "M", "G", "KB", "mb", "g"]))
 def test_parse_size_reads_what_it_is_told(v, unit):
-    from smms.guards import parse_size
+    from smms.scenario.guards import parse_size
 
     factor = {"": 1, "K": 1024, "M": 1024**2, "G": 1024**3}[unit[:1].upper()]
     assert parse_size(f"{v}{unit}") == v * factor
@@ -470,7 +470,7 @@ def test_parse_size_reads_what_it_is_told(v, unit):
 
 @pytest.mark.parametrize("bad", ["", "-1G", "0", "4Q", "nanG", "1e999"])
 def test_parse_size_refuses_nonsense(bad):
-    from smms.guards import parse_size
+    from smms.scenario.guards import parse_size
 
     with pytest.raises(ValueError):
         parse_size(bad)
@@ -479,8 +479,8 @@ def test_parse_size_refuses_nonsense(bad):
 def test_run_estimate_follows_the_sizes_not_planar2_constants():
     """Memory grows with N, with the joints n and the parameters p, with the log rows and
     with the ring buffers (delay bound / dt) — the terms an n-DOF arm changes."""
-    from smms.guards import estimate_run
     from smms.scenario import load_scenario
+    from smms.scenario.guards import estimate_run
 
     base = estimate_run(load_scenario("e7-many-slaves", {"duration": 1.0}))
     more = estimate_run(load_scenario("e7-many-slaves", {"duration": 1.0,

@@ -27,7 +27,8 @@ from smms.simulate import simulate
 
 CHROMIUM = "/usr/bin/chromium"
 ROOT = Path(__file__).resolve().parents[1]
-IMG = ROOT / "docs" / "img"
+# screenshots go to build/ (ignored by git); `make docs` copies them into docs/img for the README
+IMG = ROOT / "build" / "screenshots"
 
 
 def _browser_or_skip():

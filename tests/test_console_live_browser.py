@@ -5,7 +5,8 @@ coordinator's session; every node a process, Zenoh full mesh on loopback, real t
 shows every slave; dragging the master in the 2D view pulls the master (the master node applies
 the `target`) and the slaves' sync error on the page rises; moving the loss slider to 1 makes
 the netem drop every packet, which the page counts (lost_forward); a request without the
-token gets 403. Screenshots: tmp_path and docs/img/console-live.png (the README shows it).
+token gets 403. Screenshots: tmp_path and build/screenshots/console-live.png (`make docs`
+copies it into docs/img, which the README shows).
 
 Skips with the reason when /usr/bin/chromium, Playwright or Zenoh is missing."""
 
@@ -24,7 +25,8 @@ from urllib.parse import parse_qs, urlparse
 import pytest
 from test_console import CHROMIUM, _browser_or_skip  # one skip rule for both
 
-DOC_IMG = Path(__file__).resolve().parents[1] / "docs" / "img" / "console-live.png"
+# build/ is ignored by git; `make docs` copies the screenshot into docs/img for the README
+DOC_IMG = Path(__file__).resolve().parents[1] / "build" / "screenshots" / "console-live.png"
 TIMEOUT = 120.0
 
 

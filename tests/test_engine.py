@@ -22,10 +22,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smms import engine as E
-from smms.network import DelayModel, random_walk_knots, tod_pick
+from smms.laws.network import DelayModel, random_walk_knots, tod_pick
 from smms.scenario import ScenarioError, apply_overrides, from_dict, load_scenario
-from smms.simulate import build_state, run_state, simulate
+from smms.sim import engine as E
+from smms.sim.build import build_state
+from smms.simulate import run_state, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
 REF = ROOT / "tests" / "reference"
@@ -165,7 +166,7 @@ def test_divergence_stops_with_time_agent_quantity_and_keeps_partial():
     sc = load_scenario("paper-etc", {"duration": 5.0, "gains.kappa": [5.0, 5.0, 4000.0, 5.0],
                                      "dt": 0.005, "network.h": 0.02, "log_dt": 0.01})
     with pytest.raises(ScenarioError, match="too large for RK4") as err:
-        simulate(sc)  # the step-size check sees it coming (smms.stiffness) ...
+        simulate(sc)  # the step-size check sees it coming (smms.scenario.stiffness) ...
     assert err.value.key == "dt" and "slave 2" in err.value.reason
     res = simulate(sc, check_step=False)  # ... and the engine reports it when run anyway
     s = res.summary

@@ -132,22 +132,35 @@ def test_example_subprocess(tmp_path: Path):
 
 
 def test_examples_main(tmp_path: Path, monkeypatch):
+    """Every example script is its experiment alone: ``main`` parses the example flags and
+    calls ``reproduce(only=[eid])`` with the mode and workers asked for. The experiments
+    themselves run in the ``report`` fixture (the same tiny mode, every section), and one
+    example runs end to end in a subprocess (:func:`test_example_subprocess`), so running
+    all 13 again here would only repeat that work."""
     import importlib.util
 
+    import smms.experiments as experiments
+
+    calls = []
+
+    def fake_reproduce(**kw):
+        calls.append(kw)
+        return Path(kw["out"]) / "report.html"
+
+    monkeypatch.setattr(experiments, "reproduce", fake_reproduce)
     monkeypatch.syspath_prepend(str(ROOT / "examples"))
     names = sorted(p.stem for p in (ROOT / "examples").glob("e[0-9]*_*.py"))
-    assert len(names) == 13
+    assert {"E" + re.match(r"e(\d+)", n).group(1) for n in names} == set(EXPERIMENTS)
     for name in names:
         spec = importlib.util.spec_from_file_location(name, ROOT / "examples" / f"{name}.py")
         mod = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)
         assert mod.__doc__ and "Usage" in mod.__doc__
         eid = "E" + re.match(r"e(\d+)", name).group(1)
-        if eid in ("E3",):  # run by test_example_subprocess
-            continue
-        assert mod.main(["--tiny", "--out", str(tmp_path / name), "--workers", "2"]) == 0
-        assert (tmp_path / name / "report.html").exists()
-        assert any((tmp_path / name / "figures").glob(f"{eid}_*.png"))
+        for flags, mode in ((["--tiny"], "tiny"), (["--quick"], "quick"), ([], "full")):
+            calls.clear()
+            assert mod.main([*flags, "--out", str(tmp_path / name), "--workers", "3"]) == 0
+            assert calls == [dict(out=tmp_path / name, only=[eid], mode=mode, workers=3)], name
 
 
 def test_select_rejects_unknown(tmp_path: Path):
@@ -234,7 +247,7 @@ def test_e13_mujoco_agrees_with_the_model(report: Path):
     model's, transmissions equal, the arms' trajectories within 1e-2 rad; its MuJoCo row
     equals a fresh run_local of the recorded scenario file."""
     pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
-    from smms.agents import run_local
+    from smms.sim.agents import run_local
 
     out = report.parent
     tab = _table(out, "E13", "E13_engines")

@@ -11,16 +11,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smms.control import adaptation_rates, control_torques
-from smms.observers import observer_accels
-from smms.robots.planar2 import regressor
-from smms.triggers import (
+from smms.laws.control import adaptation_rates, control_torques
+from smms.laws.observers import observer_accels
+from smms.laws.triggers import (
     comm_trigger,
     control_trigger,
     control_trigger_part,
     heartbeat_due,
     periodic_due,
 )
+from smms.robots.planar2 import regressor
 
 finite = st.floats(-3.0, 3.0, allow_nan=False)
 

@@ -1,4 +1,4 @@
-"""The blocked per-agent layout of :mod:`smms.lanes` and the engine's invariance to it.
+"""The blocked per-agent layout of :mod:`smms.sim.lanes` and the engine's invariance to it.
 
 The lane kernels compute every agent with the same IEEE operations whatever the number of
 lanes per block and however the blocks are shared among threads, so runs must agree bit for
@@ -15,10 +15,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from smms import engine as E
-from smms import lanes as La
 from smms.scenario import load_scenario
-from smms.simulate import PAR_MIN_AGENTS, build_state, run_state, thread_chunks
+from smms.sim import engine as E
+from smms.sim import lanes as La
+from smms.sim.build import PAR_MIN_AGENTS, build_state, thread_chunks
+from smms.simulate import run_state
 
 
 @settings(max_examples=60, deadline=None)

@@ -12,6 +12,7 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
 
+from smms.laws.network import DelayModel  # noqa: E402
 from smms.live.clock import RealtimeLoop  # noqa: E402
 from smms.live.coordinator import (  # noqa: E402
     LockstepCoordinator,
@@ -28,7 +29,6 @@ from smms.live.messages import (  # noqa: E402
 )
 from smms.live.netem import Faults, Link, LockstepForwarder, Route  # noqa: E402
 from smms.live.transport import Keys, Transport, free_port, mesh_configs  # noqa: E402
-from smms.network import DelayModel  # noqa: E402
 
 KEY = SessionKey(b"c" * 32)
 MOD = 1_000_003

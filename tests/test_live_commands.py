@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from smms.console.commands import encode_command
+from smms.laws.network import DelayModel, random_walk_knots
 from smms.live.gateway import Gateway
 from smms.live.messages import generate_key
 from smms.live.netem import Faults, Link, rescale_delay
 from smms.live.operator import IGNORED, CommandInbox, merge_command_reports
-from smms.network import DelayModel, random_walk_knots
 
 
 # --------------------------------------------------------------------------- netem

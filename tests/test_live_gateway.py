@@ -15,7 +15,7 @@ from smms.live.gateway import Gateway
 
 
 def _xorshift_ref(state: int) -> tuple[int, float]:
-    """xorshift64* on Python ints (Vigna 2016, the constants of smms.network)."""
+    """xorshift64* on Python ints (Vigna 2016, the constants of smms.laws.network)."""
     m = 2**64 - 1
     s = state & m
     s ^= s >> 12

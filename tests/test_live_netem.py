@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from smms.laws.network import DelayModel, random_walk_knots
 from smms.live.messages import Kind, Message, Receiver, Reject, Sender, SessionKey
 from smms.live.netem import Faults, Link
-from smms.network import DelayModel, random_walk_knots
 
 KEY = SessionKey(b"k" * 32)
 

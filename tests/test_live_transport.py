@@ -15,6 +15,7 @@ import pytest
 
 zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
 
+from smms.laws.network import DelayModel  # noqa: E402
 from smms.live.messages import Kind, Message, Receiver, Sender, SessionKey, generate_key  # noqa: E402
 from smms.live.netem import Faults, Forwarder, Link  # noqa: E402
 from smms.live.transport import (  # noqa: E402
@@ -25,7 +26,6 @@ from smms.live.transport import (  # noqa: E402
     loopback,
     mesh_configs,
 )
-from smms.network import DelayModel  # noqa: E402
 
 CHILD = r"""
 import json, os, sys, time

@@ -1,4 +1,5 @@
-"""The JSON Schema of scenario files (``smms.schema``) against the validator (``smms.scenario``).
+"""The JSON Schema of scenario files (``smms.scenario.schema``) against the validator
+(``smms.scenario``).
 
 The ``jsonschema`` package is not installed in the project's environment, so the schema is
 checked with the small draft 2020-12 validator below, which implements exactly the keywords the
@@ -17,10 +18,10 @@ from pathlib import Path
 import pytest
 
 from smms import scenario as S
-from smms.network import DELAY_KINDS
-from smms.schema import scenario_schema, schema_keys
+from smms.laws.network import DELAY_KINDS
+from smms.scenario.schema import scenario_schema, schema_keys
 
-PRESETS = sorted((Path(S.__file__).parent / "presets").glob("*.toml"))
+PRESETS = sorted((Path(S.__file__).parents[1] / "presets").glob("*.toml"))
 REFERENCE = sorted((Path(__file__).parent / "reference").glob("*.toml"))
 _ANNOTATIONS = {"description", "default", "title", "$schema", "$id"}
 _TYPES = {
@@ -125,7 +126,7 @@ def _raw(path: Path) -> dict:
 
 
 def _base() -> dict:
-    return _raw(Path(S.__file__).parent / "presets" / "paper-etc.toml")
+    return _raw(Path(S.__file__).parents[1] / "presets" / "paper-etc.toml")
 
 
 # ---------------------------------------------------------------- the schema itself
@@ -140,10 +141,11 @@ def test_schema_is_draft_2020_12_json(schema):
 
 
 def test_every_key_has_a_description(schema):
-    """A key added to the validator but not described in smms.schema._INFO fails here."""
+    """A key added to the validator but not described in smms.scenario.schema._INFO fails here."""
     def walk(s, path):
         for k, sub in s.get("properties", {}).items():
-            assert sub.get("description"), f"{path}.{k}: no description in smms.schema._INFO"
+            assert sub.get("description"), \
+                f"{path}.{k}: no description in smms.scenario.schema._INFO"
             walk(sub, f"{path}.{k}")
         if isinstance(s.get("items"), dict):
             walk(s["items"], path + "[]")
@@ -251,9 +253,9 @@ def test_schema_key_sets_equal_the_validators(schema, monkeypatch):
         seen.setdefault(_norm(key), set()).update(allowed)
         return real(key, table, allowed)
 
-    from smms import scenario_sections
+    from smms.scenario import sections
 
-    for module in (S, scenario_sections):  # from_dict and the section parsers
+    for module in (S, sections):  # from_dict and the section parsers
         monkeypatch.setattr(module, "_check_keys", record)
     for raw in _coverage_scenarios():
         S.from_dict(raw, base_dir=PRESETS[0].parent)

@@ -1,4 +1,4 @@
-"""Tests of the LMI certificates (Lemma 1, Theorems 1-2) in ``smms.stability``.
+"""Tests of the LMI certificates (Lemma 1, Theorems 1-2) in ``smms.certify.stability``.
 
 Reference values: ``/work/shared/reference/certify-golden.json`` (independent full-matrix cvxpy
 implementation, absolute margin 1e-6, bisection on [1e-4, 2]; our margin is relative, 1e-6,
@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq, minimize
 
-from smms import stability as st
-from smms.stability import Design, certify, lemma1_theta, lmi_margin, max_c, max_delay, max_h
+from smms.certify import search
+from smms.certify import stability as st
+from smms.certify.search import max_c, max_delay, max_h
+from smms.certify.stability import Design, certify, lemma1_theta, lmi_margin
 
 GOLDEN = Path("/work/shared/reference/certify-golden.json")
 CASE1 = dict(N=2, alpha_m=6.0, alpha_s=6.0, beta_m=3.0, beta_s=3.0, d_m=0.05, d_s=0.05,
@@ -389,7 +391,7 @@ def test_large_identical_teams_certify_at_the_hand_derived_max_h(N):
 
 def test_growth_law_at_large_N():
     """h* g(N) is constant for large N (h << d makes X Y independent of h): fitted b = -1."""
-    from smms.search import fit_growth_law
+    from smms.certify.search import fit_growth_law
 
     Ns = [10**3, 10**4, 10**5]
     hs = [max_h(Design.identical(N, **PAPER_ETC), rtol=1e-7).value for N in Ns]
@@ -405,7 +407,7 @@ def test_max_h_versus_N_and_figure():
     """max_h_versus_N over 2..1e5: a result with both fits, JSON-safe, and its figure."""
     from smms.analysis.cert_scaling import plot_max_h_vs_N
 
-    r = st.max_h_versus_N(Design.identical(3, **PAPER_ETC), [2, 10, 100, 1000, 10**5],
+    r = search.max_h_versus_N(Design.identical(3, **PAPER_ETC), [2, 10, 100, 1000, 10**5],
                           rtol=1e-5)
     assert r.status == ["found"] * 5 and np.all(np.diff(r.max_h) < 0)
     assert r.fit["best"]["law"] in ("a*N^b", "a*g(N)^b") and r.fit_large["N_range"] == [100, 10**5]
@@ -415,7 +417,7 @@ def test_max_h_versus_N_and_figure():
     fig = plot_max_h_vs_N(r)
     assert len(fig.axes) == 2 and fig.axes[0].get_xscale() == "log"
     with pytest.raises(ValueError, match="identical"):
-        st.max_h_versus_N(hetero3(), [2, 3])
+        search.max_h_versus_N(hetero3(), [2, 3])
 
 
 def test_boundary_below_the_old_lower_end_is_bracketed():

@@ -1,4 +1,4 @@
-"""Trigger families (``trigger.kind``, ``trigger.comm_kind``; smms.triggers.family_event).
+"""Trigger families (``trigger.kind``, ``trigger.comm_kind``; smms.laws.triggers.family_event).
 
 The engine's event decisions are checked from the logged signals: the control trigger's ι is
 recomputed in NumPy from the logged states (planar2's explicit regressor, not the engine's
@@ -14,10 +14,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from smms.robots.planar2 import Planar2
-from smms.scenario import ScenarioError, load_scenario
-from smms.simulate import simulate
-from smms.triggers import (
+from smms.laws.triggers import (
     TK_DYNAMIC,
     TK_MIXED,
     TK_PAPER,
@@ -25,6 +22,9 @@ from smms.triggers import (
     TRIGGER_KINDS,
     family_event,
 )
+from smms.robots.planar2 import Planar2
+from smms.scenario import ScenarioError, load_scenario
+from smms.simulate import simulate
 
 PAR = np.array([0.3, 0.004, 2.0, 0.5])  # floor, τ_min, λ_η, θ_η
 finite = st.floats(-1e3, 1e3, allow_nan=False)

@@ -70,8 +70,8 @@ def __getattr__(name: str):
         from smms.result import Result
 
         return Result
-    if name == "certify":
-        from smms.stability import certify
+    if name == "certify":  # the package: smms.certify.certify, smms.certify.Design, ...
+        import smms.certify
 
-        return certify
+        return smms.certify
     raise AttributeError(f"module 'smms' has no attribute {name!r}")

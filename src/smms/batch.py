@@ -3,7 +3,8 @@
 Scenarios with the same number of agents, steps, logging shape and event-log width are
 *batched*: their engine arrays are stacked along a leading run axis (ring buffers, delay knots
 and event logs padded to the largest), and :func:`run_batch_kernel` runs every run's
-:func:`smms.engine.initialize` and :func:`smms.engine.run_chunk` in a Numba ``prange`` over the
+:func:`smms.sim.engine.initialize` and :func:`smms.sim.engine.run_chunk` in a Numba ``prange`` over
+the
 runs. Each run goes through exactly the code of a single run, so a batched result equals the
 one-by-one result bit for bit (tested). Scenarios of different shapes fall into different
 batches; :func:`run_many` handles the grouping and keeps the input order.
@@ -17,10 +18,11 @@ from dataclasses import fields
 import numpy as np
 from numba import njit, prange
 
-from smms import engine as E
 from smms.result import Result
 from smms.scenario import Scenario
-from smms.simulate import EngineState, build_state, warm_up
+from smms.sim import engine as E
+from smms.sim.build import EngineState, build_state
+from smms.simulate import warm_up
 
 # arrays whose first axis may differ between runs of one batch (padded to the largest)
 _PAD_AXIS0 = {"fbuf_step", "fbuf_slave", "fbuf_val", "bbuf_step", "bbuf_slave", "bbuf_val",
@@ -33,8 +35,8 @@ _NAMES = [f.name for f in fields(EngineState)]
 def run_batch_kernel(n_end, ag, fcfg, icfg, op, stage, net, bk):
     """Initialize and run every run b of a stacked batch to step ``n_end[b]`` (in parallel;
     each run's agent blocks on one thread: ``_stack`` sets ``I_CHUNKS`` to 1). ``net`` and
-    ``bk`` hold the stacked arrays (leading batch axis) of :data:`smms.engine.Network` and
-    :data:`smms.engine.Books`."""
+    ``bk`` hold the stacked arrays (leading batch axis) of :data:`smms.sim.engine.Network` and
+    :data:`smms.sim.engine.Books`."""
     B = ag.shape[0]
     for b in prange(B):
         nb = E.Network(
@@ -185,14 +187,14 @@ def run_many(scenarios: Sequence[Scenario], certify: bool = False,
     ----------
     scenarios : sequence of Scenario
     certify : bool
-        Add the ``certified`` block (:func:`smms.certificates.certified_status`).
+        Add the ``certified`` block (:func:`smms.certify.certificates.certified_status`).
     batch_size : int
         Most runs per compiled call.
     """
     Qs: list[np.ndarray | None] = []
     for sc in scenarios:
         if isinstance(sc.Q, str):
-            from smms.certificates import certificate_weights
+            from smms.certify.certificates import certificate_weights
 
             Qs.append(certificate_weights(sc)[0])
         else:
@@ -214,7 +216,7 @@ def run_many(scenarios: Sequence[Scenario], certify: bool = False,
             for i, res in zip(part, results, strict=True):
                 summaries[i] = res.summary
     if certify:
-        from smms.certificates import certified_status
+        from smms.certify.certificates import certified_status
 
         for sc, s in zip(scenarios, summaries, strict=True):
             s["certified"] = certified_status(sc)

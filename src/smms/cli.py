@@ -10,7 +10,7 @@ code  meaning
 1     ``certify``: the solver was inconclusive; a missing optional extra; an internal error
       (one line; ``SMMS_DEBUG=1`` shows the traceback)
 2     bad input: one line naming the key, flag or path and the reason, before any work starts
-      (scenario and sweep contents, output paths, size/time guards of :mod:`smms.guards`)
+      (scenario and sweep contents, output paths, size/time guards of :mod:`smms.scenario.guards`)
 3     a diverged run (its results are saved)
 130   interrupted (Ctrl-C): one line saying what was kept
 ====  ========================================================================================
@@ -118,7 +118,7 @@ def _human_summary(s: dict) -> str:
 
 # --------------------------------------------------------------------------- loading
 def _budget(args):
-    from smms.guards import DEFAULT_MAX_TIME, Budget
+    from smms.scenario.guards import DEFAULT_MAX_TIME, Budget
 
     return Budget(max_memory=getattr(args, "max_memory", None),
                   max_time=getattr(args, "max_time", None) or DEFAULT_MAX_TIME)
@@ -126,8 +126,7 @@ def _budget(args):
 
 def _load(args, budget):
     """Read, override, guard and validate the scenario of ``args`` (before any work)."""
-    from smms import guards
-    from smms.scenario import apply_overrides, from_dict, read_toml, scenario_path
+    from smms.scenario import apply_overrides, from_dict, guards, read_toml, scenario_path
 
     path = scenario_path(args.scenario)
     data = apply_overrides(read_toml(path, "scenario"), args.set)
@@ -139,9 +138,9 @@ def _load(args, budget):
 
 # --------------------------------------------------------------------------- commands
 def cmd_run(args) -> int:
-    from smms import guards
-    from smms.certificates import certified_status
+    from smms.certify.certificates import certified_status
     from smms.outputs import RUN_FILES, AtomicDir
+    from smms.scenario import guards
     from smms.simulate import simulate
 
     budget = _budget(args)
@@ -218,13 +217,13 @@ def _human_cert(d: dict) -> str:
 
 
 def cmd_certify(args) -> int:
-    from smms import guards
-    from smms.certificates import (
+    from smms.certify.certificates import (
         certify_scenario,
         design_from_scenario,
         search_scenario,
         theorem_for,
     )
+    from smms.scenario import guards
 
     budget = _budget(args)
     sc = _load(args, budget)
@@ -320,7 +319,7 @@ class _Usage(ValueError):
 
 
 def _size(text: str) -> int:
-    from smms.guards import parse_size
+    from smms.scenario.guards import parse_size
 
     try:
         return parse_size(text)
@@ -329,7 +328,7 @@ def _size(text: str) -> int:
 
 
 def _seconds(text: str) -> float:
-    from smms.guards import parse_seconds
+    from smms.scenario.guards import parse_seconds
 
     try:
         return parse_seconds(text)
@@ -443,8 +442,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def cmd_schema(args) -> int:
     """``smms schema``: the JSON Schema (draft 2020-12) of scenario files, generated from the
-    validator's own tables (:func:`smms.schema.scenario_schema`)."""
-    from smms.schema import scenario_schema
+    validator's own tables (:func:`smms.scenario.schema.scenario_schema`)."""
+    from smms.scenario.schema import scenario_schema
 
     sys.stdout.write(json.dumps(scenario_schema(), indent=2, ensure_ascii=False) + "\n")
     return 0

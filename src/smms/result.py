@@ -29,12 +29,7 @@ from typing import Any
 
 import numpy as np
 
-EVENT_KINDS = ("control", "forward", "backward")
-
-
-def agent_name(k: int) -> str:
-    """``0 → 'm'``, ``i → 's{i}'``."""
-    return "m" if k == 0 else f"s{k}"
+from smms.naming import EVENT_KINDS, agent_name  # noqa: F401 - re-exported
 
 
 @dataclass
@@ -64,103 +59,34 @@ class Result:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_state(cls, sc, st, wall_time: float, Q_used=None, certificate=None) -> Result:
-        """Build a result from a finished (or stopped) :class:`~smms.simulate.EngineState`."""
-        from smms import engine as E
+        """Build a result from a finished (or stopped) engine state: planar2's
+        :class:`~smms.sim.planar_state.EngineState` or a chain's
+        :class:`~smms.sim.chain_state.ChainState` (the same fields)."""
+        from smms.sim import books as B
 
-        rows = int(st.ist[E.S_LOGROW])
-        nev = int(st.ist[E.S_NEV])
+        rows = int(st.ist[B.S_LOGROW])
+        nev = int(st.ist[B.S_NEV])
         kept = min(nev, st.ev_t.size)
-        steps = int(st.ist[E.S_STEP])
-        status = int(st.ist[E.S_STATUS])
         S = st.agent_state()
-        A = S.shape[0]
-        N = A - 1
         events = {"t": st.ev_t[:kept].copy(), "agent": st.ev_agent[:kept].copy(),
                   "kind": st.ev_kind[:kept].copy(), "slave": st.ev_slave[:kept].copy()}
-        err = final_sync_errors(S, sc.offsets)
         ok_rows = slice(0, rows)
-        sync_ms = st.log_sync_stats[ok_rows, 1].copy()
-        sync_max = st.log_sync_stats[ok_rows, 0].copy()
-        net_max = st.log_sync_stats[ok_rows, 2].copy()
-        net_mean = st.log_sync_stats[ok_rows, 3].copy()
-        t = st.log_t[ok_rows].copy()
-        periodic = steps // sc.h_steps + 1
-        ctrl = st.st_ctrl[:, E.ST_COUNT].astype(int).tolist()
-        fwd = int(st.st_f[0, E.ST_COUNT])
-        bwd = int(st.st_b[0, E.ST_COUNT])
-
-        def ie(stats_row) -> dict:
-            c = stats_row[E.ST_COUNT]
-            if c < 2:
-                return {"count": int(c), "min": None, "mean": None, "max": None}
-            return {"count": int(c), "min": float(stats_row[E.ST_MIN]),
-                    "mean": float(stats_row[E.ST_SUM] / (c - 1)),
-                    "max": float(stats_row[E.ST_MAX])}
-
-        ctrl_ie = [ie(st.st_ctrl[k]) for k in range(A)]
-        summary: dict[str, Any] = {
-            "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
-            "triggers": {"control": sc.data["trigger"]["kind"],
-                         "communication": sc.data["trigger"]["comm_kind"]},
-            "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
-            "log_dt_effective": sc.log_every * sc.dt,
-            "status": ("ok", "diverged", "overflow")[status],
-            "t_end": steps * sc.dt, "steps": steps,
-            "final_sync_error": float(err.max()) if N else 0.0,
-            "sync_error_rms": float(math.sqrt(np.nanmean(sync_ms))) if rows else None,
-            "sync_error_max": float(np.nanmax(sync_max)) if rows else None,
-            "sync_error_initial": float(sync_max[0]) if rows else None,
-            "settling_time": settling_time(t, sync_max),
-            "network_error": {
-                "max": float(np.nanmax(net_max)) if rows else None,
-                "mean": float(np.nanmean(net_mean)) if rows else None,
-                "rms_of_max": float(math.sqrt(np.nanmean(net_max ** 2))) if rows else None,
-                "final_max": float(net_max[-1]) if rows else None},
-            "control_updates": ctrl,
-            "control_updates_total": int(sum(ctrl)),
-            "transmissions": {"forward": fwd, "backward": bwd},
-            "periodic_transmissions": periodic,
-            "transmissions_saved_pct": {
-                "forward": 100.0 * (1 - fwd / periodic),
-                "backward": 100.0 * (1 - bwd / periodic)},
-            "control_updates_saved_pct": 100.0 * (1 - sum(ctrl) / (A * (steps + 1))),
-            "tod_picks": st.picks.astype(int).tolist(),
-            "min_inter_event": {
-                "control": [d["min"] for d in ctrl_ie],
-                "forward": ie(st.st_f[0])["min"], "backward": ie(st.st_b[0])["min"]},
-            "inter_event": {"control": ctrl_ie, "forward": ie(st.st_f[0]),
-                            "backward": ie(st.st_b[0])},
-            "theta_error_final": np.linalg.norm(S[:, 4 * sc.n:] - sc.theta, axis=1).tolist(),
-            "Q": None if Q_used is None else np.asarray(Q_used).tolist(),
-            "events_logged": kept, "events_total": nev, "events_truncated": nev > kept,
-            "wall_time_s": wall_time,
-            "robot_steps_per_s": A * steps / wall_time if wall_time > 0 else None,
-        }
+        summary = _summary(sc, st, S, rows, wall_time, Q_used)
         if certificate is not None:
             summary["certificate"] = certificate
-        if status == E.STATUS_DIVERGED:
-            k = int(st.ist[E.S_BADAGENT])
-            col = int(st.ist[E.S_BADQTY])
-            qty = st.quantity_name(col) if hasattr(st, "quantity_name") else E.QUANTITIES[col]
-            summary["divergence"] = {
-                "time": int(st.ist[E.S_BADSTEP]) * sc.dt, "agent": agent_name(k),
-                "quantity": qty,
-                "message": (f"diverged at t = {int(st.ist[E.S_BADSTEP]) * sc.dt:.4f} s: agent "
-                            f"{agent_name(k)}, quantity {qty} "
-                            f"non-finite or beyond limits.divergence"),
-            }
-        elif status == E.STATUS_OVERFLOW:
-            summary["divergence"] = {"time": steps * sc.dt, "agent": None,
-                                     "quantity": "network buffer",
-                                     "message": "a channel ring buffer overflowed"}
+        divergence = _divergence(sc, st)
+        if divergence is not None:
+            summary["divergence"] = divergence
         return cls(
-            scenario=sc, t=t, q=st.log_q[ok_rows].copy(), dq=st.log_dq[ok_rows].copy(),
-            x=st.log_x[ok_rows].copy(), dx=st.log_dx[ok_rows].copy(),
-            theta_hat=st.log_th[ok_rows].copy(), tau=st.log_tau[ok_rows].copy(),
-            log_agents=st.log_idx.copy(), sync=st.log_sync[ok_rows].copy(), sync_max=sync_max,
-            sync_ms=sync_ms, events=events, summary=summary, theta=sc.theta.copy(),
-            offsets=sc.offsets.copy(), final_state=S, net_err_max=net_max,
-            net_err_mean=net_mean,
+            scenario=sc, t=st.log_t[ok_rows].copy(), q=st.log_q[ok_rows].copy(),
+            dq=st.log_dq[ok_rows].copy(), x=st.log_x[ok_rows].copy(),
+            dx=st.log_dx[ok_rows].copy(), theta_hat=st.log_th[ok_rows].copy(),
+            tau=st.log_tau[ok_rows].copy(), log_agents=st.log_idx.copy(),
+            sync=st.log_sync[ok_rows].copy(), sync_max=st.log_sync_stats[ok_rows, 0].copy(),
+            sync_ms=st.log_sync_stats[ok_rows, 1].copy(), events=events, summary=summary,
+            theta=sc.theta.copy(), offsets=sc.offsets.copy(), final_state=S,
+            net_err_max=st.log_sync_stats[ok_rows, 2].copy(),
+            net_err_mean=st.log_sync_stats[ok_rows, 3].copy(),
         )
 
     # ------------------------------------------------------------------ views
@@ -261,3 +187,97 @@ def json_safe(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
+
+
+# ---------------------------------------------------------------------- summary of a state
+def _inter_event(stats_row) -> dict:
+    """Inter-event statistics of one agent or channel (count, min, mean, max; None below 2)."""
+    from smms.sim import books as B
+
+    c = stats_row[B.ST_COUNT]
+    if c < 2:
+        return {"count": int(c), "min": None, "mean": None, "max": None}
+    return {"count": int(c), "min": float(stats_row[B.ST_MIN]),
+            "mean": float(stats_row[B.ST_SUM] / (c - 1)), "max": float(stats_row[B.ST_MAX])}
+
+
+def _summary(sc, st, S: np.ndarray, rows: int, wall_time: float, Q_used) -> dict[str, Any]:
+    """The summary of a finished (or stopped) engine state: errors, events, transmissions,
+    inter-event times, θ̂ errors, speed (the ``--json`` fields of DESIGN §3)."""
+    from smms.sim import books as B
+
+    nev = int(st.ist[B.S_NEV])
+    kept = min(nev, st.ev_t.size)
+    steps = int(st.ist[B.S_STEP])
+    status = int(st.ist[B.S_STATUS])
+    A = S.shape[0]
+    N = A - 1
+    err = final_sync_errors(S, sc.offsets)
+    stats = st.log_sync_stats[:rows]
+    sync_max, sync_ms, net_max, net_mean = (stats[:, c] for c in range(4))
+    t = st.log_t[:rows]
+    periodic = steps // sc.h_steps + 1
+    ctrl = st.st_ctrl[:, B.ST_COUNT].astype(int).tolist()
+    fwd = int(st.st_f[0, B.ST_COUNT])
+    bwd = int(st.st_b[0, B.ST_COUNT])
+    ctrl_ie = [_inter_event(st.st_ctrl[k]) for k in range(A)]
+    return {
+        "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
+        "triggers": {"control": sc.data["trigger"]["kind"],
+                     "communication": sc.data["trigger"]["comm_kind"]},
+        "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
+        "log_dt_effective": sc.log_every * sc.dt,
+        "status": ("ok", "diverged", "overflow")[status],
+        "t_end": steps * sc.dt, "steps": steps,
+        "final_sync_error": float(err.max()) if N else 0.0,
+        "sync_error_rms": float(math.sqrt(np.nanmean(sync_ms))) if rows else None,
+        "sync_error_max": float(np.nanmax(sync_max)) if rows else None,
+        "sync_error_initial": float(sync_max[0]) if rows else None,
+        "settling_time": settling_time(t, sync_max),
+        "network_error": {
+            "max": float(np.nanmax(net_max)) if rows else None,
+            "mean": float(np.nanmean(net_mean)) if rows else None,
+            "rms_of_max": float(math.sqrt(np.nanmean(net_max ** 2))) if rows else None,
+            "final_max": float(net_max[-1]) if rows else None},
+        "control_updates": ctrl,
+        "control_updates_total": int(sum(ctrl)),
+        "transmissions": {"forward": fwd, "backward": bwd},
+        "periodic_transmissions": periodic,
+        "transmissions_saved_pct": {
+            "forward": 100.0 * (1 - fwd / periodic),
+            "backward": 100.0 * (1 - bwd / periodic)},
+        "control_updates_saved_pct": 100.0 * (1 - sum(ctrl) / (A * (steps + 1))),
+        "tod_picks": st.picks.astype(int).tolist(),
+        "min_inter_event": {
+            "control": [d["min"] for d in ctrl_ie],
+            "forward": _inter_event(st.st_f[0])["min"],
+            "backward": _inter_event(st.st_b[0])["min"]},
+        "inter_event": {"control": ctrl_ie, "forward": _inter_event(st.st_f[0]),
+                        "backward": _inter_event(st.st_b[0])},
+        "theta_error_final": np.linalg.norm(S[:, 4 * sc.n:] - sc.theta, axis=1).tolist(),
+        "Q": None if Q_used is None else np.asarray(Q_used).tolist(),
+        "events_logged": kept, "events_total": nev, "events_truncated": nev > kept,
+        "wall_time_s": wall_time,
+        "robot_steps_per_s": A * steps / wall_time if wall_time > 0 else None,
+    }
+
+
+def _divergence(sc, st) -> dict | None:
+    """Where a run stopped early: time, agent and quantity (diverged) or the overflowing
+    buffer; None for a run that ended normally."""
+    from smms.sim import books as B
+    from smms.sim import engine as E
+
+    status = int(st.ist[B.S_STATUS])
+    if status == B.STATUS_DIVERGED:
+        k = int(st.ist[B.S_BADAGENT])
+        col = int(st.ist[B.S_BADQTY])
+        qty = st.quantity_name(col) if hasattr(st, "quantity_name") else E.QUANTITIES[col]
+        t = int(st.ist[B.S_BADSTEP]) * sc.dt
+        return {"time": t, "agent": agent_name(k), "quantity": qty,
+                "message": (f"diverged at t = {t:.4f} s: agent {agent_name(k)}, quantity "
+                            f"{qty} non-finite or beyond limits.divergence")}
+    if status == B.STATUS_OVERFLOW:
+        return {"time": int(st.ist[B.S_STEP]) * sc.dt, "agent": None,
+                "quantity": "network buffer", "message": "a channel ring buffer overflowed"}
+    return None

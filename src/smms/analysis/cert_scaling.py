@@ -1,6 +1,7 @@
 """Figure: certified max h against the number of identical slaves N, with the fitted law.
 
-Takes a :class:`~smms.search.ScalingResult` (from :func:`smms.stability.max_h_versus_N`) and
+Takes a :class:`~smms.certify.search.ScalingResult` (from
+:func:`smms.certify.search.max_h_versus_N`) and
 returns the figure; nothing here solves an LMI.
 """
 
@@ -24,7 +25,7 @@ def plot_max_h_vs_N(result):
 
     Parameters
     ----------
-    result : smms.search.ScalingResult
+    result : smms.certify.search.ScalingResult
 
     Returns
     -------

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from smms.result import EVENT_KINDS, agent_name
+from smms.naming import EVENT_KINDS, agent_name
 
 
 def _mpl():

@@ -95,7 +95,7 @@ def sim_job(key: str, sc: Scenario, keep: bool = False) -> Job:
 
 def _cert_status(data: dict, theorem: int | None) -> dict:
     try:
-        from smms.certificates import certify_scenario, theorem_for
+        from smms.certify.certificates import certify_scenario, theorem_for
 
         sc = from_dict(data)
         th = theorem_for(sc.scheme) if theorem is None else theorem
@@ -108,16 +108,16 @@ def _cert_status(data: dict, theorem: int | None) -> dict:
 
 def _cert_search(data: dict, what: str, theorem: int, rtol: float) -> dict:
     try:
-        from smms import stability
-        from smms.certificates import design_from_scenario
+        from smms.certify import search
+        from smms.certify.certificates import design_from_scenario
 
         design = design_from_scenario(from_dict(data))
         if what == "h":
-            r = stability.max_h(design, theorem, rtol=rtol)
+            r = search.max_h(design, theorem, rtol=rtol)
         elif what == "delay":
-            r = stability.max_delay(design, theorem, rtol=rtol)
+            r = search.max_delay(design, theorem, rtol=rtol)
         elif what == "c":
-            r = stability.max_c(design)
+            r = search.max_c(design)
         else:
             raise ValueError(what)
         return {"available": True, "what": what, "theorem": theorem, "value": _num(r.value),

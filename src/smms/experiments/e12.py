@@ -1,7 +1,7 @@
 """E12 — certificates at any N: certified max h against the number of identical slaves.
 
 The design of ``paper-etc`` (Theorem 1) and of ``paper-etcom`` (Theorem 2) with N identical
-slaves, N from 2 to 10⁵: :func:`smms.stability.max_h_versus_N` (exact symmetric reduction, a
+slaves, N from 2 to 10⁵: :func:`smms.certify.search.max_h_versus_N` (exact symmetric reduction, a
 margin scaled to the LMI terms, a search bracket that widens until it finds the boundary) and
 the fitted growth laws ``a N^b`` (all N) and ``a g(N)^b``, ``g(N) = (N−1)(√N + √(N−1))/2``
 (N ≥ 100; the closed form of docs/certificates.md predicts b = −1 there, i.e. h ~ N^(−3/2)).
@@ -34,11 +34,11 @@ def key(theorem: int) -> str:
 def _scaling(data: dict, theorem: int, ns: list[int]) -> dict:
     """Worker: the scaling study of one design (JSON-safe), or why it failed."""
     try:
-        from smms import stability
-        from smms.certificates import design_from_scenario
+        from smms.certify import search
+        from smms.certify.certificates import design_from_scenario
         from smms.scenario import from_dict
 
-        r = stability.max_h_versus_N(design_from_scenario(from_dict(data)), ns, theorem=theorem)
+        r = search.max_h_versus_N(design_from_scenario(from_dict(data)), ns, theorem=theorem)
         return {"available": True, **r.to_dict()}
     except Exception as exc:  # noqa: BLE001 - the report must say why, not crash
         return {"available": False, "theorem": theorem, "error": f"{type(exc).__name__}: {exc}"}
@@ -51,7 +51,7 @@ def plan(cfg: Config) -> list[Job]:
 
 
 def _result(d: dict):
-    from smms.search import ScalingResult
+    from smms.certify.search import ScalingResult
 
     return ScalingResult(
         N=np.asarray(d["N"], dtype=int),

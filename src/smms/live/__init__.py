@@ -11,7 +11,7 @@ Modules (dependencies point down):
 * :mod:`smms.live.foxglove` — the Foxglove live view (``--foxglove``);
 * :mod:`smms.live.nodes` — runs a node; the nodes themselves: :mod:`smms.live.node` (base,
   spec, reports), :mod:`smms.live.robot_nodes` (master, slaves, through
-  :class:`smms.agents.AgentKernels`), :mod:`smms.live.medium_nodes` (gateway, netem);
+  :class:`smms.sim.agents.AgentKernels`), :mod:`smms.live.medium_nodes` (gateway, netem);
 * :mod:`smms.live.operator` — the console's commands in the processes (inbox, pause);
 * :mod:`smms.live.status` — the loops' status packets (deadline misses while running);
 

@@ -11,7 +11,7 @@ Q_i             ``Q``               TOD weights
 i*_k            :class:`Forward`    the picked slave (0-based ``slave``; the wire uses i + 1)
 ==============  ==================  ======================================================
 
-The picks call the simulator's kernels in :mod:`smms.network` (``tod_pick``, ``rr_pick``,
+The picks call the simulator's kernels in :mod:`smms.laws.network` (``tod_pick``, ``rr_pick``,
 ``xorshift_uniform``); the gateway adds only what a live medium needs on top:
 
 * a slave is *absent* when it has not reported for ``absent_after`` seconds (or never has);
@@ -23,7 +23,7 @@ The picks call the simulator's kernels in :mod:`smms.network` (``tod_pick``, ``r
 
 With every slave present the picks are exactly the simulator's. The instant itself (when the
 slave-side trigger or the heartbeat fires) is decided by the caller; :meth:`Gateway.heartbeat_due`
-calls the trigger kernel :func:`smms.triggers.heartbeat_due`.
+calls the trigger kernel :func:`smms.laws.triggers.heartbeat_due`.
 """
 
 from __future__ import annotations
@@ -33,8 +33,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from smms.network import PROTOCOLS, rr_pick, tod_pick, xorshift_uniform
-from smms.triggers import heartbeat_due
+from smms.laws.network import PROTOCOLS, rr_pick, tod_pick, xorshift_uniform
+from smms.laws.triggers import heartbeat_due
 
 
 @dataclass(frozen=True)
@@ -146,7 +146,7 @@ class Gateway:
         return now.copy()
 
     def heartbeat_due(self, step: int, h_steps: int) -> bool:
-        """True when h has passed since the last instant (``smms.triggers.heartbeat_due``)."""
+        """True when h has passed since the last instant (``smms.laws.triggers.heartbeat_due``)."""
         return bool(heartbeat_due(step, self.last_instant_step, h_steps))
 
     def instant(self, t: float, step: int = 0) -> list[Forward]:

@@ -30,7 +30,7 @@ class GatewayNode(Node):
         Q = sc.Q
         self.certificate = None
         if isinstance(Q, str):
-            from smms.certificates import certificate_weights
+            from smms.certify.certificates import certificate_weights
 
             Q, self.certificate = certificate_weights(sc)
         init = sc.data["network"]["hold_init"] == "initial"

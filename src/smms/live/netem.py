@@ -3,7 +3,7 @@ r"""The wide-area link, emulated at application level (these machines have no ``
 ==============  ===================  ======================================================
 paper           code                 meaning
 ==============  ===================  ======================================================
-T(t)            ``delay``            the channel's :class:`smms.network.DelayModel`
+T(t)            ``delay``            the channel's :class:`smms.laws.network.DelayModel`
 s               ``t_send``           a packet's send time
 t − T(t) ≥ s    :meth:`Link.due`     a packet sent at s is delivered at the first t with
                                      t − T(t) ≥ s (the delayed hold of DESIGN §1)
@@ -40,7 +40,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from smms.network import DelayModel
+from smms.laws.network import DelayModel
 
 
 @dataclass(frozen=True)
@@ -140,7 +140,7 @@ class Link:
     Parameters
     ----------
     delay : DelayModel
-        T(t) of the channel (``smms.network``; evaluated through its ``__call__``).
+        T(t) of the channel (``smms.laws.network``; evaluated through its ``__call__``).
     faults : Faults, optional
     seed : int
         Seed of the fault generator.

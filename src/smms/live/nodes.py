@@ -1,8 +1,8 @@
 r"""The runtime's nodes: master, slave(s), gateway and netem as processes over Zenoh (issue 11).
 
-Every robot node steps its own agents through :class:`smms.agents.AgentKernels` — the
+Every robot node steps its own agents through :class:`smms.sim.agents.AgentKernels` — the
 simulator's compiled kernels on the simulator's arrays — and does per step exactly what
-:func:`smms.agents.run_local` does for it; no equation of the paper is restated here.
+:func:`smms.sim.agents.run_local` does for it; no equation of the paper is restated here.
 
 =========  ==================================================================================
 role       per base step n (t_n → t_{n+1})
@@ -14,9 +14,9 @@ master     take the picks released to it (newest per slave by step; the held mea
 slave      take the master's value released to it (newest by step) and the slave-side
            instants (the gateway's picks: x̄_si := x_si at that instant), one RK4 step per own
            slave, divergence screen, ι′_si ≥ 0 → report x_si with flag, ι_si ≥ 0 → new torque
-gateway    at instant n (heartbeat via :func:`smms.triggers.heartbeat_due`, or a slave's flag;
+gateway    at instant n (heartbeat via :func:`smms.laws.triggers.heartbeat_due`, or a slave's flag;
            ``etc``/``periodic``: every h): the protocol's pick i*_k among the present slaves
-           (:class:`smms.live.gateway.Gateway` → :func:`smms.network.tod_pick`) and forward
+           (:class:`smms.live.gateway.Gateway` → :func:`smms.laws.network.tod_pick`) and forward
            x_{si*} (Algorithm 2)
 netem      the wide-area link both ways (:mod:`smms.live.netem`): the scenario's delay model
            and ``[network.faults]`` (forward seed ``seed``, backward ``seed + 1``)

@@ -1,5 +1,5 @@
 r"""The robot nodes: the master station and the slave robots, each stepping its own agents
-through :class:`smms.agents.AgentKernels` (the role table is in :mod:`smms.live.nodes`).
+through :class:`smms.sim.agents.AgentKernels` (the role table is in :mod:`smms.live.nodes`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ class _RobotNode(Node):
 
     def __init__(self, spec: NodeSpec, key: SessionKey, transport: TransportConfig,
                  agents: Sequence[int]) -> None:
-        from smms.agents import AgentKernels
+        from smms.sim.agents import AgentKernels
 
         super().__init__(spec, key, transport)
         sc = self.sc

@@ -43,8 +43,8 @@ def slave_groups(N: int, per_process: int) -> list[tuple[int, ...]]:  # noqa: N8
 
 def warm_kernels(sc) -> None:
     """Compile (or load) the per-agent kernels once in this process, so the node processes
-    never race to write Numba's cache (:meth:`smms.agents.AgentKernels.warm`)."""
-    from smms.agents import AgentKernels
+    never race to write Numba's cache (:meth:`smms.sim.agents.AgentKernels.warm`)."""
+    from smms.sim.agents import AgentKernels
 
     Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)  # noqa: N806
     AgentKernels(sc, Q=Q).warm(range(sc.N + 1))

@@ -4,7 +4,7 @@ In the simulator every agent's plant (eqs. (1)–(2) of the paper) is integrated
 its virtual system and adaptation law in one RK4 step. A robot node can instead drive a plant
 it does not integrate itself — a physics engine no one here wrote (:mod:`smms.plants.mujoco_plant`)
 or a real arm. Such a plant is a :class:`RobotInterface`; per control period dt the node
-(:class:`smms.agents.AgentKernels`) does, for each agent it owns:
+(:class:`smms.sim.agents.AgentKernels`) does, for each agent it owns:
 
 1. ``q, dq = robot.read()`` — the measured joint positions and velocities at t;
 2. the torque to hold over [t, t + dt): τ(t_k) of the last controller event (Algorithm 1)
@@ -14,7 +14,7 @@ or a real arm. Such a plant is a :class:`RobotInterface`; per control period dt 
    next sample (the hardware advances on its own clock);
 4. ``q1, dq1 = robot.read()``, and the node integrates the controller's own states (x, ẋ, θ̂)
    over the period with (q, q̇) interpolated linearly between the two samples
-   (:func:`smms.chain_agent.controller_step`).
+   (:func:`smms.sim.chain_agent.controller_step`).
 
 The smms model itself is not a :class:`RobotInterface`: it stays inside the compiled step, so
 ``plant.engine = "model"`` runs bit for bit as ``smms run``.

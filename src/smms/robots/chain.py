@@ -498,8 +498,8 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
     ScenarioError
         Naming the key (``plant.urdf``, ``plant.dh``, ``plant.lock``, ``plant.armature``).
     """
+    from smms.errors import ScenarioError
     from smms.robots.description import RobotError
-    from smms.scenario import ScenarioError
 
     lock = plant.get("lock")
     if lock is not None and (not isinstance(lock, dict) or not all(

@@ -150,7 +150,7 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
         Runs per task; overrides the file's ``chunk`` (default automatic).
     plots : bool
         Write the summary plots.
-    budget : smms.guards.Budget, optional
+    budget : smms.scenario.guards.Budget, optional
         Memory and time budget of the guards (default: the memory available now, 24 h).
     connect_timeout : float
         Seconds to wait for ``scheduler`` (an address) before giving up.
@@ -172,7 +172,7 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
     ImportError
         Without the ``sweep`` extra (one line naming it).
     """
-    from smms.outputs import OutputError, make_dirs
+    from smms.outputs import OutputError
 
     workers = _workers(workers)
     out = Path(out)
@@ -184,6 +184,43 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
     if scheduler != "local-sync":
         _dask()
     sw = load_sweep(path, budget=budget)
+    undo = _start_out(out, sw)
+    done = {k: v for k, v in _read_parts(out, sw.digest).items()
+            if k[0] < sw.n_points and k[1] < sw.seeds}
+    todo = [r for r in sw.runs() if r not in done]
+    prog = _Progress(sw.n_runs, len(done), progress)
+    prog.say(f"{sw.name}: {sw.n_points} points × {sw.seeds} seeds = {sw.n_runs} runs "
+             f"(hash {sw.digest[:12]}) → {out}")
+    if done:
+        prog.say(f"resuming: {len(done)} runs already finished, {len(todo)} to go")
+    executed = 0
+    stopped = False
+    if todo:
+        executed, stopped = _execute_todo(sw, out, todo, undo, prog, scheduler=scheduler,
+                                          workers=workers, max_chunks=max_chunks,
+                                          chunk=chunk or sw.chunk,
+                                          connect_timeout=connect_timeout)
+        done = _read_parts(out, sw.digest)
+    df = _table(sw, done.values())
+    complete = len(df) == sw.n_runs
+    if complete:
+        _write_outputs(df, sw, out, plots)
+        prog.say(f"done: {len(df)} runs → {out / 'runs.parquet'}")
+    elif stopped:
+        prog.say(f"stopped after {max_chunks} chunks: {len(df)}/{sw.n_runs} runs finished; "
+                 "run the same command again to resume")
+    df.attrs["sweep"] = {"digest": sw.digest, "runs_total": sw.n_runs,
+                         "runs_skipped": sw.n_runs - len(todo), "runs_executed": executed,
+                         "complete": complete}
+    return df
+
+
+def _start_out(out: Path, sw) -> tuple[list[Path], bool, bool]:
+    """Create ``out``, check its manifest against this sweep and write ``sweep.toml``;
+    returns what :func:`_undo_start` needs to remove them again (created directories,
+    whether the manifest is new, whether a ``sweep.toml`` was there before)."""
+    from smms.outputs import OutputError, make_dirs
+
     try:
         created = make_dirs(out, "--out")
     except OutputError as exc:
@@ -200,55 +237,44 @@ def run_sweep(path: str | Path, out: str | Path = "sweep-out", scheduler: str | 
     except BaseException:
         _undo_start(out, created, fresh_manifest, had_toml)
         raise
-    done = {k: v for k, v in _read_parts(out, sw.digest).items()
-            if k[0] < sw.n_points and k[1] < sw.seeds}
-    todo = [r for r in sw.runs() if r not in done]
-    prog = _Progress(sw.n_runs, len(done), progress)
-    prog.say(f"{sw.name}: {sw.n_points} points × {sw.seeds} seeds = {sw.n_runs} runs "
-             f"(hash {sw.digest[:12]}) → {out}")
-    if done:
-        prog.say(f"resuming: {len(done)} runs already finished, {len(todo)} to go")
-    executed = 0
-    stopped = False
-    if todo:
-        try:
-            executed, stopped = _execute(sw, out, todo, scheduler, workers, prog, max_chunks,
-                                         chunk or sw.chunk, connect_timeout)
-        except BaseException as exc:
-            n = len(_read_parts(out, sw.digest))
-            if not _part_files(out):  # nothing finished: leave no trace of the attempt
-                _undo_start(out, created, fresh_manifest, had_toml)
-            if isinstance(exc, KeyboardInterrupt):
-                prog.enabled = True
-                where = _partial_dir(out) if n else "nothing (no run had finished)"
-                prog.say(f"interrupted: {n}/{sw.n_runs} runs are saved in {where}"
-                         + ("; run the same command again to resume" if n else ""))
-            if isinstance(exc, OSError):
-                raise SweepOptionError("--out", str(out), f"writing a finished chunk failed: "
-                                       f"{os.strerror(exc.errno or 5)}; the chunks already "
-                                       "written are kept") from None
-            raise
-        done = _read_parts(out, sw.digest)
-    df = _table(sw, done.values())
-    complete = len(df) == sw.n_runs
-    if complete:
-        try:
-            write_tables(df, out)
-            if plots:
-                plot_sweep(df, list(sw.vary), out)
-        except OSError as exc:
-            raise SweepOptionError("--out", str(out), f"writing the tables failed: "
-                                   f"{os.strerror(exc.errno or 5)}; every finished run is kept "
-                                   f"in {_partial_dir(out)} (run the same command again)"
-                                   ) from None
-        prog.say(f"done: {len(df)} runs → {out / 'runs.parquet'}")
-    elif stopped:
-        prog.say(f"stopped after {max_chunks} chunks: {len(df)}/{sw.n_runs} runs finished; "
-                 "run the same command again to resume")
-    df.attrs["sweep"] = {"digest": sw.digest, "runs_total": sw.n_runs,
-                         "runs_skipped": sw.n_runs - len(todo), "runs_executed": executed,
-                         "complete": complete}
-    return df
+    return created, fresh_manifest, had_toml
+
+
+def _execute_todo(sw, out: Path, todo: list, undo: tuple[list[Path], bool, bool], prog, *,
+                  scheduler: str | None, workers: int, max_chunks: int | None, chunk: int,
+                  connect_timeout: float) -> tuple[int, bool]:
+    """Run the unfinished runs; on any failure keep every finished chunk (and leave no trace
+    if none finished), say what was kept on Ctrl-C, and name a failed chunk write."""
+    try:
+        return _execute(sw, out, todo, scheduler, workers, prog, max_chunks, chunk,
+                        connect_timeout)
+    except BaseException as exc:
+        n = len(_read_parts(out, sw.digest))
+        if not _part_files(out):  # nothing finished: leave no trace of the attempt
+            _undo_start(out, *undo)
+        if isinstance(exc, KeyboardInterrupt):
+            prog.enabled = True
+            where = _partial_dir(out) if n else "nothing (no run had finished)"
+            prog.say(f"interrupted: {n}/{sw.n_runs} runs are saved in {where}"
+                     + ("; run the same command again to resume" if n else ""))
+        if isinstance(exc, OSError):
+            raise SweepOptionError("--out", str(out), f"writing a finished chunk failed: "
+                                   f"{os.strerror(exc.errno or 5)}; the chunks already "
+                                   "written are kept") from None
+        raise
+
+
+def _write_outputs(df, sw, out: Path, plots: bool) -> None:
+    """The finished sweep's ``runs.csv``/``runs.parquet`` and (``plots``) its plots."""
+    try:
+        write_tables(df, out)
+        if plots:
+            plot_sweep(df, list(sw.vary), out)
+    except OSError as exc:
+        raise SweepOptionError("--out", str(out), f"writing the tables failed: "
+                               f"{os.strerror(exc.errno or 5)}; every finished run is kept "
+                               f"in {_partial_dir(out)} (run the same command again)"
+                               ) from None
 
 
 def _undo_start(out: Path, created: list[Path], fresh_manifest: bool, had_toml: bool) -> None:

@@ -66,47 +66,15 @@ def plot_sweep(df, vary_keys: Sequence[str], out: str | Path,
     if not metrics or df.empty:
         return []
     files = []
-    keys = list(vary_keys) or [None]
-    for key in keys:
+    for key in list(vary_keys) or [None]:
         others = [k for k in vary_keys if k != key and df[k].nunique() <= 10]
         line = min(others, key=lambda k: df[k].nunique()) if others else None
         ncol = min(3, len(metrics))
         nrow = math.ceil(len(metrics) / ncol)
         fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.3 * nrow), squeeze=False)
         xs = sorted(df[key].unique().tolist(), key=_sort_key) if key else [0]
-        numeric_x = key is not None and _numeric(xs)
-        pos = {x: (float(x) if numeric_x else i) for i, x in enumerate(xs)}
         for ax, m in zip(axes.flat, metrics, strict=False):
-            groups = [(None, df)] if line is None else \
-                [(lv, df[df[line] == lv]) for lv in sorted(df[line].unique(), key=_sort_key)]
-            for lv, sub in groups:
-                sub = sub if key else sub.assign(_k=0)
-                k = key or "_k"
-                per_seed = sub.groupby([k, "seed"], sort=False)[m].mean()  # over other keys
-                stats = per_seed.groupby(level=0, sort=False).agg(["mean", "min", "max"])
-                stats = stats.loc[sorted(stats.index, key=_sort_key)]
-                x = np.array([pos[v] for v in stats.index], dtype=float)
-                mean = stats["mean"].to_numpy(float)
-                lo = np.clip(mean - stats["min"].to_numpy(float), 0.0, None)
-                hi = np.clip(stats["max"].to_numpy(float) - mean, 0.0, None)
-                label = None if line is None else f"{line} = {lv}"
-                ax.errorbar(x, mean, yerr=[lo, hi], marker="o", ms=3.5, capsize=3, lw=1.2,
-                            label=label)
-            vals = df[m].to_numpy(float)
-            vals = vals[np.isfinite(vals)]
-            if vals.size and vals.min() > 0 and vals.max() / vals.min() > 20:
-                ax.set_yscale("log")
-            if numeric_x:
-                xv = np.array(xs, dtype=float)
-                if xv.min() > 0 and xv.max() / xv.min() >= 10:
-                    ax.set_xscale("log")
-                else:
-                    ax.locator_params(axis="x", nbins=5)
-            elif key:
-                ax.set_xticks(range(len(xs)), [str(v) for v in xs])
-            ax.set_xlabel(key or "")
-            ax.set_ylabel(m)
-            ax.grid(True, alpha=0.3)
+            _panel(ax, df, key, m, line, xs)
         for ax in list(axes.flat)[len(metrics):]:
             ax.set_visible(False)
         if line is not None:
@@ -128,6 +96,44 @@ def plot_sweep(df, vary_keys: Sequence[str], out: str | Path,
             plt.close(fig)
         files.append(f)
     return files
+
+
+def _panel(ax, df, key: str | None, m: str, line: str | None, xs: list) -> None:
+    """One metric ``m`` against the varied ``key`` (None: one point): the mean over seeds
+    with min–max bars, one line per value of ``line``; log axes where the values span > 20×
+    (y) or ≥ 10× (x)."""
+    numeric_x = key is not None and _numeric(xs)
+    pos = {x: (float(x) if numeric_x else i) for i, x in enumerate(xs)}
+    groups = [(None, df)] if line is None else \
+        [(lv, df[df[line] == lv]) for lv in sorted(df[line].unique(), key=_sort_key)]
+    for lv, sub in groups:
+        sub = sub if key else sub.assign(_k=0)
+        k = key or "_k"
+        per_seed = sub.groupby([k, "seed"], sort=False)[m].mean()  # over other keys
+        stats = per_seed.groupby(level=0, sort=False).agg(["mean", "min", "max"])
+        stats = stats.loc[sorted(stats.index, key=_sort_key)]
+        x = np.array([pos[v] for v in stats.index], dtype=float)
+        mean = stats["mean"].to_numpy(float)
+        lo = np.clip(mean - stats["min"].to_numpy(float), 0.0, None)
+        hi = np.clip(stats["max"].to_numpy(float) - mean, 0.0, None)
+        label = None if line is None else f"{line} = {lv}"
+        ax.errorbar(x, mean, yerr=[lo, hi], marker="o", ms=3.5, capsize=3, lw=1.2,
+                    label=label)
+    vals = df[m].to_numpy(float)
+    vals = vals[np.isfinite(vals)]
+    if vals.size and vals.min() > 0 and vals.max() / vals.min() > 20:
+        ax.set_yscale("log")
+    if numeric_x:
+        xv = np.array(xs, dtype=float)
+        if xv.min() > 0 and xv.max() / xv.min() >= 10:
+            ax.set_xscale("log")
+        else:
+            ax.locator_params(axis="x", nbins=5)
+    elif key:
+        ax.set_xticks(range(len(xs)), [str(v) for v in xs])
+    ax.set_xlabel(key or "")
+    ax.set_ylabel(m)
+    ax.grid(True, alpha=0.3)
 
 
 def _sort_key(v: Any):

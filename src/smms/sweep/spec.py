@@ -375,9 +375,9 @@ def load_sweep(path: str | Path, *, validate: bool = True, budget=None) -> Sweep
     validate : bool
         Build every grid point's scenario (seed 0) so that a bad value fails here, before any
         run starts. Seeds only change the ``seed`` key, which every scenario accepts.
-    budget : smms.guards.Budget, optional
+    budget : smms.scenario.guards.Budget, optional
         Memory and time budget: the number of runs is counted before the grid is expanded,
-        and (with ``validate``) every point's run is estimated (:mod:`smms.guards`).
+        and (with ``validate``) every point's run is estimated (:mod:`smms.scenario.guards`).
 
     Returns
     -------
@@ -386,10 +386,10 @@ def load_sweep(path: str | Path, *, validate: bool = True, budget=None) -> Sweep
     Raises
     ------
     SweepError
-        Naming the sweep key and the reason (:class:`smms.guards.ResourceError`, a
+        Naming the sweep key and the reason (:class:`smms.scenario.guards.ResourceError`, a
         ``ScenarioError``, when the sweep exceeds the budget).
     """
-    from smms import __version__, guards
+    from smms import __version__
 
     path = Path(path)
     try:
@@ -397,13 +397,7 @@ def load_sweep(path: str | Path, *, validate: bool = True, budget=None) -> Sweep
     except ScenarioError as exc:
         raise SweepError("sweep", exc.reason) from None
     text = path.read_text(encoding="utf-8")
-    for k in raw:
-        if k not in SWEEP_KEYS:
-            raise SweepError(k, f"unknown sweep key (allowed: {', '.join(SWEEP_KEYS)}); "
-                             "scenario keys go in [set] or [vary]")
-    name = raw.get("name", path.stem)
-    if not isinstance(name, str):
-        raise SweepError("name", f"must be a string (got {name!r})")
+    name, seeds, certify, chunk = _header(raw, path)
     if "base" not in raw:
         raise SweepError("base", "required: a preset name or a scenario path")
     base_path = _resolve_base(raw["base"], path.parent)
@@ -411,6 +405,32 @@ def load_sweep(path: str | Path, *, validate: bool = True, budget=None) -> Sweep
         base_data = read_toml(base_path, "base")
     except ScenarioError as exc:
         raise SweepError("base", exc.reason) from None
+    fixed, vary = _grid(raw, seeds, budget)
+    keys = list(vary)
+    points = [dict(zip(keys, combo, strict=True))
+              for combo in itertools.product(*(vary[k] for k in keys))]
+    identity = {"base": base_data, "set": fixed, "vary": vary, "keys": keys, "seeds": seeds,
+                "certify": certify, "smms": __version__}
+    files = _referenced_files([base_data, fixed, vary], base_path.parent)
+    if files:  # only then, so that the digests of sweeps without files stay as they were
+        identity["files"] = files
+    sw = Sweep(name=name, path=path, text=text, base_source=str(base_path),
+               base_data=base_data, seeds=seeds, fixed=fixed, vary=vary, certify=certify,
+               chunk=chunk, digest=_digest(identity), points=points)
+    if validate:
+        validate_sweep(sw, budget)
+    return sw
+
+
+def _header(raw: dict, path: Path) -> tuple[str, int, bool, int | None]:
+    """The sweep file's own keys, checked: (name, seeds, certify, chunk; None = automatic)."""
+    for k in raw:
+        if k not in SWEEP_KEYS:
+            raise SweepError(k, f"unknown sweep key (allowed: {', '.join(SWEEP_KEYS)}); "
+                             "scenario keys go in [set] or [vary]")
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str):
+        raise SweepError("name", f"must be a string (got {name!r})")
     seeds = raw.get("seeds", 1)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
         raise SweepError("seeds", f"must be an integer ≥ 1 (each point runs with seeds "
@@ -423,6 +443,13 @@ def load_sweep(path: str | Path, *, validate: bool = True, budget=None) -> Sweep
         chunk = None
     elif isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise SweepError("chunk", f"must be an integer ≥ 1 or \"auto\" (got {chunk!r})")
+    return name, seeds, certify, chunk
+
+
+def _grid(raw: dict, seeds: int, budget) -> tuple[dict[str, Any], dict[str, list]]:
+    """The fixed overrides (``[set]``) and the varied keys' value lists (``[vary]``), the
+    number of runs counted against the budget before any list is expanded."""
+    from smms.scenario import guards
 
     fixed: dict[str, Any] = {}
     set_table = raw.get("set", {})
@@ -452,25 +479,12 @@ def load_sweep(path: str | Path, *, validate: bool = True, budget=None) -> Sweep
         for b in vary:
             if a != b and b.startswith(a + "."):
                 raise SweepError(f"vary.{b}", f"overlaps vary.{a}")
-    keys = list(vary)
-    points = [dict(zip(keys, combo, strict=True))
-              for combo in itertools.product(*(vary[k] for k in keys))]
-    identity = {"base": base_data, "set": fixed, "vary": vary, "keys": keys, "seeds": seeds,
-                "certify": certify, "smms": __version__}
-    files = _referenced_files([base_data, fixed, vary], base_path.parent)
-    if files:  # only then, so that the digests of sweeps without files stay as they were
-        identity["files"] = files
-    sw = Sweep(name=name, path=path, text=text, base_source=str(base_path),
-               base_data=base_data, seeds=seeds, fixed=fixed, vary=vary, certify=certify,
-               chunk=chunk, digest=_digest(identity), points=points)
-    if validate:
-        validate_sweep(sw, budget)
-    return sw
+    return fixed, vary
 
 
 def _guarded_build(sw: Sweep, overrides: dict, budget) -> Any:
-    """Build one scenario of the sweep behind the guards of :mod:`smms.guards`."""
-    from smms import guards
+    """Build one scenario of the sweep behind the guards of :mod:`smms.scenario.guards`."""
+    from smms.scenario import guards
 
     data = apply_overrides(sw.base_data, overrides)
     guards.check_raw(data, budget)
@@ -493,7 +507,7 @@ def validate_sweep(sw: Sweep, budget=None) -> float:
     SweepError
         Naming ``set.K`` or ``vary.K`` (with the offending value) and the reason.
     """
-    from smms import guards
+    from smms.scenario import guards
 
     budget = budget or guards.Budget()
     try:

@@ -12,22 +12,14 @@ from typing import Any
 
 import numpy as np
 
-from smms.network import DELAY_KINDS, PROTOCOLS, DelayModel, load_trace, random_walk_knots
+from smms.errors import ScenarioError
+from smms.laws.network import DELAY_KINDS, PROTOCOLS, DelayModel, load_trace, random_walk_knots
+from smms.laws.triggers import TRIGGER_KINDS
 from smms.robots import get_model
 from smms.robots.base import model_names
-from smms.triggers import TRIGGER_KINDS
 
 SCHEMES = ("etc", "etcom", "periodic")
 DEFAULT_PRESET = "paper-etc"
-
-
-class ScenarioError(ValueError):
-    """A scenario problem, naming the dotted key and the reason."""
-
-    def __init__(self, key: str, reason: str):
-        self.key = key
-        self.reason = reason
-        super().__init__(f"scenario key '{key}': {reason}")
 
 
 # --------------------------------------------------------------------------- schema
@@ -43,7 +35,7 @@ _SECTIONS = {
               "beta_m": 4.0, "beta_s": 4.0, "theta0": "zero"},
     "trigger": {"sigma": 0.8, "epsilon": 0.05, "nu": 0.2, "c_m": 0.3, "c_s": 0.3,
                 "epsilon_c": 1e-4, "nu_c": 0.2,
-                # trigger families (smms.triggers.family_event; docs/semantics.md)
+                # trigger families (smms.laws.triggers.family_event; docs/semantics.md)
                 "kind": "paper", "comm_kind": "paper", "floor": 0.05, "tau_min": 0.002,
                 "lambda_eta": 1.0, "theta_eta": 1.0, "floor_c": 1e-3, "tau_min_c": 0.005,
                 "lambda_eta_c": 1.0, "theta_eta_c": 1.0},

@@ -2,8 +2,8 @@ r"""Per-agent access to the simulator's compiled kernels, for processes that own
 
 A live node (``smms.live``) steps only its own agents and learns everything else from messages.
 :class:`AgentKernels` gives it exactly the functions the simulator runs — planar2's lane kernel
-(:mod:`smms.lanes`) or the robot-generic :mod:`smms.chain_engine` — on the simulator's own
-arrays, built from the same scenario by the same code (:func:`smms.simulate.build_any`), so no
+(:mod:`smms.sim.lanes`) or the robot-generic :mod:`smms.sim.chain_engine` — on the simulator's own
+arrays, built from the same scenario by the same code (:func:`smms.sim.build.build_any`), so no
 equation is written twice and a node's agent evolves bit for bit as in ``smms run``.
 
 Per step n (DESIGN §1), a node:
@@ -27,12 +27,12 @@ import math
 import numpy as np
 from numba import njit
 
-from smms import chain_engine as CE
-from smms import engine as E
-from smms import lanes as La
-from smms.lanes import _lane, index
+from smms.laws.triggers import TK_DYNAMIC, comm_trigger, control_trigger, family_event
 from smms.scenario import Scenario
-from smms.triggers import TK_DYNAMIC, comm_trigger, control_trigger, family_event
+from smms.sim import chain_engine as CE
+from smms.sim import engine as E
+from smms.sim import lanes as La
+from smms.sim.lanes import _lane, index
 
 
 @njit(cache=True)
@@ -75,7 +75,7 @@ class AgentKernels:
     """
 
     def __init__(self, sc: Scenario, Q: np.ndarray | None = None):
-        from smms.simulate import build_any, trigger_families
+        from smms.sim.build import build_any, trigger_families
 
         self.sc = sc
         if Q is None and not isinstance(sc.Q, str):
@@ -94,7 +94,7 @@ class AgentKernels:
             self._targets = np.zeros((self.A, self.n))
         self._operator: tuple[np.ndarray, float, float] | None = None
         self.c = np.array(sc.c, dtype=float)  # ι′ thresholds c_k, changeable at run time
-        # trigger families (smms.triggers.family_event): kinds, parameters, per-agent state
+        # trigger families (smms.laws.triggers.family_event): kinds, parameters, per-agent state
         self.tkind, self.ckind, self.tpar, self.cpar = trigger_families(sc)
         self.dynamic_comm = self.ckind == TK_DYNAMIC
         self.eta_control = np.zeros(self.A)  # η of the control trigger per agent
@@ -383,7 +383,7 @@ class _LocalNetwork:
     delayed zero-order holds, and what each side last sent (x̄_m, x̄_s)."""
 
     def __init__(self, sc: Scenario, kern: AgentKernels) -> None:
-        from smms.network import rr_pick, tod_pick
+        from smms.laws.network import rr_pick, tod_pick
 
         self.sc, self.kern = sc, kern
         N, n = sc.N, sc.n  # noqa: N806

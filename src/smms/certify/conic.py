@@ -1,4 +1,4 @@
-"""The conic (cvxpy) forms of the margined LMIs of :mod:`smms.lmis`.
+"""The conic (cvxpy) forms of the margined LMIs of :mod:`smms.certify.lmis`.
 
 * :func:`build_fast` — ``"reduced"`` (an SOCP linear in N) and ``"symmetric"`` (identical
   slaves, independent of N): Schur complements of the blocks 3, 4, 6 and one epigraph scalar
@@ -7,9 +7,10 @@
   block matrices literally.
 
 Every strict inequality ``M < 0`` is imposed as ``M + eps D <= 0`` (relative margin, the
-magnitude matrix ``D`` of :mod:`smms.lmis`). Each builder returns ``(problem, extract, c)``:
+magnitude matrix ``D`` of :mod:`smms.certify.lmis`). Each builder returns ``(problem, extract, c)``:
 the cvxpy problem, a function returning the solved unknowns (scalars, arrays (N,) or matrices,
-as :func:`smms.lmis.assemble_lmis` takes them) and the variable ``c`` of ``max_c`` (or None).
+as :func:`smms.certify.lmis.assemble_lmis` takes them) and the variable ``c`` of ``max_c`` (or
+None).
 
 References
 ----------
@@ -26,7 +27,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from smms.lmis import Design, _coef, lemma1_theta
+from smms.certify.lmis import Design, _coef, lemma1_theta
 
 __all__ = ["build_fast", "build_literal"]
 
@@ -145,39 +146,13 @@ def build_literal(design: Design, theorem: int, eps: float, n: int, c_var: bool,
         cons.append(co.a0 + c <= 0)
     else:
         a0, abs_a0 = co.a0 * eye, abs(co.a0) * eye
-    zero = np.zeros((n, n))
     for i in range(N):
-        others = [j for j in range(N) if j != i]
-        M = len(others)
         if c_var:
             b0, abs_b0 = (co.b0[i] + c) * eye, -(co.b0[i] + c) * eye
             cons.append(co.b0[i] + c <= 0)
         else:
             b0, abs_b0 = co.b0[i] * eye, abs(co.b0[i]) * eye
-        hp = design.h * allv["P"][i] if N >= 2 else zero
-        # diagonal blocks with the margin: M_kk + eps D_kk
-        g11 = a0 + co.tau_m * Rm + eps * (abs_a0 + co.tau_m * Rm)
-        g22 = b0 + co.tau_s * Rs[i] + hp + eps * (abs_b0 + co.tau_s * Rs[i] + hp)
-        rows = [
-            [g11, zero, zero, co.k14 * eye],
-            [zero, g22, co.k23 * eye, zero],
-            [zero, co.k23 * eye, -(1 - eps) * co.tau_m * Rm, zero],
-            [co.k14 * eye, zero, zero, -(1 - eps) * co.tau_s * Rs[i]],
-        ]
-        if M:
-            b16 = np.kron(np.ones((1, M)), co.b16 * eye)
-            zr = np.zeros((n, M * n))
-            rows[0] += [zr, b16]
-            for r in rows[1:]:
-                r += [zr, zr]
-            U, Z = allv["U"], allv["Z"]
-            d5 = _blkdiag([-(co.h * U[j] - Z[j]) + eps * (co.h * U[j] + Z[j]) for j in others], n)
-            d6 = _blkdiag([-(1 - eps) * co.omp * Z[j] for j in others], n)
-            zz = np.zeros((M * n, M * n))
-            rows.append([zr.T, zr.T, zr.T, zr.T, d5, zz])
-            rows.append([b16.T, zr.T, zr.T, zr.T, zz, d6])
-        X = cp.bmat(rows)
-        cons.append(X << 0)  # symmetric by construction (symmetric blocks, mirrored)
+        cons.append(_slave_block(design, co, allv, i, a0, abs_a0, b0, abs_b0, eps, n) << 0)
         if N >= 2 and with_omega:
             Q, U_, P = allv["Q"][i], allv["U"][i], allv["P"][i]
             Om = cp.bmat([[-(1 - eps) * Q / (N - 1) + (1 + eps) * U_, Q],
@@ -188,6 +163,46 @@ def build_literal(design: Design, theorem: int, eps: float, n: int, c_var: bool,
         cons += [v << big * eye for v in [Rm, *Rs] + sum((allv[k] for k in ("P", "U", "Z")
                                                           if k in allv), [])]
     prob = cp.Problem(cp.Maximize(c) if c_var else cp.Minimize(0), cons)
+    return prob, _extractor(allv, n), c
+
+
+def _slave_block(design: Design, co, allv: dict[str, Any], i: int, a0, abs_a0, b0, abs_b0,
+                 eps: float, n: int):
+    """Slave i's block matrix (Ξ_i or Π_i, eqs. (lmi_c), (lmi_e)) with the margin on its
+    diagonal blocks, ``M + eps D`` (symmetric by construction: symmetric blocks, mirrored)."""
+    N = design.N
+    eye = np.eye(n)
+    zero = np.zeros((n, n))
+    Rm, Rs = allv["R_m"], allv["R_s"]
+    others = [j for j in range(N) if j != i]
+    M = len(others)
+    hp = design.h * allv["P"][i] if N >= 2 else zero
+    # diagonal blocks with the margin: M_kk + eps D_kk
+    g11 = a0 + co.tau_m * Rm + eps * (abs_a0 + co.tau_m * Rm)
+    g22 = b0 + co.tau_s * Rs[i] + hp + eps * (abs_b0 + co.tau_s * Rs[i] + hp)
+    rows = [
+        [g11, zero, zero, co.k14 * eye],
+        [zero, g22, co.k23 * eye, zero],
+        [zero, co.k23 * eye, -(1 - eps) * co.tau_m * Rm, zero],
+        [co.k14 * eye, zero, zero, -(1 - eps) * co.tau_s * Rs[i]],
+    ]
+    if M:
+        b16 = np.kron(np.ones((1, M)), co.b16 * eye)
+        zr = np.zeros((n, M * n))
+        rows[0] += [zr, b16]
+        for r in rows[1:]:
+            r += [zr, zr]
+        U, Z = allv["U"], allv["Z"]
+        d5 = _blkdiag([-(co.h * U[j] - Z[j]) + eps * (co.h * U[j] + Z[j]) for j in others], n)
+        d6 = _blkdiag([-(1 - eps) * co.omp * Z[j] for j in others], n)
+        zz = np.zeros((M * n, M * n))
+        rows.append([zr.T, zr.T, zr.T, zr.T, d5, zz])
+        rows.append([b16.T, zr.T, zr.T, zr.T, zz, d6])
+    return cp.bmat(rows)
+
+
+def _extractor(allv: dict[str, Any], n: int):
+    """A function that reads the solved unknowns (symmetrized; scalars when ``n = 1``)."""
 
     def extract() -> dict:
         out: dict[str, Any] = {}
@@ -202,4 +217,5 @@ def build_literal(design: Design, theorem: int, eps: float, n: int, c_var: bool,
                 out[k] = arr[0] if k == "R_m" else arr
         return out
 
-    return prob, extract, c
+    return extract
+

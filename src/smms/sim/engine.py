@@ -1,7 +1,7 @@
 r"""The compiled hybrid loop: RK4 over every agent, held inputs, and the step-end checks of
 triggers, transmissions and controller updates (the DESIGN discrete-time contract).
 
-All state lives in arrays owned by the caller (:class:`~smms.simulate.EngineState`);
+All state lives in arrays owned by the caller (:class:`~smms.sim.build.EngineState`);
 :func:`run_chunk` advances it from one step index to another, so long runs can be chunked for
 progress reporting and resumed. No Python objects and no allocation per step.
 
@@ -14,7 +14,7 @@ both channels transmit and every controller computes its first torque.
 Layout: every per-agent quantity lives in one flat *blocked* array ``ag`` (agent 0 = master,
 1..N = slaves), 4 or 8 agents per block, so that the continuous part of a step — the same RK4
 program for each agent, agents being decoupled within a step — runs as SIMD code over agent
-lanes (:mod:`smms.lanes`; row ``r`` of agent ``k`` is ``ag[lanes.index(lg, k, r)]``). For
+lanes (:mod:`smms.sim.lanes`; row ``r`` of agent ``k`` is ``ag[lanes.index(lg, k, r)]``). For
 many agents and more than one thread, the blocks are shared by Numba's threads.
 
 The master's received mean of the slaves' held values is kept incrementally (O(1) per
@@ -24,11 +24,63 @@ arrival); TOD and Round-Robin change one held value per instant.
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
 from numba import njit
 
-from smms.lanes import (
+from smms.laws.triggers import (
+    NTP,
+    TK_DYNAMIC,
+    comm_trigger,
+    control_trigger,
+    family_event,
+    heartbeat_due,
+    periodic_due,
+)
+from smms.numerics import NO_REFCOUNT
+from smms.sim.books import (  # noqa: F401 - the shared books, re-exported for E.<name>
+    EV_BACKWARD,
+    EV_CONTROL,
+    EV_FORWARD,
+    NISTATE,
+    S_BADAGENT,
+    S_BADQTY,
+    S_BADSTEP,
+    S_BHEAD,
+    S_BTAIL,
+    S_FHEAD,
+    S_FTAIL,
+    S_KSLAVE,
+    S_LASTSLAVE,
+    S_LOGROW,
+    S_NEV,
+    S_PTRB,
+    S_PTRF,
+    S_RNG,
+    S_STATUS,
+    S_STEP,
+    SCHEME_ETC,
+    SCHEME_ETCOM,
+    SCHEME_PERIODIC,
+    SCHEMES,
+    ST_COUNT,
+    ST_LAST,
+    ST_MAX,
+    ST_MIN,
+    ST_SUM,
+    STATUS_DIVERGED,
+    STATUS_OK,
+    STATUS_OVERFLOW,
+    TR_ETA_COMM,
+    TR_ETA_CONTROL,
+    Books,
+    Network,
+    deliver,
+    log_event,
+    master_send,
+    slave_instant,
+    stat_add,
+)
+from smms.sim.lanes import (
     C_ABS,
     C_IOTA,
     C_R,
@@ -62,28 +114,11 @@ from smms.lanes import (
     step_lanes8,
     step_lanes8_par,
 )
-from smms.network import (
-    P_ALL,
-    delay_at,
-    protocol_pick,
-    ring_push,
-    ring_ready,
-)
-from smms.numerics import NO_REFCOUNT
-from smms.triggers import (
-    NTP,
-    TK_DYNAMIC,
-    comm_trigger,
-    control_trigger,
-    family_event,
-    heartbeat_due,
-    periodic_due,
-)
 
 __all__ = ["initialize", "run_chunk"]
 # float config
 F_DT, F_G, F_EPSC, F_NUC, F_PM, F_PS, F_BETAM, F_DIVLIM, F_DFREQ, F_DDECAY, F_DPHASE = range(11)
-# trigger-family parameters (smms.triggers.family_event): control at F_TPAR, communication at
+# trigger-family parameters (smms.laws.triggers.family_event): control at F_TPAR, communication at
 # F_CPAR, NTP values each (floor, τ_min, λ_η, θ_η)
 F_TPAR = 11
 F_CPAR = F_TPAR + NTP
@@ -94,37 +129,8 @@ NFCFG = F_CPAR + NTP
  I_SATURATE, I_NAGENTS, I_FORCES, I_NU_UNIFORM, I_LANESLOG2, I_NBLOCKS, I_CHUNKS, I_TKIND,
  I_CKIND) = range(17)
 NICFG = 17
-# trigger-family state per agent (the ``trig`` array, (A, 2)): dynamic variables η
-TR_ETA_CONTROL, TR_ETA_COMM = 0, 1
-SCHEME_ETC, SCHEME_ETCOM, SCHEME_PERIODIC = 0, 1, 2
-
-#: The network of a run (any n; shared with :mod:`smms.chain_engine`): delay parameters and
-#: knots of both channels, TOD weights, the master's broadcast x̄_m and its received hold, the
-#: slaves' held values x̂ and samples x̄_s, the received holds and their sum (kept
-#: incrementally), both channels' ring buffers (send step, slave, value; head/tail), picks, η.
-Network = namedtuple("Network", [
-    "dpar", "dkt", "dkv", "dkn", "Q", "xbar_m", "recv_m", "xhat", "xbar_s", "recv_hat",
-    "recv_sum", "fbuf_step", "fbuf_slave", "fbuf_val", "fptr", "bbuf_step", "bbuf_slave",
-    "bbuf_val", "bptr", "picks", "eta"])
-#: Bookkeeping of a run (shared with :mod:`smms.chain_engine`): the int state ``ist`` (slots
-#: ``S_*``), inter-event statistics (control per agent, forward, backward; columns ``ST_*``),
-#: the event log, the decimated log, and the trigger families' dynamic variables (A, 2).
-Books = namedtuple("Books", [
-    "ist", "st_ctrl", "st_f", "st_b", "ev_t", "ev_agent", "ev_kind", "ev_slave", "log_idx",
-    "log_t", "log_q", "log_dq", "log_x", "log_dx", "log_th", "log_tau", "log_sync",
-    "log_sync_stats", "trig"])
-SCHEMES = ("etc", "etcom", "periodic")
-# int state
-(S_STEP, S_LASTSLAVE, S_KSLAVE, S_FHEAD, S_FTAIL, S_BHEAD, S_BTAIL, S_NEV, S_PTRF, S_PTRB,
- S_STATUS, S_BADSTEP, S_BADAGENT, S_BADQTY, S_RNG, S_LOGROW) = range(16)
-NISTATE = 16
-STATUS_OK, STATUS_DIVERGED, STATUS_OVERFLOW = 0, 1, 2
 QUANTITIES = ("q", "q", "dq", "dq", "x", "x", "dx", "dx",
               "theta_hat", "theta_hat", "theta_hat", "theta_hat", "theta_hat")
-# event kinds
-EV_CONTROL, EV_FORWARD, EV_BACKWARD = 0, 1, 2
-# channel statistics columns: [count, last_t, min, max, sum]
-ST_COUNT, ST_LAST, ST_MIN, ST_MAX, ST_SUM = range(5)
 # operator columns
 (OP_K0, OP_K1, OP_B0, OP_B1, OP_A0, OP_A1, OP_FREQ, OP_PH0, OP_PH1, OP_C0, OP_C1,
  OP_TON, OP_TOFF) = range(13)
@@ -204,117 +210,26 @@ def _take_update(ag, lg, k):
     ag[index(lg, k, R_RK + 1)] = ag[index(lg, k, R_CUR + C_R + 1)]
 
 
-# --------------------------------------------------------------------------- bookkeeping
-@njit(cache=True, inline="always")
-def _stat_add(st, row, t):
-    """Update inter-event statistics [count, last, min, max, sum] of one agent / channel."""
-    if st[row, ST_COUNT] > 0:
-        d = t - st[row, ST_LAST]
-        if d < st[row, ST_MIN]:
-            st[row, ST_MIN] = d
-        if d > st[row, ST_MAX]:
-            st[row, ST_MAX] = d
-        st[row, ST_SUM] += d
-    st[row, ST_COUNT] += 1
-    st[row, ST_LAST] = t
-
-
-@njit(cache=True, inline="always")
-def _log_event(ev_t, ev_agent, ev_kind, ev_slave, ist, t, agent, kind, slave):
-    n = ist[S_NEV]
-    if n < ev_t.shape[0]:
-        ev_t[n] = t
-        ev_agent[n] = agent
-        ev_kind[n] = kind
-        ev_slave[n] = slave
-    ist[S_NEV] = n + 1
+# --------------------------------------------------------------------------- transmissions
+@njit(**NO_REFCOUNT)
+def _master_send(ag, lg, t, step, net, bk):
+    """Copy x_m out of the lanes into ``net.xbar_m`` and broadcast it (:func:`master_send`)."""
+    net.xbar_m[0] = _get(ag, lg, 0, R_X)
+    net.xbar_m[1] = _get(ag, lg, 0, R_X + 1)
+    return master_send(net, bk, t, step)
 
 
 @njit(**NO_REFCOUNT)
 def _slave_instant(ag, lg, A, t, step, protocol, net, bk):
-    """A slave-side instant s_k: sample every slave, let the protocol pick, send
-    (eqs. (updating_x_sk), (weighting_matrices), (greatest_error))."""
-    N = A - 1
-    xhat = net.xhat
-    xbar_s = net.xbar_s
-    for i in range(N):
-        v0 = _get(ag, lg, i + 1, R_X)
-        v1 = _get(ag, lg, i + 1, R_X + 1)
-        net.eta[i, 0] = xhat[i, 0] - v0
-        net.eta[i, 1] = xhat[i, 1] - v1
-        xbar_s[i, 0] = v0
-        xbar_s[i, 1] = v1
-    kk = bk.ist[S_KSLAVE]
-    if protocol == P_ALL:
-        for i in range(N):
-            xhat[i, 0] = xbar_s[i, 0]
-            xhat[i, 1] = xbar_s[i, 1]
-            if not ring_push(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
-                             xhat[i, 0], xhat[i, 1]):
-                return False
-            net.picks[i] += 1
-        pick = -2
-    else:
-        i = protocol_pick(protocol, kk, N, bk.ist, S_RNG, net.eta, net.Q)
-        xhat[i, 0] = xbar_s[i, 0]
-        xhat[i, 1] = xbar_s[i, 1]
-        if not ring_push(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
-                         xhat[i, 0], xhat[i, 1]):
-            return False
-        net.picks[i] += 1
-        pick = i + 1
-    bk.ist[S_KSLAVE] = kk + 1
-    bk.ist[S_LASTSLAVE] = step
-    _stat_add(bk.st_b, 0, t)
-    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t,
-               pick if pick > 0 else -1, EV_BACKWARD, pick)
-    return True
+    """Copy every x_si out of the lanes into ``net.xbar_s``; the instant itself is
+    :func:`slave_instant`."""
+    for i in range(A - 1):
+        net.xbar_s[i, 0] = _get(ag, lg, i + 1, R_X)
+        net.xbar_s[i, 1] = _get(ag, lg, i + 1, R_X + 1)
+    return slave_instant(net, bk, protocol, t, step)
 
 
-@njit(**NO_REFCOUNT)
-def _master_send(ag, lg, t, step, net, bk):
-    """The master broadcasts x̄_m = x_m (eq. (updating_x_sk), master side)."""
-    net.xbar_m[0] = _get(ag, lg, 0, R_X)
-    net.xbar_m[1] = _get(ag, lg, 0, R_X + 1)
-    if not ring_push(net.fbuf_step, net.fbuf_slave, net.fbuf_val, net.fptr, step, 0,
-                     net.xbar_m[0], net.xbar_m[1]):
-        return False
-    _stat_add(bk.st_f, 0, t)
-    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, 0, EV_FORWARD, -1)
-    return True
-
-
-# with reference counting: it hands a slice of ``ist`` to delay_at (compiled with it), which
-# crashes when the slice is made in refcount-free code
-@njit(cache=True)
-def deliver(dkf, dkb, dt, net, bk, n, t):
-    """Step start (any n): evaluate both delays and deliver what has arrived (the delayed
-    zero-order hold, DESIGN §1); the master's received mean is kept incrementally (O(1) per
-    arrival). ``dkf``, ``dkb``: the channels' delay kind codes."""
-    tol = 1e-9
-    Tf = delay_at(dkf, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 0, t)
-    Tb = delay_at(dkb, net.dpar, net.dkt, net.dkv, net.dkn, bk.ist[S_PTRF:S_PTRF + 2], 1, t)
-    cut_f = math.floor(n - Tf / dt + tol)
-    cut_b = math.floor(n - Tb / dt + tol)
-    nq = net.recv_m.shape[0]
-    while True:
-        kf = ring_ready(net.fbuf_step, net.fptr, cut_f)
-        if kf < 0:
-            break
-        for j in range(nq):
-            net.recv_m[j] = net.fbuf_val[kf, j]
-        net.fptr[1] += 1
-    while True:
-        kb = ring_ready(net.bbuf_step, net.bptr, cut_b)
-        if kb < 0:
-            break
-        i = net.bbuf_slave[kb]
-        for j in range(nq):
-            net.recv_sum[j] += net.bbuf_val[kb, j] - net.recv_hat[i, j]
-            net.recv_hat[i, j] = net.bbuf_val[kb, j]
-        net.bptr[1] += 1
-
-
+# --------------------------------------------------------------------------- bookkeeping
 @njit(**NO_REFCOUNT)
 def _log_row(row, t, ag, lg, A, saturate, net, bk):
     """Write one decimated log row: full states of the logged agents, sync errors of all
@@ -395,13 +310,19 @@ def _stage(stage, j):
 
 
 # --------------------------------------------------------------------------- the loop
+# Longer than the ~80-line rule, on purpose: one step's phases (deliveries, RK4 over every
+# agent, the step-end checks of triggers, transmissions and controller updates) share a dozen
+# hot locals, and each phase already calls compiled helpers (smms.sim.books for the network).
+# Splitting hot code into further non-inlined calls was measured once: the per-agent rate
+# helpers of chain_agent cost ~10 % per robot-step split (ur5-etc 7.6 → 8.4 µs, commit
+# ab207a7), so the step stays one function.
 # The loop never allocates: compiled without reference counting (as the lane kernels), so
 # that reading an array out of the Network/Books tuples costs no atomic refcount per access.
 @njit(**NO_REFCOUNT)
 def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
     """Advance the closed loop from step ``ist[S_STEP]`` to step ``n_end``.
 
-    ``ag`` is the blocked agent array (:mod:`smms.lanes`), ``fcfg``/``icfg`` the run's
+    ``ag`` is the blocked agent array (:mod:`smms.sim.lanes`), ``fcfg``/``icfg`` the run's
     constants (slots ``F_*``/``I_*``), ``op`` the operator's, ``net`` the :data:`Network`,
     ``bk`` the :data:`Books`, ``stage`` scratch for the time-only stage inputs. Step 0 must have
     been prepared by :func:`initialize` (t = 0 events). Returns the status code (also in
@@ -519,17 +440,17 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
                                                            trig[k, TR_ETA_CONTROL], tpar, dt)
                 if ev:
                     _take_update(ag, lg, k)
-                    _stat_add(st_ctrl, k, t)
-                    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, ist, t, k,
+                    stat_add(st_ctrl, k, t)
+                    log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, ist, t, k,
                                EV_CONTROL, -1)
         elif scheme == SCHEME_PERIODIC:
             for k in range(A):
                 _take_update(ag, lg, k)
-                _stat_add(st_ctrl, k, t)
+                stat_add(st_ctrl, k, t)
         else:
             # etcom: the continuous controller runs at every loop tick
             for k in range(A):
-                _stat_add(st_ctrl, k, t)
+                stat_add(st_ctrl, k, t)
         if n % log_every == 0:
             if continuous:
                 for k in range(A):  # τ(t) of the continuous controller, for the log
@@ -553,9 +474,9 @@ def initialize(ag, fcfg, icfg, net, bk):
     for k in range(A):
         _controller_update(ag, lg, k, g)
     for k in range(A):
-        _stat_add(bk.st_ctrl, k, 0.0)
+        stat_add(bk.st_ctrl, k, 0.0)
         if icfg[I_SCHEME] == SCHEME_ETC:
-            _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, ist, 0.0, k, EV_CONTROL,
+            log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, ist, 0.0, k, EV_CONTROL,
                        -1)
     if not _master_send(ag, lg, 0.0, 0, net, bk):
         ist[S_STATUS] = STATUS_OVERFLOW

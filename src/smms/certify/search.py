@@ -1,4 +1,4 @@
-"""Design searches over the certificates of :mod:`smms.stability`.
+"""Design searches over the certificates of :mod:`smms.certify.stability`.
 
 * :func:`max_h`, :func:`max_delay` — largest certified ``h`` / common delay bound ``d`` by a
   bracket that *widens* (geometrically down from ``lo``, up from ``hi``) until it holds the
@@ -25,8 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from smms.lmis import Design, _jsonable
-from smms.stability import (
+from smms.certify.lmis import Design, _jsonable
+from smms.certify.stability import (
     Certificate,
     SearchResult,
     _kappa_check,
@@ -125,7 +125,7 @@ def max_h(design: Design, theorem: int = 1, method: str = "auto", lo: float = 1e
     ``hi_limit``); then bisection until ``bracket[1] - bracket[0] <= rtol * bracket[1]``.
     ``SearchResult.status`` says whether a boundary was found. Points that are not certified
     ("infeasible" or "unknown") count as failing; the SCS fallback is therefore off by default
-    (``fallback``). ``margin`` is the relative margin of :func:`~smms.stability.certify`.
+    (``fallback``). ``margin`` is the relative margin of :func:`~smms.certify.stability.certify`.
 
     References
     ----------
@@ -172,7 +172,8 @@ def max_c(design: Design, method: str = "auto", rtol: float = 1e-7, margin: floa
     ``c`` enters ``Pi_i^{11}`` and ``Pi_i^{22}`` linearly, so it is maximised directly as the
     objective of one conic program (no bracket to widen; it is bounded because
     ``Pi^{11} < 0`` needs ``c < alpha_m - beta_m/2``); then ``c* - tol`` is certified by
-    :func:`~smms.stability.certify` (backing off by factors of 10 if needed) and ``c* + tol`` is
+    :func:`~smms.certify.stability.certify` (backing off by factors of 10 if needed) and ``c* +
+    tol`` is
     checked not to be.
 
     References

@@ -9,15 +9,18 @@ The paper's stability conditions are checked for a master and ``N`` (possibly di
 All LMIs share the unknowns ``R_m, R_si, P_i, U_i, Z_i, Q_i`` (``Xi_i`` and ``Pi_i`` also contain
 ``U_j, Z_j`` of every other slave ``j != i``). Strict inequalities ``M < 0`` are imposed with a
 *relative* margin ``eps`` (``margin``): ``M + eps D <= 0`` with ``D`` the magnitude matrix of
-``M`` (:mod:`smms.lmis`), so the same margin serves every N. Every certificate is re-checked by
+``M`` (:mod:`smms.certify.lmis`), so the same margin serves every N. Every certificate is
+re-checked by
 the eigenvalues of the assembled numeric matrices, normalized by ``D`` (``Certificate.margin``
 is the largest of them; negative when certified); a failed or inaccurate solve is never
 "feasible". The module is split along its concepts:
 
-* :mod:`smms.lmis` — :class:`Design`, the matrices, their assembly, the re-check;
-* :mod:`smms.conic` — the cvxpy forms (SOCPs and SDPs) of the margined conditions;
-* :mod:`smms.stability` (here) — :func:`certify`, :class:`Certificate`, the solver discipline;
-* :mod:`smms.search` — :func:`max_h`, :func:`max_delay`, :func:`max_c` (widening brackets) and
+* :mod:`smms.certify.lmis` — :class:`Design`, the matrices, their assembly, the re-check;
+* :mod:`smms.certify.conic` — the cvxpy forms (SOCPs and SDPs) of the margined conditions;
+* :mod:`smms.certify.stability` (here) — :func:`certify`, :class:`Certificate`, the solver
+  discipline;
+* :mod:`smms.certify.search` — :func:`max_h`, :func:`max_delay`, :func:`max_c` (widening brackets)
+  and
   :func:`max_h_versus_N` (growth law of max h with N); importable from here as well.
 
 ``docs/certificates.md`` gives the arguments for the exact reductions (``method``):
@@ -52,8 +55,8 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from smms.conic import _Built, build_fast, build_literal
-from smms.lmis import (
+from smms.certify.conic import _Built, build_fast, build_literal
+from smms.certify.lmis import (
     Design,
     _coef,
     _eig2max,
@@ -75,10 +78,10 @@ __all__ = [
     "lemma1_theta",
     "lmi_margin",
     "lmi_scales",
-    "max_c",  # noqa: F822 - lazily from smms.search (__getattr__)
-    "max_delay",  # noqa: F822 - lazily from smms.search (__getattr__)
-    "max_h",  # noqa: F822 - lazily from smms.search (__getattr__)
-    "max_h_versus_N",  # noqa: F822 - lazily from smms.search (__getattr__)
+    "max_c",  # noqa: F822 - lazily from smms.certify.search (__getattr__)
+    "max_delay",  # noqa: F822 - lazily from smms.certify.search (__getattr__)
+    "max_h",  # noqa: F822 - lazily from smms.certify.search (__getattr__)
+    "max_h_versus_N",  # noqa: F822 - lazily from smms.certify.search (__getattr__)
 ]
 
 METHODS = ("auto", "symmetric", "reduced", "scalar", "full")
@@ -87,8 +90,6 @@ _SOLVER_OPTS: dict[str, dict[str, Any]] = {
     "clarabel": {},
     "scs": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 50_000},
 }
-_SEARCH_NAMES = ("max_c", "max_delay", "max_h", "max_h_versus_N", "ScalingResult",
-                 "fit_growth_law")
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,7 +113,8 @@ class Certificate:
         Status of Lemma 1 alone; ``"not needed"`` for N = 1.
     margin : float
         Largest eigenvalue of the normalized assembled matrices ``D^{-1/2} M D^{-1/2}``
-        (``M`` = ``Omega_i``, ``Xi_i``/``Pi_i``; :func:`~smms.lmis.lmi_margin`): dimensionless,
+        (``M`` = ``Omega_i``, ``Xi_i``/``Pi_i``; :func:`~smms.certify.lmis.lmi_margin`):
+        dimensionless,
         negative when certified, about ``-eps`` when a constraint is active; NaN without a
         candidate point.
     method, solver : str
@@ -329,6 +331,32 @@ def _diagnose(design: Design, theorem: int, eps: float, solver: str) -> str:
     return msg + (": " + "; ".join(hints) if hints else "")
 
 
+def _tod_weights(unk: dict, N: int) -> np.ndarray:  # noqa: N803
+    """The TOD weights Q_i of a feasible certificate (Definition 1), scaled to max 1: the
+    solved scalars (or the traces of matrix unknowns, per dimension); 1 for N = 1."""
+    if N < 2:
+        return np.ones(1)
+    qs = np.asarray(unk["Q"], dtype=float)
+    if qs.ndim == 0:
+        qs = np.full(N, float(qs))
+    elif qs.ndim == 3:
+        qs = np.trace(qs, axis1=1, axis2=2) / qs.shape[1]
+    return qs / qs.max()
+
+
+def _failure_reason(design: Design, theorem: int, eps: float, solver: str, st: str,
+                    att: _Attempt, notes: list[str], degenerate: str | None,
+                    diagnose: bool) -> str:
+    """Why a design is not certified: its structural reason, the failing part of the LMIs
+    (``diagnose``: one more solve), or the solvers' notes when they were inconclusive."""
+    if degenerate:
+        return degenerate
+    if st == "infeasible":
+        return _diagnose(design, theorem, eps, solver) if diagnose \
+            else "infeasible (" + att.detail + ")"
+    return "solver inconclusive: " + "; ".join(notes)
+
+
 def certify(design: Design, theorem: int = 1, method: str = "auto", margin: float = 1e-6,
             solver: str = "clarabel", *, fallback: str | None = "scs", diagnose: bool = True
             ) -> Certificate:
@@ -345,8 +373,8 @@ def certify(design: Design, theorem: int = 1, method: str = "auto", margin: floa
     margin : float
         Relative margin ``eps`` in (0, 1) of every strict inequality: ``M + eps D <= 0`` with
         ``D`` the magnitude matrix of ``M`` (the sum of the absolute values of the terms of
-        each diagonal block; :mod:`smms.lmis`, docs/certificates.md). Dimensionless: the same
-        value serves every N, h and scaling of the design.
+        each diagonal block; :mod:`smms.certify.lmis`, docs/certificates.md). Dimensionless:
+        the same value serves every N, h and scaling of the design.
     solver : {"clarabel", "scs"}
         Primary solver; ``fallback`` (default "scs") is tried when the primary is inconclusive.
     diagnose : bool
@@ -388,35 +416,13 @@ def certify(design: Design, theorem: int = 1, method: str = "auto", margin: floa
     lmax = max(parts.values()) if parts else math.nan
     if st == "feasible":
         unk = att.unknowns or {}
-        if design.N >= 2:
-            qs = np.asarray(unk["Q"], dtype=float)
-            if qs.ndim == 0:
-                qs = np.full(design.N, float(qs))
-            elif qs.ndim == 3:
-                qs = np.trace(qs, axis1=1, axis2=2) / qs.shape[1]
-            Q = qs / qs.max()
-        else:
-            Q = np.ones(1)
+        Q = _tod_weights(unk, design.N)
     else:
         unk, Q = {}, None
         if not reason:
-            if degenerate:
-                reason = degenerate
-            elif st == "infeasible":
-                reason = _diagnose(design, theorem, float(margin), solver) if diagnose \
-                    else "infeasible (" + att.detail + ")"
-            else:
-                reason = "solver inconclusive: " + "; ".join(notes)
+            reason = _failure_reason(design, theorem, float(margin), solver, st, att, notes,
+                                     degenerate, diagnose)
     return Certificate(theorem=theorem, feasible=st == "feasible", status=st, lemma1=lemma1,
                        margin=float(lmax), method=m, solver=label,
                        solve_time_s=time.perf_counter() - t0, Q=Q, unknowns=unk, reason=reason,
                        notes=notes)
-
-
-def __getattr__(name: str) -> Any:
-    """The searches live in :mod:`smms.search`; ``from smms.stability import max_h`` works."""
-    if name in _SEARCH_NAMES:
-        from smms import search
-
-        return getattr(search, name)
-    raise AttributeError(f"module 'smms.stability' has no attribute {name!r}")

@@ -46,11 +46,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from smms.control import adaptation_law_s, control_law_s
+from smms.laws.control import adaptation_law_s, control_law_s
+from smms.laws.observers import observer_accel
+from smms.laws.triggers import control_trigger_part
 from smms.numerics import NO_REFCOUNT
-from smms.observers import observer_accel
 from smms.robots.planar2 import forward_dynamics_s, trig_s
-from smms.triggers import control_trigger_part
 
 NQ = 2
 NP = 5

@@ -36,7 +36,7 @@ from smms.scenario import ScenarioError
 
 F8 = 8  # bytes per float64 / int64
 #: engine rows per agent: state 4n + p, θ p, gains 10, walls/disturbance 5n, τ n, offsets n,
-#: master flag 1, held Yθ̂ and r 2n, step-end outputs 3n + 2  (smms.lanes for planar2: 55)
+#: master flag 1, held Yθ̂ and r 2n, step-end outputs 3n + 2  (smms.sim.lanes for planar2: 55)
 ENGINE_ROWS = (16, 2, 13)  # rows = 16 n + 2 p + 13
 #: arrays built per agent while validating and packing (q0, dq0, θ, θ̂0, offsets, gains, the
 #: packing's per-row vectors): a factor on the engine rows
@@ -407,7 +407,7 @@ CERT_FLOPS = 3.0e8
 
 
 def certify_size(N: int, n: int, method: str) -> tuple[float, float]:
-    """``(bytes, seconds)`` estimate of one LMI solve of :func:`smms.stability.certify`.
+    """``(bytes, seconds)`` estimate of one LMI solve of :func:`smms.certify.stability.certify`.
 
     ``full`` and ``scalar`` assemble the paper's matrices literally: per slave one block of
     side ``(2N + 2)·k`` (``k = n`` for full, 1 for scalar); ``reduced`` has a few blocks of

@@ -1,8 +1,8 @@
 r"""One agent of the robot-generic engine: its RK4 step and its step-end outputs.
 
-The per-agent half of :mod:`smms.chain_engine` (which owns the loop, the network and the
+The per-agent half of :mod:`smms.sim.chain_engine` (which owns the loop, the network and the
 bookkeeping): the simulator calls these functions for every agent, a live node
-(:mod:`smms.agents`) for its own. State row of agent k: ``q | q̇ | x | ẋ | θ̂`` (n, n, n, n, p).
+(:mod:`smms.sim.agents`) for its own. State row of agent k: ``q | q̇ | x | ẋ | θ̂`` (n, n, n, n, p).
 
 References
 ----------
@@ -16,9 +16,9 @@ import math
 
 from numba import njit
 
-from smms.lanes import _wall_1
+from smms.laws.observers import observer_accel
+from smms.laws.triggers import control_trigger_part
 from smms.numerics import NO_REFCOUNT
-from smms.observers import observer_accel
 from smms.robots.chain import (
     backward_pass,
     cholesky_solve,
@@ -27,7 +27,7 @@ from smms.robots.chain import (
     mass_matrix,
     regressor_transpose,
 )
-from smms.triggers import control_trigger_part
+from smms.sim.lanes import _wall_1
 
 OPK_NONE, OPK_SPRING, OPK_PULSE = 0, 1, 2
 

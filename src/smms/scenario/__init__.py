@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from smms.network import DelayModel
-from smms.scenario_sections import (  # noqa: F401 - the schema tables are re-exported
+from smms.laws.network import DelayModel
+from smms.scenario.sections import (  # noqa: F401 - the schema tables are re-exported
     _ARM_KEYS_EXTRA,
     _DELAY_KEYS,
     _DELAY_KIND_KEYS,
@@ -149,8 +149,8 @@ class Scenario:
 
     @property
     def closed_form(self) -> bool:
-        """True for planar2: the run uses its closed-form SIMD engine (:mod:`smms.lanes`);
-        every other model runs on the robot-generic engine (:mod:`smms.chain_engine`)."""
+        """True for planar2: the run uses its closed-form SIMD engine (:mod:`smms.sim.lanes`);
+        every other model runs on the robot-generic engine (:mod:`smms.sim.chain_engine`)."""
         return self.data["plant"]["model"] == "planar2"
 
     def with_overrides(self, overrides: dict[str, Any] | list[str]) -> Scenario:

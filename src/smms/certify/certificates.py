@@ -1,6 +1,6 @@
-"""The bridge between scenarios and the LMI certificates of :mod:`smms.stability`.
+"""The bridge between scenarios and the LMI certificates of :mod:`smms.certify.stability`.
 
-* :func:`design_from_scenario` — the :class:`~smms.stability.Design` a scenario implies
+* :func:`design_from_scenario` — the :class:`~smms.certify.stability.Design` a scenario implies
   (gains, delay bounds d and rate bounds p of both channels, h, thresholds c);
 * :func:`certify_scenario` — the certificate of the scenario's theorem (etc and periodic →
   Theorem 1, etcom → Theorem 2), cached per design so sweeps and repeated runs pay once;
@@ -43,7 +43,7 @@ def _joint_kappa(sc: Scenario) -> np.ndarray | None:
 
 
 def design_from_scenario(sc: Scenario, joint: int | None = None):
-    """The :class:`~smms.stability.Design` of scenario ``sc``.
+    """The :class:`~smms.certify.stability.Design` of scenario ``sc``.
 
     Parameters
     ----------
@@ -60,7 +60,7 @@ def design_from_scenario(sc: Scenario, joint: int | None = None):
     ----------
     Assumptions 1-2; Theorem 1 eqs. (lmi_c), (eq:lmi_control_2); Theorem 2 eq. (lmi_e).
     """
-    from smms.stability import Design
+    from smms.certify.stability import Design
 
     kappa = np.asarray(sc.kappa, dtype=float)
     n = sc.n
@@ -121,7 +121,7 @@ _CACHE_MAX = 4096
 
 
 def _certify_cached(design, theorem: int, method: str):
-    from smms.stability import certify
+    from smms.certify.stability import certify
 
     key = _key(design, theorem, method)
     if key not in _CACHE:
@@ -165,9 +165,9 @@ def search_scenario(sc: Scenario, what: str = "h", theorem: int | None = None,
                     method: str = "auto", **kw: Any):
     """Largest certified ``h``, delay bound or ``c`` of ``sc``, over all joints.
 
-    Runs :func:`smms.stability.max_h` / ``max_delay`` / ``max_c`` (keyword arguments ``kw``
+    Runs :func:`smms.certify.search.max_h` / ``max_delay`` / ``max_c`` (keyword arguments ``kw``
     passed on) on every distinct joint design (:func:`joint_designs`) and returns the
-    :class:`~smms.stability.SearchResult` with the smallest value (a joint with no certified
+    :class:`~smms.certify.stability.SearchResult` with the smallest value (a joint with no certified
     value binds first), with a note naming the binding joint(s). Joint designs that differ only
     in ``kappa`` share one search (``kappa`` enters only ``kappa > sigma``, checked per joint).
 
@@ -177,7 +177,7 @@ def search_scenario(sc: Scenario, what: str = "h", theorem: int | None = None,
     theorem : {1, 2}, optional
         Default: the scheme's theorem (:func:`theorem_for`); ``"c"`` needs Theorem 2.
     """
-    from smms import stability
+    from smms.certify import search, stability
 
     theorem = theorem_for(sc.scheme) if theorem is None else theorem
     if what not in ("h", "delay", "c"):
@@ -194,11 +194,11 @@ def search_scenario(sc: Scenario, what: str = "h", theorem: int | None = None,
             results.append((js, done[lmi_key]))
             continue
         if what == "h":
-            r = stability.max_h(d, theorem, method, **kw)
+            r = search.max_h(d, theorem, method, **kw)
         elif what == "delay":
-            r = stability.max_delay(d, theorem, method, **kw)
+            r = search.max_delay(d, theorem, method, **kw)
         else:
-            r = stability.max_c(d, method, **kw)
+            r = search.max_c(d, method, **kw)
         if not bad:
             done[lmi_key] = r
         results.append((js, r))

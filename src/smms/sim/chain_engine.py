@@ -1,10 +1,10 @@
 r"""The robot-generic compiled hybrid loop: any serial arm (n joints, p parameters).
 
-Same discrete-time contract as :mod:`smms.engine` (DESIGN §1, ``docs/semantics.md``): classic
+Same discrete-time contract as :mod:`smms.sim.engine` (DESIGN §1, ``docs/semantics.md``): classic
 RK4 at ``dt`` on (q, q̇, x, ẋ, θ̂); held torques, received values and delays evaluated at the
 step start; triggers, transmissions and controller updates at step ends (master first); at
 t = 0 both channels transmit and every controller computes τ(0). planar2 keeps its SIMD fast
-path (:mod:`smms.lanes`); this loop serves every model through :mod:`smms.robots.chain`, and
+path (:mod:`smms.sim.lanes`); this loop serves every model through :mod:`smms.robots.chain`, and
 planar2 too (``plant.dynamics = "recursive"``, equal to the closed form to ~1e-13).
 
 Data, in Pinocchio's model/data spirit — constants in named tuples, state in arrays:
@@ -19,7 +19,7 @@ Data, in Pinocchio's model/data spirit — constants in named tuples, state in a
 * ``w`` (:class:`~smms.robots.chain.Work`) and ``scr`` (:data:`Scratch`): scratch.
 
 The per-agent kernels (:func:`agent_step`, :func:`step_end_outputs`, ...) live in
-:mod:`smms.chain_agent` and are re-exported here; a live node calls them for its own agents.
+:mod:`smms.sim.chain_agent` and are re-exported here; a live node calls them for its own agents.
 
 References
 ----------
@@ -35,8 +35,39 @@ from collections import namedtuple
 
 from numba import njit
 
-from smms import engine as E
-from smms.chain_agent import (  # noqa: F401 - the per-agent kernels, re-exported
+from smms.laws.triggers import (
+    TK_DYNAMIC,
+    comm_trigger,
+    control_trigger,
+    family_event,
+    heartbeat_due,
+    periodic_due,
+)
+from smms.numerics import NO_REFCOUNT
+from smms.sim.books import (
+    EV_CONTROL,
+    S_BADAGENT,
+    S_BADQTY,
+    S_BADSTEP,
+    S_LASTSLAVE,
+    S_LOGROW,
+    S_STATUS,
+    S_STEP,
+    SCHEME_ETC,
+    SCHEME_ETCOM,
+    SCHEME_PERIODIC,
+    ST_LAST,
+    STATUS_DIVERGED,
+    STATUS_OVERFLOW,
+    TR_ETA_COMM,
+    TR_ETA_CONTROL,
+    deliver,
+    log_event,
+    master_send,
+    slave_instant,
+    stat_add,
+)
+from smms.sim.chain_agent import (  # noqa: F401 - the per-agent kernels, re-exported
     OPK_NONE,
     OPK_PULSE,
     OPK_SPRING,
@@ -49,44 +80,6 @@ from smms.chain_agent import (  # noqa: F401 - the per-agent kernels, re-exporte
     step_end_outputs,
     take_update,
 )
-from smms.engine import (
-    EV_BACKWARD,
-    EV_CONTROL,
-    EV_FORWARD,
-    S_BADAGENT,
-    S_BADQTY,
-    S_BADSTEP,
-    S_KSLAVE,
-    S_LASTSLAVE,
-    S_LOGROW,
-    S_RNG,
-    S_STATUS,
-    S_STEP,
-    SCHEME_ETC,
-    SCHEME_ETCOM,
-    SCHEME_PERIODIC,
-    ST_LAST,
-    STATUS_DIVERGED,
-    STATUS_OVERFLOW,
-    TR_ETA_COMM,
-    TR_ETA_CONTROL,
-    _log_event,
-    _stat_add,
-)
-from smms.network import (
-    P_ALL,
-    protocol_pick,
-    ring_push_row,
-)
-from smms.numerics import NO_REFCOUNT
-from smms.triggers import (
-    TK_DYNAMIC,
-    comm_trigger,
-    control_trigger,
-    family_event,
-    heartbeat_due,
-    periodic_due,
-)
 
 __all__ = ["initialize", "run_chunk", "agent_step", "step_end_outputs"]
 
@@ -95,7 +88,7 @@ __all__ = ["initialize", "run_chunk", "agent_step", "step_end_outputs"]
 #: protocol, h in steps, log decimation, heartbeat, operator kind and timing, delay kinds of the
 #: forward/backward channels, saturation, external forces on, uniform ν, Algorithm 2 constants
 #: (ε′, ν′, p_m, p_s, β_m), divergence limit, disturbance frequency/decay/phase, and the
-#: trigger families (kinds and parameters of :func:`smms.triggers.family_event`).
+#: trigger families (kinds and parameters of :func:`smms.laws.triggers.family_event`).
 Consts = namedtuple("Consts", [
     "dt", "g0c", "g0p", "scheme", "protocol", "h_steps", "log_every", "heartbeat", "op_kind",
     "op_freq", "op_ton", "op_toff", "dkf", "dkb", "saturate", "forces", "nu_uniform", "eps_c",
@@ -114,10 +107,8 @@ Operator = namedtuple("Operator", ["K", "B", "amp", "phase", "center"])
 #: Σ|S| (A,).
 AgentState = namedtuple("AgentState", [
     "S", "tau", "yk", "rk", "r_end", "y_end", "tau_end", "iota", "absum"])
-#: The network and the bookkeeping are the planar2 engine's tuples, generic in n
-#: (:data:`smms.engine.Network`, :data:`smms.engine.Books`).
-Network = E.Network
-Books = E.Books
+#: The network and the bookkeeping are the tuples of :mod:`smms.sim.books` (:data:`Network`,
+#: :data:`Books`), shared with the planar2 engine.
 #: RK4 scratch: k1..k4 and the stage state (4n + p each), stage inputs (3, 2 + 2n: disturbance
 #: envelope, operator on, operator force F (n), reference (n)), the agent's target (n).
 Scratch = namedtuple("Scratch", ["k1", "k2", "k3", "k4", "s", "stage", "target"])
@@ -125,55 +116,23 @@ Scratch = namedtuple("Scratch", ["k1", "k2", "k3", "k4", "s", "stage", "target"]
 
 # --------------------------------------------------------------------------- network
 @njit(**NO_REFCOUNT)
-def master_send(ags, net, bk, t, step):
-    """The master broadcasts x̄_m = x_m (Algorithm 1: at k h; Algorithm 2: when ι′_m ≥ 0)."""
+def send_master(ags, net, bk, t, step):
+    """Copy x_m into ``net.xbar_m`` and broadcast it (:func:`smms.sim.books.master_send`)."""
     n = ags.tau.shape[1]
     for j in range(n):
         net.xbar_m[j] = ags.S[0, 2 * n + j]
-    if not ring_push_row(net.fbuf_step, net.fbuf_slave, net.fbuf_val, net.fptr, step, 0,
-                         net.xbar_m):
-        return False
-    _stat_add(bk.st_f, 0, t)
-    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, 0, EV_FORWARD, -1)
-    return True
+    return master_send(net, bk, t, step)
 
 
 @njit(**NO_REFCOUNT)
-def slave_instant(ags, net, bk, protocol, t, step):
-    """A slave-side instant s_k: sample every slave, let the protocol pick, send
-    (eqs. (updating_x_sk), (weighting_matrices), (greatest_error))."""
+def sample_slaves(ags, net, bk, protocol, t, step):
+    """Copy every x_si into ``net.xbar_s``; the instant itself is
+    :func:`smms.sim.books.slave_instant`."""
     n = ags.tau.shape[1]
-    N = net.xhat.shape[0]
-    for i in range(N):
+    for i in range(net.xhat.shape[0]):
         for j in range(n):
-            v = ags.S[i + 1, 2 * n + j]
-            net.eta[i, j] = net.xhat[i, j] - v
-            net.xbar_s[i, j] = v
-    kk = bk.ist[S_KSLAVE]
-    if protocol == P_ALL:
-        for i in range(N):
-            for j in range(n):
-                net.xhat[i, j] = net.xbar_s[i, j]
-            if not ring_push_row(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
-                                 net.xhat[i]):
-                return False
-            net.picks[i] += 1
-        pick = -2
-    else:
-        i = protocol_pick(protocol, kk, N, bk.ist, S_RNG, net.eta, net.Q)
-        for j in range(n):
-            net.xhat[i, j] = net.xbar_s[i, j]
-        if not ring_push_row(net.bbuf_step, net.bbuf_slave, net.bbuf_val, net.bptr, step, i,
-                             net.xhat[i]):
-            return False
-        net.picks[i] += 1
-        pick = i + 1
-    bk.ist[S_KSLAVE] = kk + 1
-    bk.ist[S_LASTSLAVE] = step
-    _stat_add(bk.st_b, 0, t)
-    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t,
-               pick if pick > 0 else -1, EV_BACKWARD, pick)
-    return True
+            net.xbar_s[i, j] = ags.S[i + 1, 2 * n + j]
+    return slave_instant(net, bk, protocol, t, step)
 
 
 @njit(**NO_REFCOUNT)
@@ -244,7 +203,7 @@ def log_row(row, t, agp, ags, net, bk, saturate):
 @njit(**NO_REFCOUNT)
 def check_state(ags, bk, divlim, step):
     """Stop on a non-finite or exploding state; record step, agent and quantity (the column of
-    S: ``smms.chain_run.quantity_name`` turns it into a name and a joint)."""
+    S: ``smms.sim.build.quantity_name`` turns it into a name and a joint)."""
     A, m = ags.S.shape
     for k in range(A):
         if not (ags.absum[k] < divlim):
@@ -273,6 +232,12 @@ def _comm_iota(cst, agp, ags, k, ref, p_rate, t):
 
 
 # --------------------------------------------------------------------------- the loop
+# Longer than the ~80-line rule, on purpose: one step's phases (deliveries, RK4 over every
+# agent, the step-end checks of triggers, transmissions and controller updates) share a dozen
+# hot locals, and each phase already calls compiled helpers (smms.sim.books, chain_agent).
+# Splitting hot code into further non-inlined calls was measured once: the per-agent rate
+# helpers of chain_agent cost ~10 % per robot-step split (ur5-etc 7.6 → 8.4 µs, commit
+# ab207a7), so the step stays one function.
 @njit(**NO_REFCOUNT)
 def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
     """Advance the closed loop from step ``bk.ist[S_STEP]`` to step ``n_end``.
@@ -291,7 +256,7 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
     n = bk.ist[S_STEP]
     while n < n_end:
         t = n * cst.dt
-        E.deliver(cst.dkf, cst.dkb, cst.dt, net, bk, n, t)
+        deliver(cst.dkf, cst.dkb, cst.dt, net, bk, n, t)
         if cst.forces:
             stage_inputs(cst, op, t, scr.stage)
         for k in range(A):
@@ -314,7 +279,7 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
             send, bk.trig[0, TR_ETA_COMM] = family_event(
                 cst.ckind, _comm_iota(cst, agp, ags, 0, net.xbar_m, cst.p_m, t), t,
                 bk.st_f[0, ST_LAST], bk.trig[0, TR_ETA_COMM], cst.cpar, cst.dt)
-            if send and not master_send(ags, net, bk, t, n):
+            if send and not send_master(ags, net, bk, t, n):
                 bk.ist[S_STATUS] = STATUS_OVERFLOW
                 break
             fire = cst.heartbeat != 0 and heartbeat_due(n, bk.ist[S_LASTSLAVE], cst.h_steps)
@@ -327,12 +292,12 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
                         fire = True
                         if cst.ckind != TK_DYNAMIC:
                             break
-            if fire and not slave_instant(ags, net, bk, cst.protocol, t, n):
+            if fire and not sample_slaves(ags, net, bk, cst.protocol, t, n):
                 bk.ist[S_STATUS] = STATUS_OVERFLOW
                 break
         elif periodic_due(n, cst.h_steps):
-            if not (master_send(ags, net, bk, t, n)
-                    and slave_instant(ags, net, bk, cst.protocol, t, n)):
+            if not (send_master(ags, net, bk, t, n)
+                    and sample_slaves(ags, net, bk, cst.protocol, t, n)):
                 bk.ist[S_STATUS] = STATUS_OVERFLOW
                 break
         if scheme == SCHEME_ETC:
@@ -346,16 +311,16 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
                     cst.tpar, cst.dt)
                 if ev:
                     take_update(ags, k)
-                    _stat_add(bk.st_ctrl, k, t)
-                    _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, k,
+                    stat_add(bk.st_ctrl, k, t)
+                    log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, t, k,
                                EV_CONTROL, -1)
         elif scheme == SCHEME_PERIODIC:
             for k in range(A):
                 take_update(ags, k)
-                _stat_add(bk.st_ctrl, k, t)
+                stat_add(bk.st_ctrl, k, t)
         else:
             for k in range(A):
-                _stat_add(bk.st_ctrl, k, t)
+                stat_add(bk.st_ctrl, k, t)
         if logging:
             if continuous:
                 for k in range(A):  # τ(t) of the continuous controller, for the log
@@ -376,12 +341,12 @@ def initialize(ch, cst, agp, ags, net, bk, w):
     for k in range(A):
         step_end_outputs(ch, cst, agp, k, ags, w)
         take_update(ags, k)
-        _stat_add(bk.st_ctrl, k, 0.0)
+        stat_add(bk.st_ctrl, k, 0.0)
         if cst.scheme == SCHEME_ETC:
-            _log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, 0.0, k,
+            log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, 0.0, k,
                        EV_CONTROL, -1)
-    if not (master_send(ags, net, bk, 0.0, 0)
-            and slave_instant(ags, net, bk, cst.protocol, 0.0, 0)):
+    if not (send_master(ags, net, bk, 0.0, 0)
+            and sample_slaves(ags, net, bk, cst.protocol, 0.0, 0)):
         bk.ist[S_STATUS] = STATUS_OVERFLOW
     log_row(0, 0.0, agp, ags, net, bk, cst.saturate != 0)
     bk.ist[S_LOGROW] = 1

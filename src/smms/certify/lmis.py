@@ -1,7 +1,9 @@
 """The LMIs of Lemma 1, Theorem 1 and Theorem 2: data, assembly, re-check and conic forms.
 
-This module holds everything about the matrices themselves; :mod:`smms.stability` solves them
-(status discipline, :func:`~smms.stability.certify`) and :mod:`smms.search` searches designs.
+This module holds everything about the matrices themselves; :mod:`smms.certify.stability` solves
+them
+(status discipline, :func:`~smms.certify.stability.certify`) and :mod:`smms.certify.search`
+searches designs.
 
 * :class:`Design` — the numbers the LMIs need (gains, delay bounds and rates, h, c);
 * :func:`assemble_lmis` — the paper's literal numeric block matrices for given unknowns, and
@@ -10,7 +12,7 @@ This module holds everything about the matrices themselves; :mod:`smms.stability
   matrix ``D^{-1/2} M D^{-1/2}`` (exact structured formulas for scalar unknowns, dense
   eigenvalues otherwise);
 * the cvxpy forms ``"symmetric"``, ``"reduced"`` (SOCPs) and ``"scalar"``, ``"full"`` (SDPs)
-  are in :mod:`smms.conic`.
+  are in :mod:`smms.certify.conic`.
 
 The relative margin
 -------------------
