@@ -1,8 +1,9 @@
 """Test-session setup: compile (or load) the compiled kernels once before any test runs.
 
-Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) the controller process compiles every kernel
-family at session start, before the workers exist; the workers then load Numba's on-disk cache
-instead of compiling the same kernels twice at once, and no two processes race to write it.
+Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) the controller process
+compiles every kernel family at session start, before the workers exist; the workers then load
+Numba's on-disk cache instead of compiling the same kernels twice at once, and no two processes
+race to write it.
 Without xdist the same warm-up runs in the one test process.
 """
 

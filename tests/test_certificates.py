@@ -157,7 +157,7 @@ class _JointGains:
 def test_per_joint_gains_all_joints_certified(monkeypatch):
     """kappa differs across joints, all above sigma: certified, max h as with uniform gains
     (kappa enters only kappa > sigma, so the two joints share one search), every joint named."""
-    from smms.certify import search, stability
+    from smms.certify import search
     from smms.certify.certificates import joint_designs, search_scenario
 
     calls = []
