@@ -18,7 +18,7 @@ $(VENV)/.stamp-run: pyproject.toml | $(VENV)/bin/python
 	touch $@
 
 $(VENV)/.stamp-test: pyproject.toml | $(VENV)/bin/python
-	$(PY) -m pip install --quiet -e ".[test,sweep,live,mujoco,foxglove]"
+	$(PY) -m pip install --quiet -e ".[test,sweep,live,mujoco,foxglove,ros2]"
 	touch $@ $(VENV)/.stamp-run
 
 run: $(VENV)/.stamp-run

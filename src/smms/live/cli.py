@@ -79,6 +79,14 @@ def _common(p: argparse.ArgumentParser) -> None:
                                 "a SCHED_FIFO priority; 0: off"), metavar="Q",
                    help="real time: SCHED_FIFO priority of the node's other threads (Zenoh, "
                         "callbacks) while the loop runs (0: normal; default 5)")
+    p.add_argument("--ros2-max-force", type=_positive, default=10.0, metavar="F",
+                   help="with --ros2: the master clips the ROS 2 operator force to ±F per "
+                        "joint (default 10)")
+    p.add_argument("--ros2-watchdog", type=_positive, default=0.1, metavar="S",
+                   help="with --ros2: the master zeroes the operator force after S s "
+                        "without a packet (default 0.1)")
+    p.add_argument("--ros2-domain", default=None, metavar="ID",
+                   help="with --ros2: the DDS domain (default $ROS_DOMAIN_ID, else 0)")
 
 
 def add_live_commands(subparsers) -> None:
@@ -99,6 +107,10 @@ def add_live_commands(subparsers) -> None:
                     type=_int_in("--foxglove", 0, 65535, "a port; 0: a free one"),
                     help="serve the run live to Foxglove (WebSocket on 127.0.0.1:PORT, "
                          "default 8765; 0 = a free port; the foxglove extra)")
+    lv.add_argument("--ros2", action="store_true",
+                    help="bridge the run to ROS 2 over DDS: joint states on "
+                         "/smms/<run>/<agent>/joint_states, the operator force from "
+                         "/smms/<run>/master/operator (docs/ros2.md; the ros2 extra)")
     lv.add_argument("--duration", type=_positive, default=None, metavar="S",
                     help="run length in seconds (the scenario's duration key)")
     lv.add_argument("--slaves-per-process", type=int, default=1, metavar="K",
@@ -108,7 +120,8 @@ def add_live_commands(subparsers) -> None:
     lv.set_defaults(func=cmd_live)
 
     nd = subparsers.add_parser("node", help="run one node of a live run (multi-machine use)")
-    nd.add_argument("role", choices=("master", "slave", "gateway", "netem", "coordinator"))
+    nd.add_argument("role", choices=("master", "slave", "gateway", "netem", "coordinator",
+                                     "ros2-bridge"))
     nd.add_argument("scenario", nargs="?", default=None, help="preset name or TOML path")
     _common(nd)
     nd.add_argument("--run", required=True, metavar="NAME", help="run name (same on every node)")
@@ -121,6 +134,9 @@ def add_live_commands(subparsers) -> None:
                     help="Zenoh endpoint to connect to, e.g. tcp/HOST:7447 (repeatable)")
     nd.add_argument("--mode", default="peer", choices=("peer", "client", "router"))
     nd.add_argument("--gossip", action="store_true", help="gossip scouting over links")
+    nd.add_argument("--ros2", action="store_true",
+                    help="robot nodes: publish the joint states for a ros2-bridge node and "
+                         "(master) take the operator force from it")
     nd.add_argument("--slaves", type=_parse_slaves, default=(), metavar="LIST",
                     help="slaves of a slave node: 1,2 or 1-3")
     nd.add_argument("--slave-processes", type=int, default=None, metavar="P",
@@ -159,6 +175,8 @@ def cmd_node(args) -> int:
                                gossip=args.gossip)
         if args.role == "coordinator":
             return _coordinate(args, key, tcfg)
+        if args.role == "ros2-bridge":
+            return _ros2_bridge(args, key, tcfg)
         if args.role == "slave" and not args.slaves:
             return _err("--slaves: a slave node needs its slave indices (e.g. --slaves 2)")
         from smms.live.nodes import load_spec_scenario
@@ -169,7 +187,8 @@ def cmd_node(args) -> int:
                         lockstep=args.lockstep, t0=args.t0, absent_after=args.absent_after,
                         tag=args.tag, record=not args.no_record, timeout=args.timeout,
                         paused_s=args.paused_s, rt_priority=args.rt_priority,
-                        rt_others_priority=args.rt_others_priority)
+                        rt_others_priority=args.rt_others_priority, ros2=args.ros2,
+                        ros2_max_force=args.ros2_max_force, ros2_watchdog=args.ros2_watchdog)
         if not spec.slave_processes:
             spec.slave_processes = load_spec_scenario(spec).N
         sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
@@ -177,6 +196,24 @@ def cmd_node(args) -> int:
         return run_node(spec, key, tcfg)
     except (ValueError, ScenarioError, RuntimeError) as exc:
         return _err(str(exc))
+
+
+def _ros2_bridge(args, key, tcfg) -> int:
+    """``smms node ros2-bridge``: the ROS 2 bridge of a run (smms.live.ros2) until it ends."""
+    from smms.live.ros2 import domain_id, run_bridge_node
+    from smms.scenario import load_scenario
+
+    sc = load_scenario(args.scenario or "paper-etc", list(args.set))
+    dom = domain_id(args.ros2_domain)
+    sys.stderr.write(f"smms ros2-bridge: run {args.run}, DDS domain {dom}\n")
+    try:
+        st = run_bridge_node(sc, args.run, key, tcfg, domain=dom, idle_timeout=args.timeout)
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    except TimeoutError as exc:
+        return _err(str(exc))
+    sys.stderr.write(f"smms ros2-bridge: {json.dumps(st)}\n")
+    return EXIT_OK
 
 
 def _coordinate(args, key, tcfg) -> int:
@@ -254,13 +291,21 @@ def cmd_live(args) -> int:
         return _err(f"--out {out}: exists and is not an empty directory")
     nodes_dir = (out / "nodes") if out is not None else \
         Path(tempfile.mkdtemp(prefix="smms-live-"))
+    ros2 = bool(getattr(args, "ros2", False))
+    node_args = ["--ros2", "--ros2-max-force", repr(args.ros2_max_force), "--ros2-watchdog",
+                 repr(args.ros2_watchdog)] if ros2 else []
     try:
+        dom = None
+        if ros2:
+            from smms.live.ros2 import domain_id
+
+            dom = domain_id(args.ros2_domain)
         live = LiveRun(args.scenario or "paper-etc", overrides, lockstep=args.lockstep,
                        nodes_dir=nodes_dir, slaves_per_process=args.slaves_per_process,
                        absent_after=args.absent_after, run=args.run,
                        record=not args.no_record, timeout=args.timeout,
                        rt_priority=args.rt_priority,
-                       rt_others_priority=args.rt_others_priority)
+                       rt_others_priority=args.rt_others_priority, node_args=node_args)
     except (ValueError, ScenarioError) as exc:
         return _err(str(exc))
     if not args.json:
@@ -268,9 +313,16 @@ def cmd_live(args) -> int:
                          f"({', '.join(live.specs)}), "
                          f"{'lockstep' if live.lockstep else 'real time'}, run "
                          f"{live.run_name}, key fingerprint {live.key.fingerprint()}\n")
-    console = bridge = None
+    console = bridge = ros = None
     try:
         live.start()
+        if ros2:
+            from smms.live.ros2 import start_ros2
+
+            ros = start_ros2(live, domain=dom)
+            sys.stderr.write(f"smms live: ROS 2 bridge on DDS domain {ros.domain}, topics "
+                             f"/smms/{ros.run}/… (docs/ros2.md)\n")
+            sys.stderr.flush()
         if getattr(args, "foxglove", None) is not None:
             from smms.live.foxglove import start_foxglove
 
@@ -291,20 +343,25 @@ def cmd_live(args) -> int:
         live.wait()
     except KeyboardInterrupt:
         bridge = _close_bridge(bridge)
+        ros = _close_bridge(ros)
         live.interrupt()
         live.close()
     except Exception as exc:  # noqa: BLE001 - every failure is reported with the node logs
         bridge = _close_bridge(bridge)
+        ros = _close_bridge(ros)
         live.close()
         return _err(f"live run failed: {exc} (node logs in {nodes_dir})")
     finally:
         if console is not None:
             console.stop()
         _close_bridge(bridge)
+        _close_bridge(ros)
     try:
         res = live.result()
     except ValueError as exc:
         return _err(f"{exc} (node logs in {nodes_dir})")
+    if ros is not None:
+        res.summary["live"]["ros2"] = ros.stats()
     if out is not None:
         res.save(out, plots=not args.no_plots)
     if args.json:
@@ -320,12 +377,13 @@ def cmd_live(args) -> int:
 
 
 def _close_bridge(bridge) -> None:
-    """Stop the Foxglove view (before the run's session closes); never hides the run's end."""
+    """Stop the Foxglove view or the ROS 2 bridge (before the run's session closes); never
+    hides the run's end."""
     if bridge is not None:
         try:
             bridge.close()
         except Exception as exc:  # noqa: BLE001
-            sys.stderr.write(f"smms live: closing the Foxglove view: {exc}\n")
+            sys.stderr.write(f"smms live: closing {type(bridge).__name__}: {exc}\n")
 
 
 def _f(v, spec: str = ".4g") -> str:

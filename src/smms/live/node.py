@@ -95,6 +95,10 @@ class NodeSpec:
         Real time: SCHED_FIFO priorities of the control loop's thread and of the process's
         other threads while it runs (0: normal scheduling); refused ones are reported in
         the loop's ``measures`` (:class:`smms.live.clock.RealtimeLoop`, docs/realtime.md).
+    ros2, ros2_max_force, ros2_watchdog : bool, float, float
+        Robot nodes: publish the joint states for a ROS 2 bridge, and (master) take the
+        operator force from it, clipped to ±``ros2_max_force``, zeroed after
+        ``ros2_watchdog`` s without a packet (:mod:`smms.live.ros2_link`).
     """
 
     role: str
@@ -114,6 +118,9 @@ class NodeSpec:
     paused_s: float = 0.0
     rt_priority: int = 10
     rt_others_priority: int = 5
+    ros2: bool = False
+    ros2_max_force: float = 10.0
+    ros2_watchdog: float = 0.1
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:

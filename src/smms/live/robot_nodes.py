@@ -45,6 +45,11 @@ class _RobotNode(Node):
         self.trigger_changes: list[dict[str, Any]] = []
         self.agent_rec = {k: self.recorder("master" if k == 0 else f"slave{k}", sizes)
                           for k in self.agents}
+        self.ros_states = None
+        if spec.ros2:  # the joint states for a ROS 2 bridge (smms.live.ros2_link)
+            from smms.live.ros2_link import StatePublisher
+
+            self.ros_states = StatePublisher(self.tr, spec.run, spec.file_stem, key, self.dt)
 
     def _state_dict(self, k: int) -> dict[str, np.ndarray]:
         s = self.kern.state(k)
@@ -58,14 +63,17 @@ class _RobotNode(Node):
             return
         self.log_steps.append(step)
         t = step * self.dt
+        states = {}
         for k in self.agents:
             if self.sc.scheme == "etcom" and step > 0:
                 self.kern.take_update(k)  # the logged torque is the applied (continuous) one
-            d = self._state_dict(k)
+            d = states[k] = self._state_dict(k)
             self.log_rows[k].append(np.concatenate([d[f] for f in STATE_FIELDS]).tolist())
             r = self.agent_rec[k]
             if r is not None:
                 r.state(t, d)
+        if self.ros_states is not None:
+            self.ros_states.publish(step, states, None if self.spec.lockstep else self.t0)
 
     def initialize(self) -> None:
         """t = 0: every own agent computes its first torque (a control event under ``etc``,
@@ -180,6 +188,24 @@ class MasterNode(_RobotNode):
         self.publisher(self.keys.master_x, 1)
         self.subscribe(self.keys.gw_pick_net, self._enqueue, recs=(self.rec,))
         self.targets_applied = 0
+        self.op_input = None
+        if spec.ros2:  # the operator force f_m from a ROS 2 bridge (smms.live.ros2_link)
+            from smms.live.ros2_link import OperatorInput, operator_key
+
+            self.op_input = OperatorInput(key, self.n, max_force=spec.ros2_max_force,
+                                          watchdog=spec.ros2_watchdog,
+                                          max_age=None if spec.lockstep else spec.max_age)
+            self.tr.subscribe_raw(operator_key(spec.run), self.op_input.on_packet)
+
+    def _operator_force(self) -> None:
+        """At the step boundary: a new (clipped) ROS 2 operator force, or zero after the
+        watchdog (:class:`smms.live.ros2_link.OperatorInput`)."""
+        f = self.op_input.poll()
+        if f is None:
+            return
+        self.kern.set_operator_force(f)
+        if self.rec is not None and not self.op_input.active:
+            self.rec.event(self.steps_done * self.dt, "operator_watchdog", agent=0)
 
     def command_handlers(self) -> dict[str, Any]:
         h = super().command_handlers()
@@ -212,6 +238,8 @@ class MasterNode(_RobotNode):
 
     def compute(self, n: int) -> int:
         N = self.sc.N
+        if self.op_input is not None:
+            self._operator_force()
         for m in self.take_inbox():
             i = int(m.slave)
             if m.kind != Kind.PICK or not 0 <= i < N or m.x.shape != (self.n,):
@@ -241,6 +269,8 @@ class MasterNode(_RobotNode):
                         "applied": self.targets_applied,
                         "rejected": dict(self.ops.receivers["target"].rejected)
                         if self.ops is not None else {}}})
+        if self.op_input is not None:
+            rep["operator_force"] = self.op_input.report()
         return rep
 
 

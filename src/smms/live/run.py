@@ -101,6 +101,8 @@ class LiveRun:
     extra_sessions : sequence of str
         Names of further Zenoh sessions in the mesh (each gets a loopback port that every node
         connects to; open them with :meth:`transport_config` before :meth:`start`).
+    node_args : sequence of str
+        Further ``smms node`` options for every node process (``--ros2`` …).
     """
 
     def __init__(self, scenario: str, overrides: Sequence[str] = (), *, lockstep: bool = False,
@@ -108,7 +110,7 @@ class LiveRun:
                  run: str | None = None, record: bool = True, timeout: float = 60.0,
                  rt_priority: int = 10, rt_others_priority: int = 5,
                  extra_lockstep_nodes: Sequence[int] = (),
-                 extra_sessions: Sequence[str] = ()) -> None:
+                 extra_sessions: Sequence[str] = (), node_args: Sequence[str] = ()) -> None:
         from smms.scenario import load_scenario
 
         self.scenario = str(scenario)
@@ -125,6 +127,7 @@ class LiveRun:
         self.rt_priority = int(rt_priority)
         self.rt_others_priority = int(rt_others_priority)
         self.extra = [int(i) for i in extra_lockstep_nodes]
+        self.node_args = [str(a) for a in node_args]
         self.key: SessionKey = generate_key()
         self._keydir = Path(tempfile.mkdtemp(prefix="smms-key-"))  # 0700
         self.key_file = write_key(self._keydir / "session.key", self.key)
@@ -187,7 +190,7 @@ class LiveRun:
             cmd.append("--no-record")
         cmd += ["--rt-priority", str(self.rt_priority),
                 "--rt-others-priority", str(self.rt_others_priority)]
-        return cmd
+        return cmd + self.node_args
 
     def _spawn(self, name: str, **kw) -> subprocess.Popen:
         tag = kw.get("tag", "")

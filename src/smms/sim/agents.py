@@ -92,7 +92,7 @@ class AgentKernels:
             self.lg = int(self.st.icfg[E.I_LANESLOG2])
         else:
             self._targets = np.zeros((self.A, self.n))
-        self._operator: tuple[np.ndarray, float, float] | None = None
+        self._operator: tuple[np.ndarray, float, float, np.ndarray] | None = None
         self.c = np.array(sc.c, dtype=float)  # ι′ thresholds c_k, changeable at run time
         # trigger families (smms.laws.triggers.family_event): kinds, parameters, per-agent state
         self.tkind, self.ckind, self.tpar, self.cpar = trigger_families(sc)
@@ -219,21 +219,34 @@ class AgentKernels:
             raise ValueError(f"operator target: must be {self.n} finite joint positions")
         if not (stiffness > 0 and damping >= 0):
             raise ValueError("operator target: stiffness must be > 0 and damping ≥ 0")
-        self._operator = (q, float(stiffness), float(damping))
+        self._operator = (q, float(stiffness), float(damping), np.zeros(self.n))
+
+    def set_operator_force(self, force: np.ndarray | None) -> None:
+        """The operator force f_m of eq. (1) given directly (a haptic device over ROS 2,
+        :mod:`smms.live.ros2_link`): held constant over each step in place of the scenario's
+        ``[operator]`` force; ``None`` returns to the scenario's operator. The same operator
+        term as :meth:`set_operator_target` carries it, with K = D = 0."""
+        if force is None:
+            self.set_operator_target(None)
+            return
+        f = np.asarray(force, dtype=float)
+        if f.shape != (self.n,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"operator force: must be {self.n} finite values")
+        self._operator = (np.zeros(self.n), 0.0, 0.0, f.copy())
 
     def _apply_operator(self, stage: np.ndarray) -> tuple:
-        """Overwrite the stage inputs' operator columns with the haptic target (module
+        """Overwrite the stage inputs' operator columns with the haptic target or force (module
         layouts: planar2 ``[env, F0, F1, ref0, ref1, on]``, chains ``[env, on, F, ref]``);
         returns planar2's (K0, K1, B0, B1)."""
-        q, K, D = self._operator
+        q, K, D, F = self._operator
         n = self.n
         if self.closed_form:
-            stage[:, 1:3] = 0.0
+            stage[:, 1:3] = F
             stage[:, 3:5] = q
             stage[:, 5] = 1.0
             return (K, K, D, D)
         stage[:, 1] = 1.0
-        stage[:, 2:2 + n] = 0.0
+        stage[:, 2:2 + n] = F
         stage[:, 2 + n:2 + 2 * n] = q
         self.st.op.K[:] = K
         self.st.op.B[:] = D
