@@ -68,6 +68,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=_positive, default=60.0, metavar="S",
                    help="longest wait for a node or the clock (default 60)")
     p.add_argument("--no-record", action="store_true", help="write no MCAP recordings")
+    p.add_argument("--record-format", choices=("json", "ros2"), default="json",
+                   help="MCAP layout: json (JSON schemas, default) or ros2 (ROS 2 bags: "
+                        "ros2msg schemas, CDR; docs/ros2.md)")
     p.add_argument("--rt-priority", default=10,
                    type=_int_in("--rt-priority", 0, 99, "a SCHED_FIFO priority; 0: off"),
                    metavar="P",
@@ -149,6 +152,9 @@ def add_live_commands(subparsers) -> None:
                     help="join a running real-time run started at this wall-clock time")
     nd.add_argument("--tag", default="", metavar="TAG",
                     help="suffix of the output files (a restarted incarnation)")
+    nd.add_argument("--record-epoch", type=float, default=None, metavar="EPOCH",
+                    help="ros2 bags in lockstep: the epoch of run time 0 (real time: the "
+                         "START epoch)")
     nd.add_argument("--paused-s", type=float, default=0.0, metavar="S",
                     help="real time: seconds the run has been paused before this node "
                          "joins (a restarted incarnation)")
@@ -188,7 +194,8 @@ def cmd_node(args) -> int:
                         tag=args.tag, record=not args.no_record, timeout=args.timeout,
                         paused_s=args.paused_s, rt_priority=args.rt_priority,
                         rt_others_priority=args.rt_others_priority, ros2=args.ros2,
-                        ros2_max_force=args.ros2_max_force, ros2_watchdog=args.ros2_watchdog)
+                        ros2_max_force=args.ros2_max_force, ros2_watchdog=args.ros2_watchdog,
+                        record_format=args.record_format, record_epoch=args.record_epoch)
         if not spec.slave_processes:
             spec.slave_processes = load_spec_scenario(spec).N
         sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
@@ -294,6 +301,10 @@ def cmd_live(args) -> int:
     ros2 = bool(getattr(args, "ros2", False))
     node_args = ["--ros2", "--ros2-max-force", repr(args.ros2_max_force), "--ros2-watchdog",
                  repr(args.ros2_watchdog)] if ros2 else []
+    if args.record_format != "json":
+        import time
+
+        node_args += ["--record-format", args.record_format, "--record-epoch", repr(time.time())]
     try:
         dom = None
         if ros2:
@@ -362,6 +373,10 @@ def cmd_live(args) -> int:
         return _err(f"{exc} (node logs in {nodes_dir})")
     if ros is not None:
         res.summary["live"]["ros2"] = ros.stats()
+    if args.record_format == "ros2" and not args.no_record:
+        from smms.live.ros2_bag import write_bag_metadata
+
+        write_bag_metadata(nodes_dir)  # the node files as one ROS 2 bag (docs/ros2.md)
     if out is not None:
         res.save(out, plots=not args.no_plots)
     if args.json:

@@ -99,6 +99,10 @@ class NodeSpec:
         Robot nodes: publish the joint states for a ROS 2 bridge, and (master) take the
         operator force from it, clipped to ±``ros2_max_force``, zeroed after
         ``ros2_watchdog`` s without a packet (:mod:`smms.live.ros2_link`).
+    record_format : str
+        ``json`` (:mod:`smms.live.recording`) or ``ros2`` (ROS 2 bags, :mod:`smms.live.ros2_bag`).
+    record_epoch : float, optional
+        ``ros2`` bags: epoch of run time 0 in lockstep (real time uses the START epoch t0).
     """
 
     role: str
@@ -121,12 +125,16 @@ class NodeSpec:
     ros2: bool = False
     ros2_max_force: float = 10.0
     ros2_watchdog: float = 0.1
+    record_format: str = "json"
+    record_epoch: float | None = None
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
             raise ValueError(f"node role {self.role!r}: must be one of {', '.join(ROLES)}")
         if self.role == "slave" and not self.slaves:
             raise ValueError("--slaves: a slave node needs at least one slave index")
+        if self.record_format not in ("json", "ros2"):
+            raise ValueError(f"--record-format {self.record_format!r}: must be json or ros2")
         self.out = Path(self.out)
 
     @property
@@ -252,8 +260,15 @@ class Node:
         from smms.live.recording import Recorder
 
         stem = name + (f".{self.spec.tag}" if self.spec.tag else "")
-        rec = Recorder(self.spec.out / f"{stem}.mcap", name, state_fields=state_fields,
-                       log_dt=None)
+        if self.spec.record_format == "ros2":
+            from smms.live.ros2 import joint_names
+            from smms.live.ros2_bag import Ros2Recorder
+
+            rec = Ros2Recorder(self.spec.out / f"{stem}.mcap", name, state_fields=state_fields,
+                               epoch=self.spec.record_epoch, joint_names=joint_names(self.sc))
+        else:
+            rec = Recorder(self.spec.out / f"{stem}.mcap", name, state_fields=state_fields,
+                           log_dt=None)
         self.recorders[name] = rec
         return rec
 
@@ -490,6 +505,9 @@ class Node:
                     return
                 raise TimeoutError(f"real time: no START within {self.spec.timeout} s")
             self.t0 = t0
+        for r in self.recorders.values():
+            if hasattr(r, "epoch"):  # a ROS 2 bag: log times in epoch time from t0
+                r.epoch = self.t0
         self.start_step = max(0, math.ceil((time.time() - self.t0 - self.paused_s) / self.dt
                                            - 1e-9))
         self.run_wall(self.start_step)

@@ -265,6 +265,83 @@ def iter_records(path: str | Path, topics: Sequence[str] | None = None
             yield channel.topic, message.log_time, json.loads(message.data)
 
 
+class _JsonFile:
+    """Channels registered on first use and JSON records of one MCAP writer (the offline
+    layout of :func:`write_result_mcap`)."""
+
+    def __init__(self, writer, sizes: Mapping[str, int]) -> None:
+        self.w, self.sizes = writer, sizes
+        self.schema_ids: dict[str, int] = {}
+        self.chans: dict[str, int] = {}
+        self.seqs: dict[int, int] = {}
+
+    def channel(self, node: str, what: str) -> int:
+        tp = topic(node, what)
+        if tp in self.chans:
+            return self.chans[tp]
+        name = "smms.State" if what == "state" else TOPIC_SCHEMA[what]
+        if name not in self.schema_ids:
+            schema = state_schema(self.sizes) if what == "state" else SCHEMAS[name]
+            self.schema_ids[name] = self.w.register_schema(
+                name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+        cid = self.w.register_channel(topic=tp, message_encoding="json",
+                                      schema_id=self.schema_ids[name])
+        self.chans[tp] = cid
+        self.seqs[cid] = 0
+        return cid
+
+    def put(self, node: str, what: str, t: float, rec: dict) -> None:
+        cid = self.channel(node, what)
+        self.w.add_message(channel_id=cid, log_time=max(int(round(t * 1e9)), 0),
+                           data=json.dumps(rec, separators=(",", ":")).encode(),
+                           publish_time=time.time_ns(), sequence=self.seqs[cid])
+        self.seqs[cid] += 1
+
+
+def _result_states(result, out: _JsonFile, names: dict[int, str]) -> None:
+    """``/<node>/state`` of every logged row of ``result``."""
+    for r, t in enumerate(result.t):
+        for a, k in enumerate(result.log_agents):
+            rec: dict[str, Any] = {"t": float(t)}
+            for f, arr in (("q", result.q), ("dq", result.dq), ("x", result.x),
+                           ("dx", result.dx), ("theta_hat", result.theta_hat),
+                           ("tau", result.tau)):
+                rec[f] = [_finite(float(v)) for v in arr[r, a]]
+            out.put(names[int(k)], "state", float(t), rec)
+
+
+def _result_events(result, out: _JsonFile) -> None:
+    """``/<node>/events`` and the ``tx`` records of the transmissions, from the event log."""
+    from smms.result import agent_name
+
+    ev = result.events
+    dt = result.summary["dt"]
+    count = {"forward": 0, "backward": 0}
+    for t, agent, kind, slave in zip(ev["t"], ev["agent"], ev["kind"], ev["slave"],
+                                     strict=True):
+        t, agent, kind, slave = float(t), int(agent), int(kind), int(slave)
+        if kind == 0:
+            node = "master" if agent == 0 else f"slave{agent}"
+            out.put(node, "events", t, {"t": t, "kind": "control", "agent": agent,
+                                        "slave": -1, "info": agent_name(agent)})
+        elif kind == 1:
+            out.put("master", "events", t, {"t": t, "kind": "forward", "agent": 0,
+                                            "slave": -1, "info": ""})
+            out.put("master", "tx", t, {"t": t, "key": "smms/offline/m/x", "kind": "master",
+                                        "sender": 0, "seq": count["forward"], "t_send": t,
+                                        "step": int(round(t / dt)), "slave": -1, "x": []})
+            count["forward"] += 1
+        else:
+            s0 = slave - 1 if slave > 0 else -2
+            out.put("gateway", "events", t, {"t": t, "kind": "backward", "agent": -1,
+                                             "slave": s0, "info": ""})
+            out.put("gateway", "tx", t, {"t": t, "key": "smms/offline/gw/pick", "kind": "pick",
+                                         "sender": 0xFFFF0000, "seq": count["backward"],
+                                         "t_send": t, "step": int(round(t / dt)),
+                                         "slave": s0, "x": []})
+            count["backward"] += 1
+
+
 def write_result_mcap(result, path: str | Path) -> Path:
     """Write an offline run (a :class:`smms.result.Result` of ``smms run``) as one MCAP file
     in the live layout, so offline and live runs open side by side (``smms run --mcap``).
@@ -283,8 +360,6 @@ def write_result_mcap(result, path: str | Path) -> Path:
     """
     from mcap.writer import Writer
 
-    from smms.result import agent_name
-
     path = Path(path)
     n = result.q.shape[2] if result.q.ndim == 3 else 0
     p = result.theta_hat.shape[2] if result.theta_hat.ndim == 3 else 0
@@ -295,70 +370,12 @@ def write_result_mcap(result, path: str | Path) -> Path:
     with open(path, "wb") as fh:
         w = Writer(fh)
         w.start(profile="", library="smms")
-        schema_ids: dict[str, int] = {}
-        chans: dict[str, int] = {}
-        seqs: dict[int, int] = {}
-
-        def channel(node: str, what: str) -> int:
-            tp = topic(node, what)
-            if tp in chans:
-                return chans[tp]
-            name = "smms.State" if what == "state" else TOPIC_SCHEMA[what]
-            if name not in schema_ids:
-                schema = state_schema(sizes) if what == "state" else SCHEMAS[name]
-                schema_ids[name] = w.register_schema(name=name, encoding="jsonschema",
-                                                     data=json.dumps(schema).encode())
-            cid = w.register_channel(topic=tp, message_encoding="json",
-                                     schema_id=schema_ids[name])
-            chans[tp] = cid
-            seqs[cid] = 0
-            return cid
-
-        def put(node: str, what: str, t: float, rec: dict) -> None:
-            cid = channel(node, what)
-            w.add_message(channel_id=cid, log_time=max(int(round(t * 1e9)), 0),
-                          data=json.dumps(rec, separators=(",", ":")).encode(),
-                          publish_time=time.time_ns(), sequence=seqs[cid])
-            seqs[cid] += 1
-
+        out = _JsonFile(w, sizes)
         for node in ["master", *[f"slave{i}" for i in range(1, N + 1)], "gateway"]:
             for what in ("state", "tx", "events") if node in names.values() else \
                     (("tx", "events") if node in ("master", "gateway") else ("events",)):
-                channel(node, what)
-        for r, t in enumerate(result.t):
-            for a, k in enumerate(result.log_agents):
-                rec: dict[str, Any] = {"t": float(t)}
-                for f, arr in (("q", result.q), ("dq", result.dq), ("x", result.x),
-                               ("dx", result.dx), ("theta_hat", result.theta_hat),
-                               ("tau", result.tau)):
-                    rec[f] = [_finite(float(v)) for v in arr[r, a]]
-                put(names[int(k)], "state", float(t), rec)
-        ev = result.events
-        count = {"forward": 0, "backward": 0}
-        for t, agent, kind, slave in zip(ev["t"], ev["agent"], ev["kind"], ev["slave"],
-                                         strict=True):
-            t, agent, kind, slave = float(t), int(agent), int(kind), int(slave)
-            if kind == 0:
-                node = "master" if agent == 0 else f"slave{agent}"
-                put(node, "events", t, {"t": t, "kind": "control", "agent": agent,
-                                        "slave": -1, "info": agent_name(agent)})
-            elif kind == 1:
-                put("master", "events", t, {"t": t, "kind": "forward", "agent": 0,
-                                            "slave": -1, "info": ""})
-                put("master", "tx", t, {"t": t, "key": "smms/offline/m/x", "kind": "master",
-                                        "sender": 0, "seq": count["forward"], "t_send": t,
-                                        "step": int(round(t / result.summary["dt"])),
-                                        "slave": -1, "x": []})
-                count["forward"] += 1
-            else:
-                s0 = slave - 1 if slave > 0 else -2
-                put("gateway", "events", t, {"t": t, "kind": "backward", "agent": -1,
-                                             "slave": s0, "info": ""})
-                put("gateway", "tx", t, {"t": t, "key": "smms/offline/gw/pick", "kind": "pick",
-                                         "sender": 0xFFFF0000, "seq": count["backward"],
-                                         "t_send": t,
-                                         "step": int(round(t / result.summary["dt"])),
-                                         "slave": s0, "x": []})
-                count["backward"] += 1
+                out.channel(node, what)
+        _result_states(result, out, names)
+        _result_events(result, out)
         w.finish()
     return path

@@ -24,6 +24,7 @@ this module imports without the ``ros2`` extra.
 
 from __future__ import annotations
 
+import math
 import re
 from functools import lru_cache
 from typing import Any
@@ -104,9 +105,13 @@ def sensor_qos():
 
 
 def stamp(t: float) -> tuple[int, int]:
-    """(sec, nanosec) of ``t`` seconds (``builtin_interfaces/Time``), t ≥ 0."""
-    ns = int(round(float(t) * 1e9))
-    return ns // 1_000_000_000, ns % 1_000_000_000
+    """(sec, nanosec) of ``t`` seconds (``builtin_interfaces/Time``), t ≥ 0: whole seconds,
+    then the fraction rounded to ns (an epoch time times 1e9 would lose ≈ 100 ns)."""
+    sec = math.floor(float(t))
+    ns = int(round((float(t) - sec) * 1e9))
+    if ns >= 1_000_000_000:
+        sec, ns = sec + 1, ns - 1_000_000_000
+    return int(sec), ns
 
 
 def joint_state(t: float, names: list[str], q, dq, tau, frame_id: str = "") -> Any:
