@@ -26,7 +26,8 @@ from smms.live.transport import Keys, Transport, TransportConfig
 
 port, i = int(sys.argv[1]), int(sys.argv[2])
 keys = Keys("t-faults")
-with Transport(TransportConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",))) as tr:
+with Transport(TransportConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",),
+                               data_qos="reliable")) as tr:  # an unpaced burst: every one
     pub = tr.publisher(keys.slave_x(i), Sender(load_key(), i, clock=time.monotonic))
     pub.wait_matching(10.0)
     t_end = time.monotonic() + 30.0          # never outlives the test

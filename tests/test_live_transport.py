@@ -36,7 +36,8 @@ from smms.live.transport import Keys, Transport, TransportConfig
 port, n_good = int(sys.argv[1]), int(sys.argv[2])
 key = load_key()                                    # from $SMMS_KEY
 keys = Keys("t-proc")
-with Transport(TransportConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",))) as tr:
+with Transport(TransportConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",),
+                               data_qos="reliable")) as tr:  # an unpaced burst: every one
     pub = tr.raw_publisher(keys.slave_x(1))
     assert pub.wait_matching(10.0), "no subscriber"
     s = Sender(key, 1, clock=time.time)
@@ -174,3 +175,32 @@ def test_busy_listen_port_names_the_endpoint():
     with Transport(TransportConfig(listen=(loopback(port),))):
         with pytest.raises(RuntimeError, match=rf"--listen tcp/127.0.0.1:{port}.*cannot open"):
             Transport(TransportConfig(listen=(loopback(port),)))
+
+
+def test_data_keys_are_best_effort_and_control_keys_reliable():
+    """Issue 21: under the default ``realtime`` data QoS the value keys go best effort,
+    dropping on congestion, at real-time priority; control keys (and every key under
+    ``reliable``) stay reliable and blocking."""
+    import zenoh
+
+    from smms.live.transport import is_data_key
+
+    k = Keys("q-1")
+    data = [k.master_x, k.master_x_net, k.slave_x(12), k.gw_pick, k.gw_pick_net,
+            "smms/q-1/ros/state/slave1-3"]
+    ctl = [k.ctl("step"), k.ctl("done"), k.heartbeat("master"), "smms/q-1/ctl/op/target",
+           "smms/q-1/stat/master", "smms/q-1/ros/operator", "smms/q-1/s/x/x"]
+    assert all(is_data_key(s) for s in data) and not any(is_data_key(s) for s in ctl)
+    with pytest.raises(ValueError, match="--data-qos 'fast'"):
+        TransportConfig(data_qos="fast")
+    for qos in ("realtime", "reliable"):
+        with Transport(TransportConfig(listen=(loopback(free_port()),), data_qos=qos)) as tr:
+            d, c = tr.raw_publisher(k.master_x)._pub, tr.raw_publisher(k.ctl("step"))._pub
+            assert c.congestion_control == zenoh.CongestionControl.BLOCK
+            assert c.reliability != zenoh.Reliability.BEST_EFFORT
+            if qos == "realtime":
+                assert d.congestion_control == zenoh.CongestionControl.DROP
+                assert d.reliability == zenoh.Reliability.BEST_EFFORT
+                assert d.priority == zenoh.Priority.REAL_TIME
+            else:
+                assert d.congestion_control == zenoh.CongestionControl.BLOCK

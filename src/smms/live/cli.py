@@ -82,6 +82,10 @@ def _common(p: argparse.ArgumentParser) -> None:
                                 "a SCHED_FIFO priority; 0: off"), metavar="Q",
                    help="real time: SCHED_FIFO priority of the node's other threads (Zenoh, "
                         "callbacks) while the loop runs (0: normal; default 5)")
+    p.add_argument("--data-qos", choices=("realtime", "reliable"), default="realtime",
+                   help="real time: data keys best effort, dropped on congestion, real-time "
+                        "priority (realtime, default) or reliable and blocking (reliable); "
+                        "lockstep is always reliable (docs/live.md)")
     p.add_argument("--ros2-max-force", type=_positive, default=10.0, metavar="F",
                    help="with --ros2: the master clips the ROS 2 operator force to ±F per "
                         "joint (default 10)")
@@ -178,7 +182,7 @@ def cmd_node(args) -> int:
         listen = tuple(args.listen) if args.listen is not None else \
             (() if args.mode == "client" else (loopback(7447),))
         tcfg = TransportConfig(listen=listen, connect=tuple(args.connect), mode=args.mode,
-                               gossip=args.gossip)
+                               gossip=args.gossip, data_qos=args.data_qos)
         if args.role == "coordinator":
             return _coordinate(args, key, tcfg)
         if args.role == "ros2-bridge":
@@ -301,6 +305,8 @@ def cmd_live(args) -> int:
     ros2 = bool(getattr(args, "ros2", False))
     node_args = ["--ros2", "--ros2-max-force", repr(args.ros2_max_force), "--ros2-watchdog",
                  repr(args.ros2_watchdog)] if ros2 else []
+    if args.data_qos != "realtime":
+        node_args += ["--data-qos", args.data_qos]
     if args.record_format != "json":
         import time
 

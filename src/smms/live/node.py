@@ -217,6 +217,10 @@ class Node:
         self.key = key
         self.sc = load_spec_scenario(spec)
         self.keys = Keys(spec.run)
+        if spec.lockstep:  # the lockstep clock counts every delivery: nothing may be dropped
+            from dataclasses import replace
+
+            transport = replace(transport, data_qos="reliable")
         self.tr = Transport(transport)
         self.id = node_id(spec.role, spec.slaves)
         self.dt = self.sc.dt

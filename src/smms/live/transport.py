@@ -41,6 +41,10 @@ from dataclasses import dataclass
 from smms.live.messages import Kind, Message, Receiver, Reject, Sender
 
 DEFAULT_PORT = 7447
+#: the data keys (values x): best effort under the ``realtime`` data QoS (:func:`is_data_key`)
+_DATA_KEY_RE = re.compile(r"^smms/[A-Za-z0-9_\-]+/(m/x|net/m/x|s/[0-9]+/x|gw/pick|net/gw/pick"
+                          r"|ros/state/[A-Za-z0-9_.\-]+)$")
+DATA_QOS = ("realtime", "reliable")
 _RUN_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
 _ENDPOINT_RE = re.compile(r"^(tcp|udp|quic|tls|unixsock-stream)/.+$")
 
@@ -50,6 +54,14 @@ def free_port(host: str = "127.0.0.1") -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((host, 0))
         return int(s.getsockname()[1])
+
+
+def is_data_key(key: str) -> bool:
+    """Whether ``key`` carries values (``m/x``, ``net/m/x``, ``s/<i>/x``, ``gw/pick``,
+    ``net/gw/pick``, ``ros/state/<node>``): a newer value replaces a lost one, so these go best
+    effort; everything else (``ctl/…``, ``hb/…``, ``stat/…``, the console's commands, the
+    operator force) is control and stays reliable."""
+    return bool(_DATA_KEY_RE.match(key))
 
 
 def loopback(port: int) -> str:
@@ -127,16 +139,25 @@ class TransportConfig:
         ``peer`` (default), ``client`` or ``router``.
     gossip : bool
         Gossip scouting over existing links (off by default; see the module notes).
+    data_qos : str
+        ``realtime`` (default): data keys (:func:`is_data_key`) best effort, congestion control
+        *drop* (a value that cannot be sent now is dropped, never queued behind newer ones),
+        priority real time, express (no batching); ``reliable``: every key reliable and
+        blocking on congestion (lockstep runs use it: their clock counts every delivery).
+        Control keys are reliable and blocking in both.
     """
 
     listen: tuple[str, ...] = (loopback(DEFAULT_PORT),)
     connect: tuple[str, ...] = ()
     mode: str = "peer"
     gossip: bool = False
+    data_qos: str = "realtime"
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
             raise ValueError(f"--mode {self.mode!r}: must be peer, client or router")
+        if self.data_qos not in DATA_QOS:
+            raise ValueError(f"--data-qos {self.data_qos!r}: must be realtime or reliable")
         for flag, eps in (("--listen", self.listen), ("--connect", self.connect)):
             for ep in eps:
                 if not _ENDPOINT_RE.match(ep):
@@ -223,9 +244,18 @@ class Transport:
         return True
 
     def raw_publisher(self, key: str) -> _RawPublisher:
-        """A publisher of raw bytes on ``key`` (reliable, blocking on congestion)."""
+        """A publisher of raw bytes on ``key``: a data key under the ``realtime`` data QoS
+        best effort, dropping on congestion, real-time priority, express; any other key
+        reliable and blocking on congestion (:class:`TransportConfig`)."""
         zenoh = _zenoh()
-        pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        if self.config.data_qos == "realtime" and is_data_key(key):
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.DROP,
+                priority=zenoh.Priority.REAL_TIME, express=True,
+                reliability=zenoh.Reliability.BEST_EFFORT)
+        else:
+            pub = self.session.declare_publisher(
+                key, congestion_control=zenoh.CongestionControl.BLOCK)
         self._entities.append(pub)
         return _RawPublisher(pub)
 
