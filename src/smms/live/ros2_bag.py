@@ -295,9 +295,10 @@ def write_bag_metadata(directory: str | Path, *, distro: str = "humble") -> Path
             t["message_count"] += int(st.channel_message_counts.get(cid, 0))
     if not files:
         raise ValueError(f"ROS 2 bag {directory}: no .mcap file of the ros2 profile")
-    start = min(f["starting_time"]["nanoseconds_since_epoch"] for f in files)
+    timed = [f for f in files if f["message_count"]] or files  # an empty file has no times
+    start = min(f["starting_time"]["nanoseconds_since_epoch"] for f in timed)
     end = max(f["starting_time"]["nanoseconds_since_epoch"] + f["duration"]["nanoseconds"]
-              for f in files)
+              for f in timed)
     meta = {"rosbag2_bagfile_information": {
         "version": 5, "storage_identifier": "mcap",
         "relative_file_paths": [f["path"] for f in files],
