@@ -444,6 +444,13 @@ def human_summary(s: dict) -> str:
     if lv.get("links"):
         lines.append("netem " + "; ".join(f"{d}: {v}" for d, v in lv["links"].items()))
     lines += command_lines(lv.get("commands"))
+    if lv.get("ros2"):
+        r = lv["ros2"]
+        js = sum(v for k, v in r["counts"].items() if k.endswith("/joint_states"))
+        bad = sum(sum(v.values()) for v in r["rejected"].values())
+        lines.append(f"ros2 bridge: DDS domain {r['domain']}, {js} joint states published, "
+                     f"{r['counts'].get('operator_forwarded', 0)} operator forces forwarded, "
+                     f"{bad} refused")
     return "\n".join(lines)
 
 
