@@ -88,7 +88,7 @@ def test_domain_and_names():
 def _master_alone(sc, force=None):
     """The master's kernels alone (nothing received) over the run; ``force(t)``: the operator
     force held over the step starting at t (set_operator_force)."""
-    from smms.agents import AgentKernels
+    from smms.sim.agents import AgentKernels
 
     kern = AgentKernels(sc)
     kern.initialize([0])

@@ -31,7 +31,7 @@ zeroes the force when no accepted packet arrived for ``--ros2-watchdog`` seconds
 :data:`DEFAULT_WATCHDOG`) on the master's monotonic clock: a dead bridge or a dead haptic
 device leaves the master with f_m = 0, never with the last force. Both are counted in the
 master's report (``operator_force``). The force is applied at the step boundary as the
-master's operator input f_m of eq. (1) (:meth:`smms.agents.AgentKernels.set_operator_force`).
+master's operator input f_m of eq. (1) (:meth:`smms.sim.agents.AgentKernels.set_operator_force`).
 """
 
 from __future__ import annotations
