@@ -326,7 +326,8 @@ def test_live_feed_and_commands_over_zenoh_in_chromium(tmp_path):
     port = free_port()
     got: list[dict] = []
     with Transport(TransportConfig(listen=(loopback(port),))) as tr_console, \
-            Transport(TransportConfig(listen=(), connect=(loopback(port),))) as tr_nodes:
+            Transport(TransportConfig(listen=(), connect=(loopback(port),),
+                                      data_qos="reliable")) as tr_nodes:  # exact counts
         feed = LiveFeed(sc, run, key, tr_console)
         reach = feed.meta()["reach"]
         assert reach == pytest.approx(0.32 + 2 * 0.13)  # the longest arm, slave 2

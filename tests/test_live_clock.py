@@ -86,7 +86,7 @@ class CounterNode:
 def test_lockstep_three_dummy_nodes_200_steps():
     keys = Keys("t-lockstep")
     n_nodes, n_steps = 3, 200
-    cfgs = mesh_configs([free_port() for _ in range(n_nodes + 1)])
+    cfgs = mesh_configs([free_port() for _ in range(n_nodes + 1)], data_qos="reliable")
     trs = [Transport(c) for c in cfgs]
     try:
         coord = LockstepCoordinator(trs[0], keys, KEY, [i + 1 for i in range(n_nodes)],
@@ -111,7 +111,7 @@ def test_lockstep_three_dummy_nodes_200_steps():
 
 def test_lockstep_names_a_missing_node():
     keys = Keys("t-lockstep-missing")
-    cfgs = mesh_configs([free_port(), free_port()])
+    cfgs = mesh_configs([free_port(), free_port()], data_qos="reliable")
     with Transport(cfgs[0]) as a, Transport(cfgs[1]) as b:
         coord = LockstepCoordinator(a, keys, KEY, [1, 2], timeout=1.0, settle=0.0)
         node = LockstepNode(b, keys, KEY, 1, lambda k: 0).start()
@@ -126,7 +126,7 @@ def test_lockstep_names_a_missing_node():
 def test_lockstep_waits_for_undelivered_messages():
     """A node that claims a delivery nobody receives stalls the clock (bounded by timeout)."""
     keys = Keys("t-lockstep-undelivered")
-    cfgs = mesh_configs([free_port(), free_port()])
+    cfgs = mesh_configs([free_port(), free_port()], data_qos="reliable")
     with Transport(cfgs[0]) as a, Transport(cfgs[1]) as b:
         coord = LockstepCoordinator(a, keys, KEY, [1], timeout=1.0, settle=0.0, resend=0.2)
         node = LockstepNode(b, keys, KEY, 1, lambda k: 1).start()
@@ -180,7 +180,7 @@ def test_lockstep_netem_delivers_at_the_engine_step(delay, faults):
     stall the clock."""
     keys = Keys("t-lockstep-netem")
     dt, n_base = 0.01, 40
-    cfgs = mesh_configs([free_port() for _ in range(4)])
+    cfgs = mesh_configs([free_port() for _ in range(4)], data_qos="reliable")
     trs = [Transport(c) for c in cfgs]
     first_seen: dict[int, int] = {}
     inbox: list[int] = []

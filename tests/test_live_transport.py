@@ -119,7 +119,8 @@ def test_netem_forwarder_over_zenoh_delays_and_drops():
     key = SessionKey(b"n" * 32)
     keys = Keys("t-netem")
     ports = [free_port(), free_port()]
-    cfg_a, cfg_b = mesh_configs(ports)
+    # the link's own loss is under test: no best-effort drop on a loaded machine (issue 21)
+    cfg_a, cfg_b = mesh_configs(ports, data_qos="reliable")
     with Transport(cfg_a) as a, Transport(cfg_b) as b:
         link = Link(DelayModel("constant", 0.03, 0.0, value=0.03), Faults(loss=0.2), seed=4)
         forwarded: list[float] = []

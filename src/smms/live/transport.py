@@ -403,8 +403,9 @@ class MessageSubscriber:
             self._zsub = None
 
 
-def mesh_configs(ports: Sequence[int], *, gossip: bool = False) -> list[TransportConfig]:
+def mesh_configs(ports: Sequence[int], *, gossip: bool = False,
+                 data_qos: str = "realtime") -> list[TransportConfig]:
     """Full-mesh loopback configs: session j listens on ``ports[j]`` and connects to every
     earlier one (so every pair has a direct link with gossip off)."""
     return [TransportConfig(listen=(loopback(p),), connect=tuple(loopback(q) for q in ports[:j]),
-                            gossip=gossip) for j, p in enumerate(ports)]
+                            gossip=gossip, data_qos=data_qos) for j, p in enumerate(ports)]
