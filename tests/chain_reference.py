@@ -63,8 +63,9 @@ def to_pinocchio(desc: ChainDescription, g: float = G0):
             np.array([desc.effort[i]]), np.array([desc.velocity[i]]),
             np.array([desc.lower[i]]), np.array([desc.upper[i]]),
         )
-        model.appendBodyToJoint(jid, pin.Inertia.FromDynamicParameters(
-            np.array(desc.inertia[i])), pin.SE3.Identity())
+        body = (pin.Inertia.Zero() if not np.any(desc.inertia[i])  # massless: no 0/0 COM
+                else pin.Inertia.FromDynamicParameters(np.array(desc.inertia[i])))
+        model.appendBodyToJoint(jid, body, pin.SE3.Identity())
         joint_frame = model.addJointFrame(jid, frame)
         frame = model.addBodyFrame(desc.link_names[i], jid, pin.SE3.Identity(), joint_frame)
         parent = jid

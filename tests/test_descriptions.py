@@ -337,17 +337,15 @@ def test_small_urdf_loads(tmp_path):
 
 
 @pytest.mark.parametrize("case, pattern", [
-    ("continuous", r"robot\.urdf: joint 'j2': continuous"),
     ("floating", r"robot\.urdf: joint 'j2': floating"),
     ("planar", r"robot\.urdf: joint 'j2': planar"),
     ("unknown", r"robot\.urdf: joint 'j2': unknown joint type 'spherical'"),
     ("mimic", r"robot\.urdf: joint 'j2': <mimic>"),
     ("branch", r"robot\.urdf: link 'l1': the chain branches .*'j2', 'j3'"),
-    ("no_inertial", r"robot\.urdf: link 'l2': no <inertial> on a moving link"),
     ("not_pd", r"robot\.urdf: link 'l2': inertia about the centre of mass is not positive"),
     ("triangle", r"robot\.urdf: link 'l2': .*triangle inequality"),
     ("negative_mass", r"robot\.urdf: link 'l2': negative mass"),
-    ("no_moving", r"robot\.urdf: no revolute or prismatic joint"),
+    ("no_moving", r"robot\.urdf: no revolute, continuous or prismatic joint"),
     ("bad_number", r"robot\.urdf: joint 'j2': origin xyz '0 0 x' is not 3 finite numbers"),
     ("undefined_link", r"robot\.urdf: joint 'j2': child link 'nowhere' is not defined"),
     ("two_parents", r"robot\.urdf: link 'l2': child of two joints"),
@@ -358,7 +356,7 @@ def test_small_urdf_loads(tmp_path):
 def test_bad_urdf_errors(tmp_path, case, pattern):
     base = '  <link name="base"/>\n' + _link("l1") + _joint("j1", "base", "l1")
     lock = None
-    if case in ("continuous", "floating", "planar"):
+    if case in ("floating", "planar"):
         body = base + _link("l2") + _joint("j2", "l1", "l2", case)
     elif case == "unknown":
         body = base + _link("l2") + _joint("j2", "l1", "l2", "spherical")
@@ -367,8 +365,6 @@ def test_bad_urdf_errors(tmp_path, case, pattern):
     elif case == "branch":
         body = (base + _link("l2") + _link("l3") + _joint("j2", "l1", "l2")
                 + _joint("j3", "l1", "l3"))
-    elif case == "no_inertial":
-        body = base + '  <link name="l2"/>\n' + _joint("j2", "l1", "l2")
     elif case == "not_pd":
         body = base + _link("l2", ixx=-0.01) + _joint("j2", "l1", "l2")
     elif case == "triangle":

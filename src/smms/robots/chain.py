@@ -397,11 +397,12 @@ class ChainModel:
     # -- parameters
     def theta(self, params: dict[str, Any]) -> np.ndarray:
         """θ (p,) of one arm: the description plus the arm's payload (``payload_mass`` at
-        ``payload_com`` in the last link's frame)."""
+        ``payload_com`` in the frame of link ``payload_frame``, default the last link's)."""
         desc = self.desc
         mass = float(params.get("payload_mass", 0.0))
         if mass > 0:
-            desc = desc.with_payload(mass, np.asarray(params["payload_com"], dtype=float))
+            desc = desc.with_payload(mass, np.asarray(params["payload_com"], dtype=float),
+                                     frame=params.get("payload_frame"))
         th = np.asarray(desc.inertia, dtype=float).reshape(-1)
         if self.armature:
             th = np.concatenate([th, np.asarray(desc.armature, dtype=float)])
@@ -491,12 +492,15 @@ class ChainModel:
 # --------------------------------------------------------------------------- from a scenario
 def load_description(model: str, plant: dict, base_dir: Path | None):
     """The ChainDescription named by ``plant.model`` (``urdf`` + ``plant.urdf``, ``dh`` +
-    ``plant.dh``, or a shipped robot), with ``plant.lock`` and ``plant.armature`` applied.
+    ``plant.dh``, or a shipped robot), with ``plant.lock``, ``plant.tip`` (URDF models: the
+    chain from the root to that link, every other joint locked) and ``plant.armature``
+    applied.
 
     Raises
     ------
     ScenarioError
-        Naming the key (``plant.urdf``, ``plant.dh``, ``plant.lock``, ``plant.armature``).
+        Naming the key (``plant.urdf``, ``plant.dh``, ``plant.lock``, ``plant.tip``,
+        ``plant.armature``).
     """
     from smms.errors import ScenarioError
     from smms.robots.description import RobotError
@@ -505,6 +509,10 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
     if lock is not None and (not isinstance(lock, dict) or not all(
             isinstance(v, (int, float)) and not isinstance(v, bool) for v in lock.values())):
         raise ScenarioError("plant.lock", "must be a table of joint name = position")
+    tip = plant.get("tip")
+    if tip is not None and (not isinstance(tip, str) or model == "dh"):
+        raise ScenarioError("plant.tip", "the name of a link of the URDF (model = 'urdf' or a "
+                            f"shipped robot), the chain's end (got {tip!r} for model {model!r})")
     try:
         if model == "urdf":
             if not isinstance(plant.get("urdf"), str):
@@ -515,7 +523,7 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
             path = Path(plant["urdf"])
             if not path.is_absolute() and base_dir is not None:
                 path = base_dir / path
-            desc = load_urdf(path, lock=lock)
+            desc = load_urdf(path, lock=lock, tip=tip)
         elif model == "dh":
             if not isinstance(plant.get("dh"), dict):
                 raise ScenarioError("plant.dh", "required for model = 'dh': a table with "
@@ -533,9 +541,11 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
                                         f"{model!r} (use model = '{k}')")
             from smms.robots.library import shipped
 
-            desc = shipped(model, lock=lock) if lock else shipped(model)
+            desc = shipped(model, lock=lock, tip=tip) if lock or tip else shipped(model)
     except RobotError as exc:
         key = {"urdf": "plant.urdf", "dh": "plant.dh"}.get(model, "plant.model")
+        if tip is not None and "tip" in str(exc):
+            key = "plant.tip"
         raise ScenarioError(key, str(exc)) from exc
     n = desc.joint_type.shape[0]
     if plant.get("armature") is not None:
@@ -554,7 +564,7 @@ def model_from_plant(model: str, plant: dict, base_dir: Path | None
     """(:class:`ChainModel`, the resolved robot keys of ``[plant]``) for a scenario."""
     desc = load_description(model, plant, base_dir)
     out: dict[str, Any] = {}
-    for k in ("urdf", "dh", "lock", "armature"):
+    for k in ("urdf", "dh", "lock", "tip", "armature"):
         if plant.get(k) is not None:
             out[k] = plant[k]
     if "urdf" in out and base_dir is not None and not Path(out["urdf"]).is_absolute():

@@ -216,6 +216,10 @@ class ChainDescription:
         Position limits (±inf when absent), velocity and effort limits (inf when absent).
     gravity_dir : (3,)
         Unit vector of gravity in the base frame.
+    frames : dict
+        Link name → (body index i, R, p): the link's placement in joint frame i,
+        x_i = R x_link + p (every link merged into a moving body; a body's own link is
+        (i, 𝟙, 0) and need not be listed). Payloads use it (:meth:`with_payload`).
     """
 
     name: str
@@ -234,6 +238,7 @@ class ChainDescription:
     effort: np.ndarray
     gravity_dir: np.ndarray = dataclasses.field(
         default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    frames: dict = dataclasses.field(default_factory=dict)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "joint_names", tuple(str(s) for s in self.joint_names))
@@ -322,9 +327,23 @@ class ChainDescription:
         return self
 
     # ----------------------------------------------------------------- variants
-    def with_payload(self, mass: float, com: np.ndarray) -> ChainDescription:
-        """This chain with a point mass ``mass`` (kg, ≥ 0) at ``com`` (3,) in the last link's
-        (joint) frame added to the last link's parameters: π_n += [m, m c, m(cᵀc 𝟙 − c cᵀ)]."""
+    def frame(self, link: str) -> tuple[int, np.ndarray, np.ndarray]:
+        """(body index i, R, p) of link ``link`` in joint frame i (``frames``)."""
+        if link in self.link_names:
+            return self.link_names.index(link), np.eye(3), np.zeros(3)
+        if link not in self.frames:
+            known = sorted(set(self.link_names) | set(self.frames))
+            raise RobotError(f"{self.source}: link '{link}' is not part of a moving body "
+                             f"(links: {', '.join(known)})")
+        body, rot, pos = self.frames[link]
+        return int(body), np.asarray(rot, dtype=float), np.asarray(pos, dtype=float)
+
+    def with_payload(self, mass: float, com: np.ndarray,
+                     frame: str | None = None) -> ChainDescription:
+        """This chain with a point mass ``mass`` (kg, ≥ 0) at ``com`` (3,) added to a body's
+        parameters: π_i += [m, m c, m(cᵀc 𝟙 − c cᵀ)] with c = R com + p. ``com`` is in the
+        frame of link ``frame`` (default: the last link's joint frame), which sits at (R, p)
+        in body i's joint frame (:meth:`frame`; e.g. a fixed tool link such as ``tool0``)."""
         mass = float(mass)
         c = np.asarray(com, dtype=float)
         if c.shape != (3,) or not np.all(np.isfinite(c)):
@@ -332,8 +351,12 @@ class ChainDescription:
                              f"got {np.asarray(com).tolist()}")
         if not np.isfinite(mass) or mass < 0.0:
             raise RobotError(f"{self.source}: payload mass {mass} must be finite and >= 0")
+        body = self.n - 1
+        if frame is not None:
+            body, rot, pos = self.frame(frame)
+            c = rot @ c + pos
         inertia = np.array(self.inertia)
-        inertia[-1] += point_mass_parameters(mass, c)
+        inertia[body] += point_mass_parameters(mass, c)
         return self.replace(inertia=inertia)
 
     def with_armature(self, armature: float | np.ndarray) -> ChainDescription:

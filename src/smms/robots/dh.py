@@ -62,6 +62,8 @@ from smms.robots.description import (
 _REQUIRED = ("a", "alpha", "d", "mass", "com", "inertia")
 _OPTIONAL = ("theta", "type", "armature", "name", "lower", "upper", "velocity", "effort")
 _TYPES = {"revolute": REVOLUTE, "prismatic": PRISMATIC}
+_COLUMNS = ("names", "lnames", "types", "axes", "rots", "trans", "params", "arm", "lo", "hi",
+            "vel", "eff")
 
 
 def _rz(theta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -147,68 +149,70 @@ def from_dh(rows: Sequence[Mapping[str, Any]], convention: str = "standard", nam
     rows = list(rows)
     if not rows:
         raise RobotError("dh: the table has no rows")
-    names, lnames, types, axes, rots, trans, params = [], [], [], [], [], [], []
-    arm, lo, hi, vel, eff = [], [], [], [], []
+    cols: dict[str, list] = {k: [] for k in _COLUMNS}
     after_prev = (np.eye(3), np.zeros(3))  # B_{i-1}: last joint frame -> its DH frame {i-1}
     for i, row in enumerate(rows):
-        where = f"dh: row {i}"
-        if not isinstance(row, Mapping):
-            raise RobotError(f"{where}: expected a mapping with keys {list(_REQUIRED)}, "
-                             f"got {type(row).__name__}")
-        unknown = sorted(set(row) - set(_REQUIRED) - set(_OPTIONAL))
-        if unknown:
-            raise RobotError(f"{where}: unknown keys {unknown}; known: "
-                             f"{sorted(_REQUIRED + _OPTIONAL)}")
-        a = _scalar(row, "a", where)
-        alpha = _scalar(row, "alpha", where)
-        d = _scalar(row, "d", where)
-        theta = _scalar(row, "theta", where, 0.0)
-        jtype_name = str(row.get("type", "revolute"))
-        if jtype_name not in _TYPES:
-            raise RobotError(f"{where}: type must be 'revolute' or 'prismatic', got "
-                             f"{jtype_name!r}")
-        jtype = _TYPES[jtype_name]
-        mass = _scalar(row, "mass", where)
-        com = _vector(row, "com", 3, where)
-        ixx, iyy, izz, ixy, ixz, iyz = _vector(row, "inertia", 6, where)
-        ic = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
-        local = dynamic_parameters(mass, com, ic)
-        problem = parameter_problem(local)
-        jname = str(row.get("name", f"joint{i + 1}"))
-        if problem is not None:
-            raise RobotError(f"{where} (link of joint '{jname}'): {problem}")
-
-        if convention == "standard":
-            left = _rz(theta) if jtype == REVOLUTE else _compose(_rz(theta), _tz(d))
-            right = (_compose(_tz(d), _tx(a), _rx(alpha)) if jtype == REVOLUTE
-                     else _compose(_tx(a), _rx(alpha)))
-            placement = _compose(after_prev, left)
-            link_params = transform_parameters(local, *right)  # {i} -> J_i
-            after_prev = right
-        else:
-            placement = _compose(_rx(alpha), _tx(a), _rz(theta), _tz(d))
-            link_params = local
-
-        names.append(jname)
-        lnames.append(f"link{i + 1}")
-        types.append(jtype)
-        axes.append(np.array([0.0, 0.0, 1.0]))
-        rots.append(placement[0])
-        trans.append(placement[1])
-        params.append(link_params)
-        arm.append(_scalar(row, "armature", where, 0.0))
-        lo.append(_scalar(row, "lower", where, -math.inf))
-        hi.append(_scalar(row, "upper", where, math.inf))
-        vel.append(_scalar(row, "velocity", where, math.inf))
-        eff.append(_scalar(row, "effort", where, math.inf))
-
+        entry, after_prev = _dh_row(row, i, convention, after_prev)
+        for k in _COLUMNS:
+            cols[k].append(entry[k])
+    names = cols["names"]
     if len(set(names)) != len(names):
         raise RobotError(f"dh: joint names are not unique: {names}")
     g = np.asarray(gravity_dir, dtype=float)
     return ChainDescription(
-        name=name, source="dh", joint_names=tuple(names), link_names=tuple(lnames),
-        joint_type=np.array(types, dtype=np.int64), axis=np.array(axes),
-        rotation=np.array(rots), translation=np.array(trans), inertia=np.array(params),
-        armature=np.array(arm), lower=np.array(lo), upper=np.array(hi),
-        velocity=np.array(vel), effort=np.array(eff), gravity_dir=g,
+        name=name, source="dh", joint_names=tuple(names), link_names=tuple(cols["lnames"]),
+        joint_type=np.array(cols["types"], dtype=np.int64), axis=np.array(cols["axes"]),
+        rotation=np.array(cols["rots"]), translation=np.array(cols["trans"]),
+        inertia=np.array(cols["params"]), armature=np.array(cols["arm"]),
+        lower=np.array(cols["lo"]), upper=np.array(cols["hi"]), velocity=np.array(cols["vel"]),
+        effort=np.array(cols["eff"]), gravity_dir=g,
     ).validate()
+
+
+def _dh_row(row: Mapping[str, Any], i: int, convention: str,
+            after_prev: tuple[np.ndarray, np.ndarray]) -> tuple[dict, tuple]:
+    """Row i of a DH table: (its description entries by column, B_i for the next row)."""
+    where = f"dh: row {i}"
+    if not isinstance(row, Mapping):
+        raise RobotError(f"{where}: expected a mapping with keys {list(_REQUIRED)}, "
+                         f"got {type(row).__name__}")
+    unknown = sorted(set(row) - set(_REQUIRED) - set(_OPTIONAL))
+    if unknown:
+        raise RobotError(f"{where}: unknown keys {unknown}; known: "
+                         f"{sorted(_REQUIRED + _OPTIONAL)}")
+    a = _scalar(row, "a", where)
+    alpha = _scalar(row, "alpha", where)
+    d = _scalar(row, "d", where)
+    theta = _scalar(row, "theta", where, 0.0)
+    jtype_name = str(row.get("type", "revolute"))
+    if jtype_name not in _TYPES:
+        raise RobotError(f"{where}: type must be 'revolute' or 'prismatic', got "
+                         f"{jtype_name!r}")
+    jtype = _TYPES[jtype_name]
+    mass = _scalar(row, "mass", where)
+    com = _vector(row, "com", 3, where)
+    ixx, iyy, izz, ixy, ixz, iyz = _vector(row, "inertia", 6, where)
+    ic = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    local = dynamic_parameters(mass, com, ic)
+    problem = parameter_problem(local)
+    jname = str(row.get("name", f"joint{i + 1}"))
+    if problem is not None:
+        raise RobotError(f"{where} (link of joint '{jname}'): {problem}")
+    if convention == "standard":
+        left = _rz(theta) if jtype == REVOLUTE else _compose(_rz(theta), _tz(d))
+        right = (_compose(_tz(d), _tx(a), _rx(alpha)) if jtype == REVOLUTE
+                 else _compose(_tx(a), _rx(alpha)))
+        placement = _compose(after_prev, left)
+        link_params = transform_parameters(local, *right)  # {i} -> J_i
+        after_prev = right
+    else:
+        placement = _compose(_rx(alpha), _tx(a), _rz(theta), _tz(d))
+        link_params = local
+    entry = {"names": jname, "lnames": f"link{i + 1}", "types": jtype,
+             "axes": np.array([0.0, 0.0, 1.0]), "rots": placement[0], "trans": placement[1],
+             "params": link_params, "arm": _scalar(row, "armature", where, 0.0),
+             "lo": _scalar(row, "lower", where, -math.inf),
+             "hi": _scalar(row, "upper", where, math.inf),
+             "vel": _scalar(row, "velocity", where, math.inf),
+             "eff": _scalar(row, "effort", where, math.inf)}
+    return entry, after_prev

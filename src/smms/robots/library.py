@@ -74,19 +74,22 @@ def data_path(name: str) -> str:
     return str(resources.files("smms.robots").joinpath("data", _SHIPPED[name][0]))
 
 
-def shipped(name: str, lock: dict[str, float] | None = None) -> ChainDescription:
+def shipped(name: str, lock: dict[str, float] | None = None,
+            tip: str | None = None) -> ChainDescription:
     """The shipped robot ``name`` (module docstring) as a validated description with
     ``source = name``, zero armature and gravity along −z of the URDF base.
 
     ``lock`` (joint name → value) locks further joints on top of the robot's own locks (the
     Panda's fingers), e.g. ``shipped("panda", lock={"panda_joint7": 0.0})`` for a 6-DOF arm.
-    Without ``lock`` the description is built once per process and cached (it is immutable).
+    ``tip`` (a link) ends the chain there (:func:`~smms.robots.urdf.load_urdf`). Without
+    ``lock`` and ``tip`` the description is built once per process and cached (it is
+    immutable).
     """
     if not isinstance(name, str) or name not in _SHIPPED:
         raise RobotError(f"unknown robot {name!r}; shipped robots: {', '.join(shipped_names())}")
-    if not lock:
+    if not lock and tip is None:
         return _shipped_cached(name)
-    return _load(name, {**_SHIPPED[name][1], **lock})
+    return _load(name, {**_SHIPPED[name][1], **(lock or {})}, tip)
 
 
 @cache
@@ -94,8 +97,8 @@ def _shipped_cached(name: str) -> ChainDescription:
     return _load(name, _SHIPPED[name][1])
 
 
-def _load(name: str, lock: dict[str, float]) -> ChainDescription:
-    return load_urdf(data_path(name), lock=lock, name=name).replace(source=name)
+def _load(name: str, lock: dict[str, float], tip: str | None = None) -> ChainDescription:
+    return load_urdf(data_path(name), lock=lock, name=name, tip=tip).replace(source=name)
 
 
 def documented_armature(name: str) -> tuple[np.ndarray, str] | None:

@@ -1,33 +1,47 @@
-r"""URDF files to :class:`~smms.robots.description.ChainDescription` (serial chains only).
+r"""URDF files to :class:`~smms.robots.description.ChainDescription` (fixed-base serial chains,
+read from any tree as leniently as Pinocchio's ``buildModelFromUrdf``).
 
 Read with :mod:`xml.etree.ElementTree` (no dependency). What is read:
 
 ========================  ===================================================================
 URDF                      use
 ========================  ===================================================================
-``<joint type>``          ``revolute`` and ``prismatic`` move; ``fixed`` is merged into its
-                          parent; ``continuous``, ``floating``, ``planar`` (and unknown types)
-                          are refused unless named in ``lock``
+``<joint type>``          ``revolute``, ``prismatic`` and ``continuous`` (an unbounded
+                          revolute joint) move; ``fixed`` is merged into its parent;
+                          ``floating``, ``planar`` (and unknown types) are refused on the
+                          chain, merged at the identity off it (``tip``)
 ``<origin xyz rpy>``      the joint placement, R = Rz(yaw) Ry(pitch) Rx(roll) (fixed axes);
                           composed through fixed joints
 ``<axis xyz>``            normalised; default (1, 0, 0) as in the URDF spec; zero is refused
-``<limit>``               ``lower``/``upper``/``velocity``/``effort``; an absent attribute (or
-                          element) means −inf/+inf/inf/inf
-``<mimic>``               refused (lock the joint instead)
+``<limit>``               per the URDF spec: ``lower``/``upper`` default 0 when the element is
+                          there (Pinocchio too); ``velocity``/``effort`` inf when absent (the
+                          spec requires them; Pinocchio refuses the file); a revolute or
+                          prismatic joint without ``<limit>`` is unbounded (the spec and
+                          Pinocchio refuse it); a continuous joint has no position limits
+``<mimic>``               refused on the chain (lock the joint instead)
 ``<inertial>``            ``<origin>`` (COM position and the rotation of the inertia axes),
                           ``<mass value>``, ``<inertia ixx ixy ixz iyy iyz izz>`` (all six
-                          required, about the COM); required on every link that moves right
-                          after a moving joint; optional (zero) on fixed-attached frames
+                          required, about the COM); a link without it is massless (a moving
+                          link without it warns, :class:`MasslessLinkWarning`)
 ignored                   ``<visual>``, ``<collision>``, ``<dynamics>`` (damping/friction),
                           ``<transmission>``, ``<gazebo>`` and any other extension element
 ========================  ===================================================================
 
 The base frame is the root link's frame (the link that is no joint's child); everything fixed
-to it before the first moving joint is static and dropped. The moving joints must form one
-chain: a link from which two different branches lead to moving joints is refused, naming the
-link and both joints. A joint in ``lock`` becomes a fixed joint at that value (its origin
-composed with the joint motion at ``q = value``), which is how Pinocchio's
-``buildReducedModel`` locks joints; mimic and continuous joints may be locked.
+to it before the first moving joint is static and dropped. Physical consistency is checked on
+each *merged body* (a moving link with everything fixed to it), as Pinocchio's merged
+inertias are: a sensor link whose own inertia violates the triangle inequality loads when its
+body is consistent.
+
+The moving joints must form one chain. With ``tip`` (a link name) the chain is the path from
+the root to that link and every other joint is locked, at its ``lock`` value or 0 (its
+subtree merged into the body it hangs from): Pinocchio's ``buildReducedModel`` with those
+joints and that configuration. Without ``tip``, a link from which two branches lead to moving
+joints is refused, naming the link and both joints. A joint in ``lock`` becomes a fixed joint
+at that value (its origin composed with the joint motion at ``q = value``).
+
+Every link ends up in one body: ``ChainDescription.frames`` maps a link name to (body index,
+R, p), its placement in that body's joint frame (payloads by ``payload_frame``).
 
 Errors are :class:`~smms.robots.description.RobotError` messages of the form
 ``"FILE: joint 'x': reason"`` / ``"FILE: link 'x': reason"`` / ``"FILE:LINE: malformed XML
@@ -35,14 +49,16 @@ Errors are :class:`~smms.robots.description.RobotError` messages of the form
 
 References
 ----------
-ROS URDF XML specification (wiki.ros.org/urdf/XML: ``joint``, ``link``, ``inertial``);
-Pinocchio ``parsers/urdf`` (fixed-joint merging, placements); Featherstone (2008) Sec. 4.1.
+ROS URDF XML specification (wiki.ros.org/urdf/XML: ``joint``, ``link``, ``inertial``,
+``limit``); Pinocchio ``parsers/urdf`` (fixed-joint merging, placements) and
+``buildReducedModel``; Featherstone (2008) Sec. 4.1.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import warnings
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,14 +77,16 @@ from smms.robots.description import (
     transform_parameters,
 )
 
-_MOVING = {"revolute": REVOLUTE, "prismatic": PRISMATIC}
+_MOVING = {"revolute": REVOLUTE, "prismatic": PRISMATIC, "continuous": REVOLUTE}
 _REFUSED = {
-    "continuous": "continuous (unbounded revolute) joints are not supported; give it limits "
-                  "(type=\"revolute\") or lock it",
     "floating": "floating joints are not supported (fixed-base serial chains only)",
     "planar": "planar joints are not supported (serial chains of 1-DOF joints only)",
 }
 _INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+
+class MasslessLinkWarning(UserWarning):
+    """A moving link without ``<inertial>``, read as massless (as Pinocchio does)."""
 
 
 @dataclass
@@ -88,10 +106,15 @@ class _Joint:
 
 
 @dataclass
-class _Link:
-    name: str
-    params: np.ndarray | None  # π about the link frame origin, or None when no <inertial>
-    children: list[str] = field(default_factory=list)  # joint names
+class _Tree:
+    src: str
+    robot_name: str
+    link_elems: dict[str, ET.Element]
+    joints: dict[str, _Joint]
+    children: dict[str, list[str]]  # link -> joint names
+    parent_of: dict[str, str]  # link -> joint name
+    root: str
+    order: list[str] = field(default_factory=list)  # links, parents before children
 
 
 # --------------------------------------------------------------------------- parsing helpers
@@ -134,6 +157,8 @@ def _origin(elem: ET.Element, where: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _parse_inertial(link: ET.Element, where: str) -> np.ndarray | None:
+    """π of a link's ``<inertial>`` about the link frame origin, or None without one. Only
+    finiteness and m ≥ 0 are checked here; consistency is a merged body's (module docstring)."""
     inertial = link.find("inertial")
     if inertial is None:
         return None
@@ -152,13 +177,22 @@ def _parse_inertial(link: ET.Element, where: str) -> np.ndarray | None:
     if mass < 0.0:
         raise RobotError(f"{where}: negative mass {mass:g} kg")
     # the <inertia> values are about the COM, in the axes of the inertial <origin>
-    problem = parameter_problem(dynamic_parameters(mass, np.zeros(3), ic))
-    if problem is not None:
-        raise RobotError(f"{where}: {problem}")
     return dynamic_parameters(mass, com, rot @ ic @ rot.T)
 
 
-def _parse_joint(elem: ET.Element, path: str, links: dict[str, _Link]) -> _Joint:
+def _parse_limit(elem: ET.Element, joint: _Joint, where: str) -> None:
+    """``<limit>`` per the URDF spec (module docstring) into ``joint``."""
+    limit = elem.find("limit")
+    if limit is None:
+        return
+    if joint.type != "continuous":
+        joint.lower = _number(limit, "lower", where, 0.0)
+        joint.upper = _number(limit, "upper", where, 0.0)
+    joint.velocity = _number(limit, "velocity", where, math.inf)
+    joint.effort = _number(limit, "effort", where, math.inf)
+
+
+def _parse_joint(elem: ET.Element, path: str, links: dict[str, ET.Element]) -> _Joint:
     name = elem.get("name")
     if not name:
         raise RobotError(f"{path}: a <joint> has no name")
@@ -184,42 +218,13 @@ def _parse_joint(elem: ET.Element, path: str, links: dict[str, _Link]) -> _Joint
     joint = _Joint(name=name, type=jtype, parent=ends["parent"], child=ends["child"],
                    rotation=rot, translation=xyz, axis=axis / norm if norm > 0 else axis,
                    mimic=elem.find("mimic") is not None)
-    limit = elem.find("limit")
-    if limit is not None:
-        joint.lower = _number(limit, "lower", where, -math.inf)
-        joint.upper = _number(limit, "upper", where, math.inf)
-        joint.velocity = _number(limit, "velocity", where, math.inf)
-        joint.effort = _number(limit, "effort", where, math.inf)
+    _parse_limit(elem, joint, where)
     return joint
 
 
-# --------------------------------------------------------------------------- the loader
-def load_urdf(path: str | os.PathLike[str], lock: dict[str, float] | None = None, *,
-              name: str | None = None) -> ChainDescription:
-    """Load the serial chain of a URDF file (module docstring for what is read and refused).
-
-    Parameters
-    ----------
-    path : str or path-like
-        The URDF file.
-    lock : dict, optional
-        Joint name → value (rad or m): those joints are treated as fixed at that value.
-    name : str, optional
-        The description's name (default: the ``<robot name>``).
-
-    Returns
-    -------
-    ChainDescription
-        Validated (:meth:`ChainDescription.validate`), with ``source`` = ``str(path)``,
-        zero armature and gravity along −z of the root link.
-
-    Raises
-    ------
-    RobotError
-        Naming the file and the joint, link or XML line and the reason.
-    """
+def _read_tree(path: str | os.PathLike[str]) -> _Tree:
+    """Parse the file into links, joints and the tree (root, parents before children)."""
     src = str(path)
-    lock = dict(lock or {})
     try:
         tree = ET.parse(path)
     except FileNotFoundError:
@@ -227,13 +232,11 @@ def load_urdf(path: str | os.PathLike[str], lock: dict[str, float] | None = None
     except IsADirectoryError:
         raise RobotError(f"{src}: is a directory, not a URDF file") from None
     except ET.ParseError as err:
-        line, col = err.position
+        line, _ = err.position
         raise RobotError(f"{src}:{line}: malformed XML ({err})") from None
     root = tree.getroot()
     if root.tag != "robot":
         raise RobotError(f"{src}: root element is <{root.tag}>, expected <robot>")
-
-    # links (inertials are parsed lazily below: only where they are used)
     link_elems: dict[str, ET.Element] = {}
     for el in root.findall("link"):
         lname = el.get("name")
@@ -244,12 +247,11 @@ def load_urdf(path: str | os.PathLike[str], lock: dict[str, float] | None = None
         link_elems[lname] = el
     if not link_elems:
         raise RobotError(f"{src}: no <link>")
-    links = {k: _Link(k, None) for k in link_elems}
-
     joints: dict[str, _Joint] = {}
     parent_of: dict[str, str] = {}
+    children: dict[str, list[str]] = {k: [] for k in link_elems}
     for el in root.findall("joint"):
-        j = _parse_joint(el, src, links)
+        j = _parse_joint(el, src, link_elems)
         if j.name in joints:
             raise RobotError(f"{src}: joint '{j.name}': defined twice")
         if j.child in parent_of:
@@ -257,34 +259,84 @@ def load_urdf(path: str | os.PathLike[str], lock: dict[str, float] | None = None
                              f"('{parent_of[j.child]}' and '{j.name}'), not a tree")
         joints[j.name] = j
         parent_of[j.child] = j.name
-        links[j.parent].children.append(j.name)
+        children[j.parent].append(j.name)
+    roots = [k for k in link_elems if k not in parent_of]
+    if len(roots) != 1:
+        raise RobotError(f"{src}: expected one root link (a link that is no joint's child), "
+                         f"found {len(roots)}: {roots}")
+    t = _Tree(src, root.get("name") or Path(src).stem, link_elems, joints, children,
+              parent_of, roots[0])
+    # iterative DFS; a cycle leaves links unreached (every link has one parent, the root none)
+    stack = [t.root]
+    while stack:
+        lname = stack.pop()
+        t.order.append(lname)
+        stack.extend(joints[jn].child for jn in children[lname])
+    if len(t.order) != len(link_elems):
+        unreached = sorted(set(link_elems) - set(t.order))
+        raise RobotError(f"{src}: link '{unreached[0]}': not connected to the root link "
+                         f"'{t.root}' (a cycle or a separate tree)")
+    return t
 
+
+# --------------------------------------------------------------------------- locking
+def _path_joints(t: _Tree, tip: str) -> set[str]:
+    """The joints on the path from the root to link ``tip``."""
+    if tip not in t.link_elems:
+        raise RobotError(f"{t.src}: link '{tip}': named as the tip but not in the file")
+    path, link = set(), tip
+    while link in t.parent_of:
+        path.add(t.parent_of[link])
+        link = t.joints[t.parent_of[link]].parent
+    return path
+
+
+def _lock_values(t: _Tree, lock: dict[str, float], tip: str | None) -> dict[str, float]:
+    """Joint → value for every joint to lock: ``lock``, and with ``tip`` every movable joint
+    off the root-to-tip path (at its ``lock`` value or 0; floating and planar at the
+    identity, marked NaN)."""
     for jname in lock:
-        if jname not in joints:
-            raise RobotError(f"{src}: joint '{jname}': named in lock but not in the file")
-
-    # joint types after locking
-    moving: dict[str, int] = {}
-    for j in joints.values():
-        if j.name in lock:
-            value = float(lock[j.name])
-            where = f"{src}: joint '{j.name}'"
-            if not math.isfinite(value):
-                raise RobotError(f"{where}: lock value {value} is not finite")
-            if j.type in ("revolute", "continuous", "prismatic"):
-                if j.type != "continuous" and not (j.lower <= value <= j.upper):
-                    raise RobotError(f"{where}: lock value {value} outside its limits "
-                                     f"[{j.lower}, {j.upper}]")
-                jt = PRISMATIC if j.type == "prismatic" else REVOLUTE
-                rj, pj = joint_transform(jt, j.axis, value)
-                j.translation = j.rotation @ pj + j.translation
-                j.rotation = j.rotation @ rj
-                j.type = "fixed"
-            elif j.type == "fixed":
-                raise RobotError(f"{where}: named in lock but already fixed")
-            else:
-                raise RobotError(f"{where}: a {j.type} joint cannot be locked at one value")
+        if jname not in t.joints:
+            raise RobotError(f"{t.src}: joint '{jname}': named in lock but not in the file")
+    values = {k: float(v) for k, v in lock.items()}
+    if tip is None:
+        return values
+    on_path = _path_joints(t, tip)
+    for j in t.joints.values():
+        if j.name in on_path or j.name in values or j.type == "fixed":
             continue
+        values[j.name] = math.nan if j.type in _REFUSED else 0.0
+    return values
+
+
+def _lock(t: _Tree, j: _Joint, value: float, auto: bool) -> None:
+    """Make ``j`` a fixed joint at ``value`` (NaN: the identity of a floating/planar joint)."""
+    where = f"{t.src}: joint '{j.name}'"
+    if math.isnan(value) and j.type in _REFUSED:
+        j.type = "fixed"
+        return
+    if not math.isfinite(value):
+        raise RobotError(f"{where}: lock value {value} is not finite")
+    if j.type not in _MOVING:
+        if j.type == "fixed":
+            raise RobotError(f"{where}: named in lock but already fixed")
+        raise RobotError(f"{where}: a {j.type} joint cannot be locked at one value")
+    if not (j.lower <= value <= j.upper):
+        how = ("is off the chain to the tip and locked at 0 by default; give plant.lock a "
+               "value inside them" if auto else "")
+        raise RobotError(f"{where}: lock value {value} outside its limits "
+                         f"[{j.lower}, {j.upper}]{'; it ' + how if how else ''}")
+    rj, pj = joint_transform(_MOVING[j.type], j.axis, value)
+    j.translation = j.rotation @ pj + j.translation
+    j.rotation = j.rotation @ rj
+    j.type = "fixed"
+
+
+def _moving_chain(t: _Tree) -> list[str]:
+    """The moving joints from the base, refusing unsupported joints and branches."""
+    src = t.src
+    moving = set()
+    for j in t.joints.values():
         if j.type == "fixed":
             continue
         if j.type in _REFUSED:
@@ -294,117 +346,148 @@ def load_urdf(path: str | os.PathLike[str], lock: dict[str, float] | None = None
         if j.mimic:
             raise RobotError(f"{src}: joint '{j.name}': <mimic> joints are not supported; "
                              f"lock it (lock={{'{j.name}': 0.0}})")
-        moving[j.name] = _MOVING[j.type]
-
-    roots = [k for k in links if k not in parent_of]
-    if len(roots) != 1:
-        raise RobotError(f"{src}: expected one root link (a link that is no joint's child), "
-                         f"found {len(roots)}: {roots}")
-    root_link = roots[0]
-
-    # reachability and the links whose subtree holds a moving joint (iterative DFS; a cycle
-    # would leave links unreached since every link has one parent and the root none)
-    order: list[str] = []
-    stack = [root_link]
-    while stack:
-        lname = stack.pop()
-        order.append(lname)
-        stack.extend(joints[jn].child for jn in links[lname].children)
-    if len(order) != len(links):
-        unreached = sorted(set(links) - set(order))
-        raise RobotError(f"{src}: link '{unreached[0]}': not connected to the root link "
-                         f"'{root_link}' (a cycle or a separate tree)")
-    has_moving: dict[str, bool] = {}
-    for lname in reversed(order):
-        has_moving[lname] = any(jn in moving or has_moving[joints[jn].child]
-                                for jn in links[lname].children)
+        moving.add(j.name)
     if not moving:
-        raise RobotError(f"{src}: no revolute or prismatic joint to move")
-
-    def params_of(lname: str) -> np.ndarray | None:
-        return _parse_inertial(link_elems[lname], f"{src}: link '{lname}'")
-
-    def fixed_subtree(lname: str, rot: np.ndarray, pos: np.ndarray) -> np.ndarray:
-        """Parameters, in the frame where ``lname`` sits at (rot, pos), of ``lname``'s
-        own inertial and of every link fixed below it."""
-        total = np.zeros(10)
-        own = params_of(lname)
-        if own is not None:
-            total += transform_parameters(own, rot, pos)
-        for jn in links[lname].children:
-            j = joints[jn]
-            total += fixed_subtree(j.child, rot @ j.rotation, rot @ j.translation + pos)
-        return total
-
-    # walk the chain
-    names, lnames, types, axes, rots, trans, params = [], [], [], [], [], [], []
-    lo, hi, vel, eff = [], [], [], []
-    current = root_link
-    acc_r, acc_p = np.eye(3), np.zeros(3)  # placement of `current` in the last moving frame
-    body = -1  # index of the body `current` belongs to (-1: the static base)
+        raise RobotError(f"{src}: no revolute, continuous or prismatic joint to move")
+    has_moving: dict[str, bool] = {}
+    for lname in reversed(t.order):
+        has_moving[lname] = any(jn in moving or has_moving[t.joints[jn].child]
+                                for jn in t.children[lname])
+    chain, current = [], t.root
     while True:
-        branches = [jn for jn in links[current].children
-                    if jn in moving or has_moving[joints[jn].child]]
+        branches = [jn for jn in t.children[current]
+                    if jn in moving or has_moving[t.joints[jn].child]]
         if len(branches) > 1:
             raise RobotError(f"{src}: link '{current}': the chain branches into several moving "
-                             f"chains (joints {', '.join(repr(b) for b in branches)}); lock "
-                             "all but one branch, e.g. lock={'" + branches[1] + "': 0.0}")
-        # merge everything fixed below `current` that does not lead to a moving joint
-        for jn in links[current].children:
-            if jn in branches:
-                continue
-            j = joints[jn]
-            if body >= 0:
-                params[body] += fixed_subtree(j.child, acc_r @ j.rotation,
-                                              acc_r @ j.translation + acc_p)
+                             f"chains (joints {', '.join(repr(b) for b in branches)}); name the "
+                             "chain's end link (plant.tip) or lock all but one branch, e.g. "
+                             "lock={'" + branches[1] + "': 0.0}")
         if not branches:
-            break
-        j = joints[branches[0]]
-        r_j = acc_r @ j.rotation
-        p_j = acc_r @ j.translation + acc_p
-        if j.name in moving:
-            child_params = params_of(j.child)
-            if child_params is None:
-                raise RobotError(f"{src}: link '{j.child}': no <inertial> on a moving link "
-                                 f"(the child of joint '{j.name}')")
-            names.append(j.name)
-            lnames.append(j.child)
-            types.append(moving[j.name])
-            axes.append(j.axis)
-            rots.append(r_j)
-            trans.append(p_j)
-            params.append(child_params.copy())
-            lo.append(j.lower)
-            hi.append(j.upper)
-            vel.append(j.velocity)
-            eff.append(j.effort)
-            body += 1
-            acc_r, acc_p = np.eye(3), np.zeros(3)
-        else:
-            # a fixed link on the way to the next moving joint: merge its own inertial
-            if body >= 0:
-                own = params_of(j.child)
-                if own is not None:
-                    params[body] += transform_parameters(own, r_j, p_j)
-            acc_r, acc_p = r_j, p_j
-        current = j.child
+            return chain
+        if branches[0] in moving:
+            chain.append(branches[0])
+        current = t.joints[branches[0]].child
 
-    n = len(names)
+
+# --------------------------------------------------------------------------- bodies
+def _bodies(t: _Tree, chain: list[str]) -> tuple[list[np.ndarray], dict, list[str]]:
+    """Merge every link into its body: (π per body about its joint frame, frames: link →
+    (body, R, p), the moving links without ``<inertial>``). Links before the first moving
+    joint are static (body −1) and dropped."""
+    index = {jn: i for i, jn in enumerate(chain)}
+    params = [np.zeros(10) for _ in chain]
+    frames: dict[str, tuple[int, np.ndarray, np.ndarray]] = {}
+    massless = []
+    place = {t.root: (-1, np.eye(3), np.zeros(3))}
+    for lname in t.order:  # parents before children
+        body, rot, pos = place[lname]
+        if body >= 0:
+            frames[lname] = (body, rot, pos)
+            own = _parse_inertial(t.link_elems[lname], f"{t.src}: link '{lname}'")
+            if own is not None:
+                params[body] += transform_parameters(own, rot, pos)
+            elif lname in t.parent_of and t.parent_of[lname] in index:
+                massless.append(lname)
+        for jn in t.children[lname]:
+            j = t.joints[jn]
+            if jn in index:
+                place[j.child] = (index[jn], np.eye(3), np.zeros(3))
+            else:
+                place[j.child] = (body, rot @ j.rotation, rot @ j.translation + pos)
+    return params, frames, massless
+
+
+def _placements(t: _Tree, chain: list[str], frames: dict) -> tuple[list, list]:
+    """(R_i, p_i) of each moving joint in the previous joint frame (the base for i = 0)."""
+    rots, trans = [], []
+    for jn in chain:
+        j = t.joints[jn]
+        if j.parent in frames:
+            _, r0, p0 = frames[j.parent]
+        else:  # the static base: the root's frame, composed through fixed joints
+            r0, p0 = _static_placement(t, j.parent)
+        rots.append(r0 @ j.rotation)
+        trans.append(r0 @ j.translation + p0)
+    return rots, trans
+
+
+def _static_placement(t: _Tree, link: str) -> tuple[np.ndarray, np.ndarray]:
+    """A static link's placement in the root frame."""
+    rot, pos = np.eye(3), np.zeros(3)
+    while link in t.parent_of:
+        j = t.joints[t.parent_of[link]]
+        rot, pos = j.rotation @ rot, j.rotation @ pos + j.translation
+        link = j.parent
+    return rot, pos
+
+
+# --------------------------------------------------------------------------- the loader
+def load_urdf(path: str | os.PathLike[str], lock: dict[str, float] | None = None, *,
+              name: str | None = None, tip: str | None = None) -> ChainDescription:
+    """Load the serial chain of a URDF file (module docstring for what is read and refused).
+
+    Parameters
+    ----------
+    path : str or path-like
+        The URDF file.
+    lock : dict, optional
+        Joint name → value (rad or m): those joints are treated as fixed at that value.
+    name : str, optional
+        The description's name (default: the ``<robot name>``).
+    tip : str, optional
+        A link: the chain from the root to it; every other joint locked (module docstring).
+
+    Returns
+    -------
+    ChainDescription
+        Validated (:meth:`ChainDescription.validate`), with ``source`` = ``str(path)``,
+        zero armature, gravity along −z of the root link and ``frames`` for every link of a
+        moving body.
+
+    Raises
+    ------
+    RobotError
+        Naming the file and the joint, link or XML line and the reason.
+
+    Warns
+    -----
+    MasslessLinkWarning
+        For each moving link without ``<inertial>``.
+    """
+    t = _read_tree(path)
+    src = t.src
+    user_lock = dict(lock or {})
+    for jname, value in _lock_values(t, user_lock, tip).items():
+        _lock(t, t.joints[jname], value, auto=jname not in user_lock)
+    chain = _moving_chain(t)
+    params, frames, massless = _bodies(t, chain)
+    for lname in massless:
+        warnings.warn(f"{src}: link '{lname}': no <inertial> on a moving link; read as "
+                      "massless (as Pinocchio does)", MasslessLinkWarning, stacklevel=2)
+    rots, trans = _placements(t, chain, frames)
+    joints = [t.joints[jn] for jn in chain]
+    lnames = [j.child for j in joints]
+    for i, ln in enumerate(lnames):
+        problem = parameter_problem(params[i])
+        if problem is not None:
+            raise RobotError(f"{src}: link '{ln}': {problem} (the merged body: the link and "
+                             "every link fixed to it)")
     desc = ChainDescription(
-        name=name if name is not None else (root.get("name") or Path(src).stem),
+        name=name if name is not None else t.robot_name,
         source=src,
-        joint_names=tuple(names),
+        joint_names=tuple(chain),
         link_names=tuple(lnames),
-        joint_type=np.array(types, dtype=np.int64),
-        axis=np.array(axes),
+        joint_type=np.array([_MOVING[j.type] for j in joints], dtype=np.int64),
+        axis=np.array([j.axis for j in joints]),
         rotation=np.array(rots),
         translation=np.array(trans),
         inertia=np.array(params),
-        armature=np.zeros(n),
-        lower=np.array(lo),
-        upper=np.array(hi),
-        velocity=np.array(vel),
-        effort=np.array(eff),
+        armature=np.zeros(len(chain)),
+        lower=np.array([j.lower for j in joints]),
+        upper=np.array([j.upper for j in joints]),
+        velocity=np.array([j.velocity for j in joints]),
+        effort=np.array([j.effort for j in joints]),
         gravity_dir=np.array([0.0, 0.0, -1.0]),
+        frames=frames,
     )
     return desc.validate()

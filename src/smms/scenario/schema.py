@@ -80,6 +80,8 @@ _INFO: dict[str, tuple[dict, str]] = {
                                      "links, name, gravity_dir."),
     "plant.lock": ({"type": "object", "additionalProperties": _NUM},
                    "Joints to lock: joint name = position [rad or m]."),
+    "plant.tip": (_STR, "URDF models: the chain's end link; the chain from the root to it, "
+                        "every other joint locked at plant.lock or 0 (a reduced model)."),
     "plant.armature": (_or_list(_NONNEG), "Reflected rotor inertia per joint [kg m²]."),
     "plant.engine": ({"type": "string", "enum": ["model", "mujoco"]},
                      "Who integrates the arms: the smms model (the compiled RK4 step) or MuJoCo "
@@ -91,7 +93,10 @@ _INFO: dict[str, tuple[dict, str]] = {
     "dq0": (_NUMS, "Initial joint velocities (n values) [rad/s]; default zero."),
     "payload_mass": (_NONNEG, "Payload mass at the last link [kg] (serial chains)."),
     "payload_com": ({"type": "array", "items": _NUM, "minItems": 3, "maxItems": 3},
-                    "Payload centre of mass in the last link's frame [m] (serial chains)."),
+                    "Payload centre of mass in the payload_frame link's frame (default the "
+                    "last link's) [m] (serial chains)."),
+    "payload_frame": (_STR, "The link whose frame payload_com is given in, e.g. a fixed tool "
+                            "link such as tool0 (serial chains)."),
     "count": ({"type": "integer", "minimum": 1}, "Number of identical slaves N."),
     "q0_spread": (_NONNEG, "Slave q0 spread uniformly by ± this (seeded) [rad]."),
     # formation

@@ -28,7 +28,8 @@ _TOP = {"name": "scenario", "description": "", "scheme": "etc", "duration": 10.0
         "dt": 1e-3, "log_dt": 0.01, "seed": 0}
 _SECTIONS = {
     "plant": {"model": "planar2", "gravity": 9.81, "master": None, "slaves": None,
-              "slave": None, "urdf": None, "dh": None, "lock": None, "armature": None,
+              "slave": None, "urdf": None, "dh": None, "lock": None, "tip": None,
+              "armature": None,
               "engine": "model", "substeps": 1},
     "formation": {"offsets": None, "radius": None},
     "gains": {"kappa": 5.0, "lam": 1.5, "Gamma": 1.0, "alpha_m": 8.0, "alpha_s": 8.0,
@@ -65,7 +66,7 @@ _WALL_KEYS = {"slave", "joint", "position", "side", "stiffness", "damping"}
 _FAULT_KEYS = {"loss": 0.0, "duplicate": 0.0, "reorder": 0.0, "corrupt": 0.0,
                "reorder_delay": 0.005}
 _ARM_KEYS_EXTRA = {"q0", "dq0"}
-_PAYLOAD_KEYS = {"payload_mass", "payload_com"}
+_PAYLOAD_KEYS = {"payload_mass", "payload_com", "payload_frame"}
 _SLAVE_TABLE_EXTRA = {"count", "q0_spread"}
 
 
@@ -168,6 +169,15 @@ def _parse_arm(key: str, table: Any, model, extra: set[str] = frozenset()) -> di
         if mass > 0 or "payload_mass" in table:
             out["payload_mass"] = mass
             out["payload_com"] = com.tolist()
+        if "payload_frame" in table:
+            frame = table["payload_frame"]
+            if not isinstance(frame, str):
+                _fail(f"{key}.payload_frame", f"must be a link name (got {frame!r})")
+            try:
+                model.desc.frame(frame)
+            except ValueError as exc:
+                _fail(f"{key}.payload_frame", str(exc))
+            out["payload_frame"] = frame
     for k in model.physical_keys:
         if k not in table:
             _fail(f"{key}.{k}", "missing physical parameter")
@@ -274,7 +284,7 @@ def _plant_model(plant: dict, base_dir: Path | None):
 
         model, robot_out = model_from_plant(model_name, plant, base_dir)
     else:
-        for k in ("urdf", "dh", "lock", "armature"):
+        for k in ("urdf", "dh", "lock", "tip", "armature"):
             if k in plant:
                 _fail(f"plant.{k}", "used by serial-chain models (urdf, dh, shipped robots), "
                       "not by planar2")
