@@ -46,9 +46,9 @@ def versus_pinocchio(scheme: str, duration: float) -> tuple[float, float]:
     from smms.sim.build import build_any
     from smms.simulate import run_state
 
-    sc = load_scenario("panda-etc", {"scheme": scheme, "operator": {"kind": "none"},
-                                     "duration": duration,
-                                     "network.backward": {"kind": "constant", "value": 0.08}})
+    sc = load_scenario("panda-etc-ideal", {"scheme": scheme, "operator": {"kind": "none"},
+                                           "duration": duration, "network.backward": {
+                                               "kind": "constant", "value": 0.08}})
     pl = simulate_pinocchio(sc)["us_per_robot_step"]
     run_state(build_any(sc), 10)
     wall = min(run_state(build_any(sc), sc.n_steps, progress=False) for _ in range(3))
@@ -79,7 +79,7 @@ def report(out, quick: bool = False) -> None:
     out()
     out("| preset | N | n | µs / robot-step | faster than real time |")
     out("|---|---|---|---|---|")
-    for preset in ("panda-etc", "panda-etcom", "ur5-etc"):
+    for preset in ("panda-etc-ideal", "panda-etc", "panda-etcom", "ur5-etc"):
         r = bench_preset(preset, dur)
         out(f"| {preset} | {r['N']} | {r['n']} | {r['us_per_robot_step']:.1f} | "
             f"{r['realtime_factor']:.1f}× |")

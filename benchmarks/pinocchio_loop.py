@@ -213,10 +213,11 @@ def main() -> None:
     """Time the loop on a free-motion Panda team (constant delays) and print µs/robot-step."""
     from smms.scenario import load_scenario
 
-    sc = load_scenario("panda-etc", {"operator": {"kind": "none"}, "duration": 0.2,
-                                     "network.backward": {"kind": "constant", "value": 0.08}})
+    sc = load_scenario("panda-etc-ideal", {"operator": {"kind": "none"}, "duration": 0.2,
+                                           "network.backward": {"kind": "constant",
+                                                                "value": 0.08}})
     r = simulate_pinocchio(sc)
-    print(f"pinocchio loop, panda-etc (N = {sc.N}, {r['steps']} steps): "
+    print(f"pinocchio loop, panda-etc-ideal (N = {sc.N}, {r['steps']} steps): "
           f"{r['us_per_robot_step']:.0f} µs per robot-step")
 
 

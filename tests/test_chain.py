@@ -260,9 +260,9 @@ def test_engine_equals_pinocchio_loop(scheme):
     sys.path.insert(0, str(Path(__file__).parent.parent / "benchmarks"))
     from pinocchio_loop import simulate_pinocchio
 
-    sc = load_scenario("panda-etc", {"scheme": scheme, "operator": {"kind": "none"},
-                                     "duration": 0.3,
-                                     "network.backward": {"kind": "constant", "value": 0.08}})
+    sc = load_scenario("panda-etc-ideal", {"scheme": scheme, "operator": {"kind": "none"},
+                                           "duration": 0.3, "network.backward": {
+                                               "kind": "constant", "value": 0.08}})
     ref = simulate_pinocchio(sc)
     res = simulate(sc)
     assert res.summary["control_updates"] == ref["control_updates"]

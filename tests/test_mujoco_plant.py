@@ -184,3 +184,43 @@ def test_lockstep_live_nodes_on_mujoco_equal_run_local(tmp_path):
     assert s["transmissions"] == ref["transmissions"]
     assert s["tod_picks"] == ref["tod_picks"]
     assert np.array_equal(res.final_state, ref["final_state"])
+
+
+def test_friction_in_mujoco_matches_the_model():
+    """plant.friction in MuJoCo (viscous as the joint's damping, Coulomb as frictionloss)
+    against the smms plant (b q̇ + c tanh(q̇/s)) in the same sampled-data loop: viscous alone
+    agrees as the ideal plants do (states within 1e-3); with Coulomb friction (MuJoCo's
+    dry-friction constraint, not the smoothed law) within 2e-2 rad — and both differ from the
+    ideal plant by more than that (the friction acts)."""
+    over = {"duration": 2.0}
+    ideal = run_local(load_scenario("ur5-etc", {**over, "plant.engine": "mujoco"}))
+    n = 6
+    for fric, tol in (({"viscous": 0.5}, 1e-3), ({"viscous": 0.2, "coulomb": 0.3,
+                                                   "smoothing": 0.01}, 2e-2)):
+        a = run_local(load_scenario("ur5-etc", {**over, "plant.friction": fric}))
+        b = run_local(load_scenario("ur5-etc", {**over, "plant.friction": fric,
+                                                "plant.engine": "mujoco"}))
+        d = np.max(np.abs(a["final_state"][:, :4 * n] - b["final_state"][:, :4 * n]))
+        assert d < tol, (fric, d)
+        moved = np.max(np.abs(b["final_state"][:, :4 * n] - ideal["final_state"][:, :4 * n]))
+        assert moved > 2 * d, (fric, moved, d)
+
+
+def test_mujoco_effort_limit_and_sensor():
+    """The same keys reach the MuJoCo plant: the written torque is sat(τ) (measured_input),
+    and read() reports an encoder's q (quantized to 2π/n_c), the plant's own qpos is exact."""
+    sc = load_scenario("ur5-etc", {"duration": 0.2, "plant.engine": "mujoco",
+                                   "plant.effort_limit": 0.5,
+                                   "plant.sensor": {"counts_per_rev": 4096}})
+    kern = AgentKernels(sc)
+    kern.initialize([1])  # a slave: no operator force on top of sat(τ)
+    kern.step(0, [1])
+    robot = kern.plant(1)
+    assert np.all(np.abs(robot.data.qfrc_applied) <= 0.5 + 1e-12)
+    assert np.max(np.abs(kern.tau(1))) > 0.5  # the controller asked for more
+    q, _ = robot.read()
+    quantum = 2 * np.pi / 4096
+    assert np.allclose(q / quantum, np.round(q / quantum), atol=1e-9, rtol=0)
+    assert not np.allclose(robot.data.qpos / quantum, np.round(robot.data.qpos / quantum),
+                           atol=1e-6, rtol=0)
+    kern.close()

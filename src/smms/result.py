@@ -55,6 +55,9 @@ class Result:
     final_state: np.ndarray = field(repr=False, default=None)
     net_err_max: np.ndarray = field(repr=False, default=None)
     net_err_mean: np.ndarray = field(repr=False, default=None)
+    #: the controller's τ at the log rows, where the engine logs it apart from the applied
+    #: sat(τ) of ``tau`` (serial chains; None for planar2)
+    tau_cmd: np.ndarray | None = field(repr=False, default=None)
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -74,6 +77,8 @@ class Result:
         summary = _summary(sc, st, S, rows, wall_time, Q_used)
         if certificate is not None:
             summary["certificate"] = certificate
+        if hasattr(st, "plant_summary"):
+            summary["plant"] = st.plant_summary(agent_name)
         divergence = _divergence(sc, st)
         if divergence is not None:
             summary["divergence"] = divergence
@@ -87,6 +92,7 @@ class Result:
             theta=sc.theta.copy(), offsets=sc.offsets.copy(), final_state=S,
             net_err_max=st.log_sync_stats[ok_rows, 2].copy(),
             net_err_mean=st.log_sync_stats[ok_rows, 3].copy(),
+            tau_cmd=st.tau_cmd[ok_rows].copy() if hasattr(st, "tau_cmd") else None,
         )
 
     # ------------------------------------------------------------------ views

@@ -17,6 +17,15 @@ parameters θ (so the payload of ``payload_mass`` / ``payload_com`` is in the la
   inertia about c, I_c = I_o − m (cᵀc 𝟙 − c cᵀ) (a massless link gets no inertial element);
 - no geoms (so no contacts between links), gravity g · ĝ, MuJoCo's RK4 integrator with
   ``timestep = dt / substeps``;
+- the plant's unmodelled physics (:mod:`smms.plants.physics`) from the same keys: viscous
+  friction b as the joint's ``damping`` (MuJoCo's passive force −b q̇, the same law), Coulomb
+  friction c as its ``frictionloss`` (MuJoCo's dry-friction constraint: the same level c,
+  not the smoothed c tanh(q̇/s) of the smms plant, so the two agree to the smoothing), joint
+  stops as two-sided soft joint limits (the walls' conversion below); effort limits are the
+  sat(τ) of :func:`smms.chain_agent.measured_input` before the torque is written (the input
+  also carries the operator's and the disturbance's torques, which a motor limit must not
+  clip), and the sensor model is :meth:`MujocoPlant.read` (q quantized and noisy with
+  :func:`smms.plants.physics.measure`, the same counter-based stream as the smms model);
 - a joint-space wall of ``[[environment.walls]]`` becomes a one-sided MuJoCo joint limit at
   the wall's position. MuJoCo's soft constraint is specified by a reference acceleration
   a_ref = −b v − k r; it is given ``solreflimit = (−K/m_j, −B/m_j)`` with m_j = 1/(M⁻¹(q0))_jj,
@@ -79,7 +88,8 @@ def _inertial(pi: np.ndarray) -> str:
 
 def mjcf(desc: ChainDescription, theta: np.ndarray, *, dt: float, gravity: float,
          substeps: int = 1, walls: np.ndarray | None = None,
-         wall_mass: np.ndarray | None = None) -> str:
+         wall_mass: np.ndarray | None = None, friction: np.ndarray | None = None,
+         stops: np.ndarray | None = None) -> str:
     """MJCF text of one arm (module docstring).
 
     Parameters
@@ -96,7 +106,12 @@ def mjcf(desc: ChainDescription, theta: np.ndarray, *, dt: float, gravity: float
     walls : (n, 4) array, optional
         Per joint (position, side ±1, K, B) as the engine stores them; K = 0: no wall.
     wall_mass : (n,) array, optional
-        Effective joint inertias m_j for the walls' MuJoCo units (required with walls).
+        Effective joint inertias m_j for the walls' and stops' MuJoCo units (required with
+        walls or stops).
+    friction : (n, 3) array, optional
+        Per joint (viscous b, Coulomb c, smoothing s): ``damping`` = b, ``frictionloss`` = c.
+    stops : (n, 4) array, optional
+        Per joint (lower, upper, K, B); K > 0: a two-sided soft limit (where no wall is).
     """
     n = desc.n
     theta = np.asarray(theta, dtype=float)
@@ -110,16 +125,20 @@ def mjcf(desc: ChainDescription, theta: np.ndarray, *, dt: float, gravity: float
         if walls is not None and walls[i, 2] > 0.0:
             pos, side, K, B = (float(v) for v in walls[i])  # noqa: N806
             lo, hi = (-1e6, pos) if side > 0 else (pos, 1e6)
-            mj = float(wall_mass[i])
-            limit = (f' limited="true" range="{lo!r} {hi!r}" solreflimit="{-K / mj!r} '
-                     f'{-B / mj!r}" solimplimit="{WALL_IMPEDANCE} {WALL_IMPEDANCE} 0.001"')
+            limit = _soft_limit(lo, hi, K, B, float(wall_mass[i]))
+        elif stops is not None and stops[i, 2] > 0.0:
+            lo, hi, K, B = (float(v) for v in stops[i])  # noqa: N806
+            limit = _soft_limit(max(lo, -1e6), min(hi, 1e6), K, B, float(wall_mass[i]))
+        damping = 0.0 if friction is None else float(friction[i, 0])
+        if friction is not None and friction[i, 1] > 0.0:
+            limit += f' frictionloss="{float(friction[i, 1])!r}"'
         body.append(
             f'<body name={quoteattr(desc.link_names[i])} pos="{_f(desc.translation[i])}" '
             f'quat="{_f(_quat(desc.rotation[i]))}">'
             f'{_inertial(links[i])}'
             f'<joint name={quoteattr(desc.joint_names[i])} type="{jtype}" '
-            f'axis="{_f(desc.axis[i])}" armature="{float(armature[i])!r}" damping="0"'
-            f'{limit}/>')
+            f'axis="{_f(desc.axis[i])}" armature="{float(armature[i])!r}" '
+            f'damping="{damping!r}"{limit}/>')
     tree = "".join(body) + "</body>" * n
     return (f'<mujoco model={quoteattr(desc.name)}><compiler angle="radian" '
             f'autolimits="false"/><option timestep="{dt / substeps!r}" integrator="RK4" '
@@ -127,27 +146,43 @@ def mjcf(desc: ChainDescription, theta: np.ndarray, *, dt: float, gravity: float
             f'<worldbody>{tree}</worldbody></mujoco>')
 
 
+def _soft_limit(lo: float, hi: float, K: float, B: float, mj: float) -> str:  # noqa: N803
+    """MJCF attributes of a soft joint limit [lo, hi] with stiffness K and damping B in
+    MuJoCo's units (module docstring: solreflimit = (−K/m_j, −B/m_j), impedance 0.99)."""
+    return (f' limited="true" range="{lo!r} {hi!r}" solreflimit="{-K / mj!r} '
+            f'{-B / mj!r}" solimplimit="{WALL_IMPEDANCE} {WALL_IMPEDANCE} 0.001"')
+
+
 class MujocoPlant:
     """One arm in MuJoCo as a :class:`~smms.plants.interface.RobotInterface`.
 
     Parameters
     ----------
-    desc, theta, dt, gravity, substeps, walls, wall_mass
+    desc, theta, dt, gravity, substeps, walls, wall_mass, friction, stops
         As :func:`mjcf`.
     q0, dq0 : (n,) arrays
         Initial joint positions and velocities.
+    sensor : (3,) array, optional
+        (σ_q, counts per revolution, seed) of the encoder model; :meth:`read` reports q
+        through it (:func:`smms.plants.physics.measure`, the stream of agent ``agent``).
     """
 
     def __init__(self, desc: ChainDescription, theta: np.ndarray, *, dt: float, gravity: float,
                  q0: np.ndarray, dq0: np.ndarray, substeps: int = 1,
-                 walls: np.ndarray | None = None, wall_mass: np.ndarray | None = None):
+                 walls: np.ndarray | None = None, wall_mass: np.ndarray | None = None,
+                 friction: np.ndarray | None = None, stops: np.ndarray | None = None,
+                 sensor: np.ndarray | None = None, agent: int = 0):
         mujoco = require_mujoco()
         self._mj = mujoco
         self.n = desc.n
         self.dt = float(dt)
         self.substeps = int(substeps)
         self.xml = mjcf(desc, theta, dt=dt, gravity=gravity, substeps=substeps, walls=walls,
-                        wall_mass=wall_mass)
+                        wall_mass=wall_mass, friction=friction, stops=stops)
+        self.sensor = None if sensor is None or not np.any(np.asarray(sensor)[:2]) else (
+            np.asarray(sensor, dtype=float))
+        self.agent = int(agent)
+        self.steps = 0  # control periods advanced: the sensor stream's counter
         self.model = mujoco.MjModel.from_xml_string(self.xml)
         self.data = mujoco.MjData(self.model)
         self.data.qpos[:] = q0
@@ -155,7 +190,15 @@ class MujocoPlant:
         mujoco.mj_forward(self.model, self.data)
 
     def read(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.data.qpos.copy(), self.data.qvel.copy()
+        """(q, q̇) now; q through the sensor model when there is one."""
+        q = self.data.qpos.copy()
+        if self.sensor is not None:
+            from smms.plants.physics import measure
+
+            sig, counts, seed = self.sensor
+            for j in range(self.n):
+                q[j] = measure(q[j], counts, sig, int(seed), self.steps, self.agent, j)
+        return q, self.data.qvel.copy()
 
     def write(self, tau: np.ndarray) -> None:
         self.data.qfrc_applied[:] = tau
@@ -167,6 +210,7 @@ class MujocoPlant:
             raise ValueError(f"MujocoPlant.advance: dt = {dt!r}, the model is built for "
                              f"{self.dt!r}")
         self._mj.mj_step(self.model, self.data, nstep=self.substeps)
+        self.steps += 1
 
     def close(self) -> None:
         pass
@@ -188,14 +232,22 @@ def plants_for(sc: Any, agents, walls: np.ndarray) -> dict[int, MujocoPlant]:
     """A :class:`MujocoPlant` per listed agent of a chain scenario with
     ``plant.engine = "mujoco"``: its description, true θ, initial state and ``walls``
     ((A, n, 4) as the chain engine stores them: position, side ±1, K, B; K = 0 none)."""
+    from smms.plants.physics import friction_arrays, plant_tuple
+
     desc = sc.model.desc
+    pl = plant_tuple(sc, desc)
+    fric, friction_on = friction_arrays(sc.data["plant"], sc.N + 1, sc.n)
     out = {}
     for k in agents:
         k = int(k)
-        mass = effective_inertia(sc, k) if np.any(walls[k, :, 2] > 0) else None
+        stops = pl.stops[k] if pl.joint_stops else None
+        need_mass = np.any(walls[k, :, 2] > 0) or stops is not None
+        mass = effective_inertia(sc, k) if need_mass else None
         out[k] = MujocoPlant(desc, sc.theta[k], dt=sc.dt, gravity=sc.gravity, q0=sc.q0[k],
                              dq0=sc.dq0[k], substeps=int(sc.data["plant"]["substeps"]),
-                             walls=walls[k], wall_mass=mass)
+                             walls=walls[k], wall_mass=mass,
+                             friction=fric[k] if friction_on else None, stops=stops,
+                             sensor=pl.sensor[k] if pl.sensing else None, agent=k)
     return out
 
 

@@ -38,6 +38,7 @@ import numpy as np
 from smms.laws.network import DelayModel
 from smms.scenario.sections import (  # noqa: F401 - the schema tables are re-exported
     _ARM_KEYS_EXTRA,
+    _ARM_PHYSICS,
     _DELAY_KEYS,
     _DELAY_KIND_KEYS,
     _FAULT_KEYS,
@@ -64,6 +65,7 @@ from smms.scenario.sections import (  # noqa: F401 - the schema tables are re-ex
     _parse_log,
     _parse_network,
     _parse_operator,
+    _parse_plant_physics,
     _parse_trigger,
     _parse_walls,
     _plant_model,
@@ -228,6 +230,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     plant_out, master, theta, q0, dq0 = _parse_arms(plant, model, ss_spread,
                                                     {"model": model_name, "gravity": gravity,
                                                      **robot_out})
+    _parse_plant_physics(plant, plant_out, model, q0)
     N = q0.shape[0] - 1  # noqa: N806
     A = N + 1  # noqa: N806
     n, p = model.n, model.p

@@ -43,6 +43,22 @@ def _or_list(item: dict) -> dict:
 
 _NUMS = _list(_NUM)
 _AGENT_JOINT_POS = {"anyOf": [_POS, _list(_POS), _list(_list(_POS))]}
+_INT0 = {"type": "integer", "minimum": 0}
+# the plant's unmodelled physics (smms.plants.physics; docs/plants.md "Unmodelled physics")
+_FRICTION = {"type": "object", "additionalProperties": False, "properties": {
+    "viscous": {**_or_list(_NONNEG), "description": "Viscous friction b per joint "
+                                                    "[N m s/rad or N s/m]; default 0."},
+    "coulomb": {**_or_list(_NONNEG), "description": "Coulomb friction level c per joint "
+                                                    "[N m or N]; default 0."},
+    "smoothing": {**_or_list(_POS), "description": "Smoothing velocity s of c tanh(q̇/s) "
+                                                   "[rad/s or m/s]; default 0.01."}}}
+_SENSOR = {"type": "object", "additionalProperties": False, "properties": {
+    "noise": {**_NONNEG, "description": "Standard deviation σ_q of the noise on the q the "
+                                        "controller reads, every joint [rad]."},
+    "counts_per_rev": {**_INT0, "description": "Encoder counts per revolution (q quantized "
+                                               "to 2π/counts); 0: not quantized."},
+    "seed": {**_INT0, "description": "Seed of the noise (default: the scenario's seed)."}}}
+_EFFORT = {"anyOf": [{"const": "urdf"}, _POS, _list(_POS)]}
 
 # JSON type and description of every key, by dotted path ("[]": every item of an array).
 _INFO: dict[str, tuple[dict, str]] = {
@@ -83,6 +99,20 @@ _INFO: dict[str, tuple[dict, str]] = {
     "plant.tip": (_STR, "URDF models: the chain's end link; the chain from the root to it, "
                         "every other joint locked at plant.lock or 0 (a reduced model)."),
     "plant.armature": (_or_list(_NONNEG), "Reflected rotor inertia per joint [kg m²]."),
+    "plant.effort_limit": (_EFFORT, "Effort limits: 'urdf' (the description's), a number or "
+                                    "n values [N m or N]; the plant applies τ clipped to them."),
+    "plant.joint_stops": ({"anyOf": [_BOOL, {
+        "type": "object", "additionalProperties": False,
+        "properties": {"stiffness": _NONNEG, "damping": _NONNEG}}]},
+        "Stiff spring–dampers beyond the position limits: true (K = 1000 N m/rad, B = 10 "
+        "N m s/rad) or {stiffness, damping}."),
+    "plant.friction": (_FRICTION, "Friction in the plant only: b q̇ + c tanh(q̇/s) per joint "
+                                  "(viscous, coulomb, smoothing); per arm too."),
+    "plant.sensor": (_SENSOR, "Encoder model of the q the controller reads: noise, "
+                              "counts_per_rev, seed; per arm too."),
+    "friction": (_FRICTION, "This arm's friction (keys on top of plant.friction)."),
+    "sensor": (_SENSOR, "This arm's sensor model (keys on top of plant.sensor)."),
+    "effort_limit": (_EFFORT, "This arm's effort limits (instead of plant.effort_limit)."),
     "plant.engine": ({"type": "string", "enum": ["model", "mujoco"]},
                      "Who integrates the arms: the smms model (the compiled RK4 step) or MuJoCo "
                      "(live nodes and smms.sim.agents.run_local; serial chains only)."),
@@ -251,7 +281,7 @@ def _arm(closed_form: dict[str, tuple[str, ...]], extra: set[str] = frozenset())
     for phys in closed_form.values():
         for k in phys:
             keys[k] = None
-    for k in sorted(S._ARM_KEYS_EXTRA | S._PAYLOAD_KEYS | set(extra)):
+    for k in sorted(S._ARM_KEYS_EXTRA | S._PAYLOAD_KEYS | S._ARM_PHYSICS | set(extra)):
         keys[k] = None
     out = {"type": "object", "additionalProperties": False, "required": ["q0"],
            "properties": {}}

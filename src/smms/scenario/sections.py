@@ -30,7 +30,9 @@ _SECTIONS = {
     "plant": {"model": "planar2", "gravity": 9.81, "master": None, "slaves": None,
               "slave": None, "urdf": None, "dh": None, "lock": None, "tip": None,
               "armature": None,
-              "engine": "model", "substeps": 1},
+              "engine": "model", "substeps": 1,
+              # the plant's unmodelled physics (smms.plants.physics; _parse_plant_physics)
+              "effort_limit": None, "joint_stops": False, "friction": None, "sensor": None},
     "formation": {"offsets": None, "radius": None},
     "gains": {"kappa": 5.0, "lam": 1.5, "Gamma": 1.0, "alpha_m": 8.0, "alpha_s": 8.0,
               "beta_m": 4.0, "beta_s": 4.0, "theta0": "zero"},
@@ -66,6 +68,11 @@ _WALL_KEYS = {"slave", "joint", "position", "side", "stiffness", "damping"}
 _FAULT_KEYS = {"loss": 0.0, "duplicate": 0.0, "reorder": 0.0, "corrupt": 0.0,
                "reorder_delay": 0.005}
 _ARM_KEYS_EXTRA = {"q0", "dq0"}
+#: per-arm overrides of the plant's unmodelled physics (_parse_plant_physics)
+_ARM_PHYSICS = {"friction", "sensor", "effort_limit"}
+_FRICTION_KEYS = {"viscous": 0.0, "coulomb": 0.0, "smoothing": 0.01}
+_SENSOR_KEYS = {"noise": 0.0, "counts_per_rev": 0, "seed": None}
+_STOP_KEYS = {"stiffness": 1000.0, "damping": 10.0}
 _PAYLOAD_KEYS = {"payload_mass", "payload_com", "payload_frame"}
 _SLAVE_TABLE_EXTRA = {"count", "q0_spread"}
 
@@ -154,7 +161,7 @@ def _check_keys(key: str, table: Any, allowed: set[str]) -> dict:
 # --------------------------------------------------------------------------- parsing
 def _parse_arm(key: str, table: Any, model, extra: set[str] = frozenset()) -> dict:
     chain = not model.physical_keys
-    allowed = set(model.physical_keys) | _ARM_KEYS_EXTRA | set(extra)
+    allowed = set(model.physical_keys) | _ARM_KEYS_EXTRA | _ARM_PHYSICS | set(extra)
     if chain:
         allowed |= _PAYLOAD_KEYS
     elif isinstance(table, dict):
@@ -186,7 +193,7 @@ def _parse_arm(key: str, table: Any, model, extra: set[str] = frozenset()) -> di
         _fail(f"{key}.q0", "missing initial joint positions")
     out["q0"] = _list(f"{key}.q0", table["q0"], model.n).tolist()
     out["dq0"] = _list(f"{key}.dq0", table.get("dq0", [0.0] * model.n), model.n).tolist()
-    for k in extra:
+    for k in set(extra) | _ARM_PHYSICS:
         if k in table:
             out[k] = table[k]
     return out
@@ -334,6 +341,79 @@ def _parse_arms(plant: dict, model, ss_spread: np.random.SeedSequence, head: dic
     dq0 = np.vstack([master["dq0"], slave_dq0])
     return plant_out, master, theta, q0, dq0
 
+
+
+def _physics_table(key: str, t: Any, spec: dict, n: int) -> dict:
+    """A ``friction`` / ``sensor`` table: known keys, numbers ≥ 0 (smoothing > 0), compact."""
+    t = _check_keys(key, t, set(spec))
+    out: dict[str, Any] = {}
+    for k, v in t.items():
+        if k in ("counts_per_rev", "seed"):
+            out[k] = _int(f"{key}.{k}", v, minimum=0)
+        elif k == "noise":  # one σ_q for every joint (rad)
+            out[k] = _num(f"{key}.{k}", v, nonneg=True)
+        else:
+            out[k] = _compact(_vec(f"{key}.{k}", v, n, nonneg=True, positive=k == "smoothing"))
+    return out
+
+
+def _parse_plant_physics(plant: dict, plant_out: dict, model, q0: np.ndarray) -> None:
+    """``plant.effort_limit``, ``plant.joint_stops``, ``plant.friction``, ``plant.sensor`` and
+    their per-arm overrides (:mod:`smms.plants.physics`) into ``plant_out``; q0 inside the
+    position limits (serial chains), each error naming the key."""
+    n = model.n
+    desc = getattr(model, "desc", None)
+    arms = [("plant.master", plant_out["master"])]
+    if "slaves" in plant_out:
+        arms += [(f"plant.slaves[{i}]", a) for i, a in enumerate(plant_out["slaves"])]
+    else:
+        arms.append(("plant.slave", plant_out["slave"]))
+    for key, table in [("plant", plant)] + arms:
+        out = plant_out if key == "plant" else table
+        if table.get("effort_limit") is not None:
+            v = table["effort_limit"]
+            if v == "urdf":
+                if desc is None:
+                    _fail(f"{key}.effort_limit", "'urdf' reads the robot description's "
+                          "limits (serial chains); planar2 takes a number or 2 values")
+                bad = [j for j in range(n) if not desc.effort[j] > 0]
+                if bad:
+                    _fail(f"{key}.effort_limit", f"the description's effort limit of joint "
+                          f"'{desc.joint_names[bad[0]]}' is {desc.effort[bad[0]]:g}; give "
+                          "numbers instead")
+                out["effort_limit"] = "urdf"
+            else:
+                out["effort_limit"] = _compact(_vec(f"{key}.effort_limit", v, n, positive=True))
+        for name, spec in (("friction", _FRICTION_KEYS), ("sensor", _SENSOR_KEYS)):
+            if table.get(name) is not None:
+                out[name] = _physics_table(f"{key}.{name}", table[name], spec, n)
+    if desc is None:
+        for key, table in [("plant", plant)] + arms:
+            if table.get("sensor") is not None:
+                _fail(f"{key}.sensor", "the sensor model runs on the robot-generic engine; "
+                      "describe the planar2 arm as model = 'dh' (two revolute links about z)")
+    js = plant.get("joint_stops", False)
+    if isinstance(js, dict):
+        js = {**_STOP_KEYS, **{k: _num(f"plant.joint_stops.{k}", v, nonneg=True) for k, v in
+                               _check_keys("plant.joint_stops", js, set(_STOP_KEYS)).items()}}
+    elif js is True:
+        js = dict(_STOP_KEYS)
+    elif js is not False:
+        _fail("plant.joint_stops", f"must be true, false or a table of stiffness, damping "
+              f"(got {js!r})")
+    if js and (desc is None or not np.any(np.isfinite(desc.lower) | np.isfinite(desc.upper))):
+        _fail("plant.joint_stops", "needs position limits (a URDF's <limit>, or a DH table's "
+              "lower/upper); this robot has none")
+    if js:
+        plant_out["joint_stops"] = js
+    if desc is None:
+        return
+    for k, row in enumerate(q0):
+        key = arms[min(k, len(arms) - 1)][0]
+        for j in range(n):
+            if not desc.lower[j] <= row[j] <= desc.upper[j]:
+                _fail(f"{key}.q0[{j}]", f"{row[j]:g} is outside joint '{desc.joint_names[j]}'"
+                      f"'s position limits [{desc.lower[j]:g}, {desc.upper[j]:g}]")
 
 
 def _parse_formation(form: dict, N: int, n: int) -> tuple[dict, np.ndarray]:  # noqa: N803

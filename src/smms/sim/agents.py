@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from smms.laws.triggers import TK_DYNAMIC, comm_trigger, control_trigger, family_event
+from smms.plants.physics import sense
 from smms.scenario import Scenario
 from smms.sim import chain_engine as CE
 from smms.sim import engine as E
@@ -37,10 +38,16 @@ from smms.sim.lanes import _lane, index
 
 @njit(cache=True)
 def _step_planar2(ag, agents, lg, e0, e1, e2, opk, tgt, dt, g, continuous):
-    """RK4 step of the listed agents of planar2's blocked array (the simulator's lane code)."""
+    """RK4 step of the listed agents of planar2's blocked array (the simulator's lane code,
+    with the plant's friction when on)."""
     L = 1 << lg
+    top = 0
     for a in range(agents.shape[0]):
-        _lane(ag, index(lg, agents[a], 0), L, e0, e1, e2, opk, tgt, dt, g, continuous)
+        top = max(top, agents[a] + 1)
+    friction = La.friction_on(ag, lg, top)
+    for a in range(agents.shape[0]):
+        _lane(ag, index(lg, agents[a], 0), L, e0, e1, e2, opk, tgt, dt, g, continuous,
+              friction)
 
 
 @njit(cache=True)
@@ -86,6 +93,7 @@ class AgentKernels:
         self.A = sc.N + 1
         self.dt = sc.dt
         self.continuous = sc.scheme == "etcom"
+        self._n_step = 0  # the step the agents reach next (the sensor model's counter)
         self._recv_mean = np.zeros(self.n)
         self._recv_master = np.zeros(self.n)
         if self.closed_form:
@@ -182,9 +190,20 @@ class AgentKernels:
                 E._controller_update(self.st.ag, self.lg, int(k), self.st.fcfg[E.F_G])
             else:
                 m = self.st.model
+                self._sense(int(k), 0)
                 CE.step_end_outputs(m.chain, self.st.cst, self.st.agp, int(k), self.st.ags,
                                     self.st.work)
                 CE.take_update(self.st.ags, int(k))
+
+    def _sense(self, k: int, n_step: int) -> None:
+        """With a sensor model (``plant.sensor``): the q agent k's controller reads at step
+        ``n_step`` — the smms model's measurement, or an external plant's own reading."""
+        pl = self.st.agp.plant
+        if pl.sensing:
+            if self.engine == "model":
+                sense(pl, self.st.ags.S, k, n_step)
+            else:
+                pl.qm[k] = self.st.ags.S[k, :self.n]
 
     def set_received(self, mean_slaves: np.ndarray | None = None,
                      master: np.ndarray | None = None) -> None:
@@ -257,6 +276,7 @@ class AgentKernels:
         agents = np.asarray(agents, dtype=np.int64)
         t = n_step * self.dt
         st = self.st
+        self._n_step = n_step + 1
         if self.closed_form:
             if st.icfg[E.I_FORCES]:
                 E._stage_inputs(t, self.dt, st.op, st.icfg[E.I_OPKIND], st.fcfg, st.stage)
@@ -336,6 +356,7 @@ class AgentKernels:
             k = int(k)
             if not self.closed_form:
                 m = st.model
+                self._sense(k, self._n_step)
                 if self.continuous and not logging:
                     CE.state_abs_sum(st.ags, k)
                 else:

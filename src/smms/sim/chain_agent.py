@@ -19,6 +19,7 @@ from numba import njit
 from smms.laws.observers import observer_accel
 from smms.laws.triggers import control_trigger_part
 from smms.numerics import NO_REFCOUNT
+from smms.plants.physics import friction_torque, stop_torque
 from smms.robots.chain import (
     backward_pass,
     cholesky_solve,
@@ -90,12 +91,14 @@ def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, o
 
 @njit(**NO_REFCOUNT, inline="always")
 def _applied_torque(agp, op, k, q, dq, stage, j, walls, w):
-    """``w.y`` = saturated τ (``w.u``) plus disturbance, (``walls``) the joint-space walls and
-    (master) the operator's force: the plant's input of eqs. (1)-(2)."""
+    """``w.y`` = sat(τ) (``w.u`` clipped to τ̄ = min(τ_max, effort limit), per joint) plus
+    disturbance, (``walls``) the joint-space walls and (master) the operator's force: the
+    plant's input of eqs. (1)-(2); then the plant's unmodelled physics (:func:`_plant_terms`)."""
     n = q.shape[0]
-    lim = agp.tau_max[k]
     on = stage[j, 1] if k == 0 else 0.0
+    pl = agp.plant
     for i in range(n):
+        lim = pl.effort[k, i]
         f = agp.dist_amp[k, i] * stage[j, 0]
         if walls:
             wl = agp.walls[k, i]
@@ -104,6 +107,21 @@ def _applied_torque(agp, op, k, q, dq, stage, j, walls, w):
             f += on * (stage[j, 2 + i] + op.K[i] * (stage[j, 2 + n + i] - q[i])
                        - op.B[i] * dq[i])
         w.y[i] = min(max(w.u[i], -lim), lim) + f
+    if walls and (pl.friction or pl.joint_stops):
+        _plant_terms(pl, k, q, dq, w)
+
+
+@njit(**NO_REFCOUNT, inline="always")
+def _plant_terms(pl, k, q, dq, w):
+    """The plant's unmodelled physics (:mod:`smms.plants.physics`) into ``w.y``: − τ_f(q̇)
+    (friction) and the joint stops; integrated plants only (an external plant has its own)."""
+    for i in range(q.shape[0]):
+        if pl.friction:
+            fr = pl.fric[k, i]
+            w.y[i] -= friction_torque(dq[i], fr[0], fr[1], fr[2])
+        if pl.joint_stops:
+            st = pl.stops[k, i]
+            w.y[i] += stop_torque(q[i], dq[i], st[0], st[1], st[2], st[3])
 
 
 @njit(**NO_REFCOUNT, inline="always")
@@ -130,7 +148,15 @@ def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w,
     n = held_tau.shape[0]
     q = s[0:n]
     dq = s[n:2 * n]
-    _controller_rates(ch, cst, agp, k, s, held_tau, continuous, True, w, out)
+    pl = agp.plant
+    if pl.sensing:  # the controller reads the measured q (held over the step), the plant moves
+        sm = _sensed_row(pl, k, s, n)
+        _controller_rates(ch, cst, agp, k, sm, held_tau, continuous, False, w, out)
+        kinematics(ch, q, w)  # the plant's pass at the true q
+        forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, True)
+    else:
+        sm = s
+        _controller_rates(ch, cst, agp, k, s, held_tau, continuous, True, w, out)
     _applied_torque(agp, op, k, q, dq, stage, j, True, w)
     # the plant: C q̇ + G (b = q̇, true θ), then M q̈ = u − C q̇ − G
     th = agp.theta[k]
@@ -141,7 +167,19 @@ def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w,
     cholesky_solve(w.M, w.L, w.qdd, out[n:2 * n])
     for i in range(n):
         out[i] = dq[i]
-    _observer_rates(agp, k, s, target, n, out)
+    _observer_rates(agp, k, sm, target, n, out)
+
+
+@njit(**NO_REFCOUNT, inline="always")
+def _sensed_row(pl, k, s, n):
+    """``s`` with its q replaced by the measured q of agent k (:func:`smms.plants.physics.sense`),
+    in the plant's scratch row."""
+    sm = pl.scr
+    for c in range(s.shape[0]):
+        sm[c] = s[c]
+    for i in range(n):
+        sm[i] = pl.qm[k, i]
+    return sm
 
 
 @njit(**NO_REFCOUNT)
@@ -224,6 +262,8 @@ def step_end_outputs(ch, cst, agp, k, ags, w):
     n = ags.tau.shape[1]
     p = agp.theta.shape[1]
     q, dq, x, dx, th_hat = state_slices(ags.S, k, n)
+    if agp.plant.sensing:  # the controller reads the measured q
+        q = agp.plant.qm[k]
     kap = agp.kappa[k]
     _controller_args(q, dq, x, dx, agp.lam[k], w)
     kinematics(ch, q, w)

@@ -80,6 +80,7 @@ from smms.sim.chain_agent import (  # noqa: F401 - the per-agent kernels, re-exp
     step_end_outputs,
     take_update,
 )
+from smms.plants.physics import count_violations, sense
 
 __all__ = ["initialize", "run_chunk", "agent_step", "step_end_outputs"]
 
@@ -96,10 +97,10 @@ Consts = namedtuple("Consts", [
     "tpar", "cpar"])
 #: Per-agent constants (leading axis A): θ (A, p), κ and λ per joint (A, n), Γ, α, β, σ, ε, ν,
 #: c, τ_max (A,), formation offsets γ (A, n), walls (A, n, 4: position, side, K, B), disturbance
-#: amplitudes (A, n).
+#: amplitudes (A, n), and the plant's unmodelled physics (:data:`smms.plants.physics.Plant`).
 AgentParams = namedtuple("AgentParams", [
     "theta", "kappa", "lam", "Gamma", "alpha", "beta", "sigma", "epsilon", "nu", "c",
-    "tau_max", "offsets", "walls", "dist_amp"])
+    "tau_max", "offsets", "walls", "dist_amp", "plant"])
 #: The operator's per-joint constants: spring K, damping B, amplitude, phase, centre (n,).
 Operator = namedtuple("Operator", ["K", "B", "amp", "phase", "center"])
 #: Per-agent state: S (A, 4n + p), held τ(t_k) (A, n), Yθ̂ and r at t_k (A, n), and the
@@ -158,14 +159,15 @@ def log_row(row, t, agp, ags, net, bk, saturate):
     bk.log_t[row] = t
     for a in range(bk.log_idx.shape[0]):
         k = bk.log_idx[a]
-        lim = agp.tau_max[k]
         for j in range(n):
             bk.log_q[row, a, j] = ags.S[k, j]
             bk.log_dq[row, a, j] = ags.S[k, n + j]
             bk.log_x[row, a, j] = ags.S[k, 2 * n + j]
             bk.log_dx[row, a, j] = ags.S[k, 3 * n + j]
             u = ags.tau[k, j]
+            agp.plant.log_cmd[row, a, j] = u  # the controller's τ; log_tau: the applied sat(τ)
             if saturate:
+                lim = agp.plant.effort[k, j]
                 u = min(max(u, -lim), lim)
             bk.log_tau[row, a, j] = u
         for c in range(p):
@@ -231,6 +233,19 @@ def _comm_iota(cst, agp, ags, k, ref, p_rate, t):
     return comm_trigger(d2, agp.c[k], p_rate, cst.beta_m, cst.eps_c, cst.nu_c, v2, t)
 
 
+@njit(**NO_REFCOUNT)
+def plant_step_end(pl, ags, step, t, continuous, logging):
+    """The plant's step end (:mod:`smms.plants.physics`): every agent's measured q for the
+    controller, and its limit books — against the held τ(t_k) applied over the step, or
+    (continuous controller) the step-end τ at logged steps, the only ones that compute it."""
+    for k in range(ags.S.shape[0]):
+        if pl.sensing:
+            sense(pl, ags.S, k, step)
+        if pl.check:
+            count_violations(pl, ags.S, ags.tau if not continuous else ags.tau_end, k, t,
+                             not continuous or logging)
+
+
 # --------------------------------------------------------------------------- the loop
 # Longer than the ~80-line rule, on purpose: one step's phases (deliveries, RK4 over every
 # agent, the step-end checks of triggers, transmissions and controller updates) share a dozen
@@ -267,6 +282,8 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
         t = n * cst.dt
         bk.ist[S_STEP] = n
         logging = n % cst.log_every == 0
+        if agp.plant.sensing or agp.plant.check:
+            plant_step_end(agp.plant, ags, n, t, continuous, logging)
         for k in range(A):
             if scheme != SCHEME_ETCOM or logging:
                 step_end_outputs(ch, cst, agp, k, ags, w)
@@ -338,6 +355,9 @@ def initialize(ch, cst, agp, ags, net, bk, w):
     """The t = 0 events: both channels transmit (s_0 = 0), every controller computes τ(0)
     (t_0 = 0), and the first log row is written. ``net.xhat`` holds the initial hold already."""
     A = ags.S.shape[0]
+    if agp.plant.sensing:
+        for k in range(A):
+            sense(agp.plant, ags.S, k, 0)
     for k in range(A):
         step_end_outputs(ch, cst, agp, k, ags, w)
         take_update(ags, k)

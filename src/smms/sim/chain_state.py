@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from smms.laws.network import PROTOCOLS
+from smms.plants.physics import plant_tuple, violation_report
 from smms.robots.chain import ChainModel, make_work
 from smms.scenario import Scenario
 from smms.sim import chain_engine as CE
@@ -66,6 +67,17 @@ class ChainState:
         """(A, 4n + p): q, q̇, x, ẋ, θ̂ of every agent (a copy)."""
         return self.ags.S.copy()
 
+    def plant_summary(self, agent_name) -> dict:
+        """The summary's ``plant`` entry: limit violations per agent and joint (steps beyond
+        the position and velocity limits and the effort bound, first times)."""
+        return {"limits": violation_report(self.agp.plant, self.model.desc.joint_names,
+                                           agent_name)}
+
+    @property
+    def tau_cmd(self) -> np.ndarray:
+        """The controller's τ at the log rows (the applied sat(τ) is ``log_tau``)."""
+        return self.agp.plant.log_cmd
+
     def quantity_name(self, column: int) -> str:
         """The name of state column ``column`` (for divergence reports), e.g. ``dq[3]``."""
         n = self.model.n
@@ -106,12 +118,13 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
     walls, amp = walls_and_disturbance(sc)
     g = sc.gravity
     tkind, ckind, tpar, cpar = trigger_families(sc)
+    pl = plant_tuple(sc, model.desc)
     cst = CE.Consts(
         dt=sc.dt, g0c=model.g0(g), g0p=-model.g0(g), scheme=SCHEMES.index(sc.scheme),
         protocol=PROTOCOLS.index(sc.protocol), h_steps=sc.h_steps, log_every=sc.log_every,
         heartbeat=int(data["network"]["heartbeat"]), op_kind=spec.kind, op_freq=spec.freq,
         op_ton=spec.t_on, op_toff=spec.t_off, dkf=sc.forward.code, dkb=sc.backward.code,
-        saturate=int(sc.tau_max is not None),
+        saturate=int(bool(np.any(np.isfinite(pl.effort)))),
         forces=int(spec.kind != OPK_NONE or bool(np.any(amp != 0))),
         nu_uniform=int(np.all(sc.nu == sc.nu[0])), eps_c=float(data["trigger"]["epsilon_c"]),
         nu_c=float(data["trigger"]["nu_c"]), p_m=sc.forward.rate, p_s=sc.backward.rate,
@@ -128,7 +141,7 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
         sigma=f(sc.sigma, dtype=float), epsilon=f(sc.epsilon, dtype=float),
         nu=f(sc.nu, dtype=float), c=f(sc.c, dtype=float),
         tau_max=f(sc.tau_max if sc.tau_max is not None else np.full(A, np.inf), dtype=float),
-        offsets=f(sc.offsets, dtype=float), walls=walls, dist_amp=amp)
+        offsets=f(sc.offsets, dtype=float), walls=walls, dist_amp=amp, plant=pl)
     S0 = np.zeros((A, 4 * n + p))
     S0[:, 0:n] = sc.q0
     S0[:, n:2 * n] = sc.dq0

@@ -91,7 +91,6 @@ from smms.sim.lanes import (
     G_KAPPA,
     G_LAM,
     G_NU,
-    G_TAUMAX,
     NP,
     NQ,
     NS,
@@ -100,6 +99,7 @@ from smms.sim.lanes import (
     R_DX,
     R_GAIN,
     R_OFF,
+    R_PHYS,
     R_Q,
     R_RK,
     R_S,
@@ -108,6 +108,7 @@ from smms.sim.lanes import (
     R_X,
     R_YK,
     control_terms,
+    friction_on,
     index,
     load_state,
     step_lanes4,
@@ -242,8 +243,8 @@ def _log_row(row, t, ag, lg, A, saturate, net, bk):
     bk.log_t[row] = t
     for a in range(log_idx.shape[0]):
         k = log_idx[a]
-        lim = _get(ag, lg, k, R_GAIN + G_TAUMAX)
         for j in range(NQ):
+            lim = _get(ag, lg, k, R_PHYS + j)  # τ̄: min(limits.tau_max, plant.effort_limit)
             log_q[row, a, j] = _get(ag, lg, k, R_Q + j)
             log_dq[row, a, j] = _get(ag, lg, k, R_DQ + j)
             log_x[row, a, j] = _get(ag, lg, k, R_X + j)
@@ -361,6 +362,7 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
     st_ctrl, st_f, st_b, trig = bk.st_ctrl, bk.st_f, bk.st_b, bk.trig
     xbar_m, xbar_s, recv_m, recv_sum = net.xbar_m, net.xbar_s, net.recv_m, net.recv_sum
     protocol = icfg[I_PROTOCOL]
+    friction = friction_on(ag, lg, A)  # the plant's friction (smms.plants.physics)
     n = ist[S_STEP]
     while n < n_end:
         t = n * dt
@@ -376,11 +378,12 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
         e1 = _stage(stage, 1)
         e2 = _stage(stage, 2)
         if small:
-            step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous)
+            step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction)
         elif chunks > 1:
-            step_lanes8_par(ag, nblk, chunks, e0, e1, e2, opk, tgt, dt, g, continuous)
+            step_lanes8_par(ag, nblk, chunks, e0, e1, e2, opk, tgt, dt, g, continuous,
+                            friction)
         else:
-            step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous)
+            step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction)
         n += 1
         t = n * dt
         ist[S_STEP] = n

@@ -32,6 +32,8 @@ Rows (``R_*``)::
     42      1 for the master, else 0                      (R_MASTER)
     43..46  Yθ̂ and r at the last update (ρ, ε of ι)      (R_YK, R_RK)
     47..54  step-end outputs, columns C_*                 (R_CUR)
+    55..62  the plant's unmodelled physics: effort bound τ̄ (2), viscous b (2), Coulomb c
+            (2), smoothing s (2) per joint               (R_PHYS, :mod:`smms.plants.physics`)
 
 References
 ----------
@@ -50,6 +52,7 @@ from smms.laws.control import adaptation_law_s, control_law_s
 from smms.laws.observers import observer_accel
 from smms.laws.triggers import control_trigger_part
 from smms.numerics import NO_REFCOUNT
+from smms.plants.physics import friction_torque
 from smms.robots.planar2 import forward_dynamics_s, trig_s
 
 NQ = 2
@@ -78,7 +81,9 @@ R_MASTER = R_OFF + NQ
 R_YK = R_MASTER + 1
 R_RK = R_YK + NQ
 R_CUR = R_RK + NQ
-NR = R_CUR + NCUR
+R_PHYS = R_CUR + NCUR
+NPHYS = 4 * NQ
+NR = R_PHYS + NPHYS
 LANES_SMALL = 4
 LANES = 8
 # The lane kernels never allocate, so they run without reference counting: Numba's refcount
@@ -154,17 +159,27 @@ def _wall_1(q, dq, pos, side, K, B):  # noqa: N803
 
 
 @njit(cache=True, inline="always")
-def _rhs(s, p, w, u, e, g, continuous):
+def _friction_2(v0, v1, dq0, dq1, fr):
+    """τ − τ_f(q̇) on both joints, τ_f = b q̇ + c tanh(q̇/s) (:mod:`smms.plants.physics`);
+    ``fr`` = (b0, b1, c0, c1, s0, s1)."""
+    return (v0 - friction_torque(dq0, fr[0], fr[2], fr[4]),
+            v1 - friction_torque(dq1, fr[1], fr[3], fr[5]))
+
+
+@njit(cache=True, inline="always")
+def _rhs(s, p, w, u, e, g, continuous, fr, friction):
     """dS/dt of one agent as a 13-tuple: plant (eqs. (1)-(2) with τ + f + d), virtual system
     (eqs. (virtual_m_c), (virtual_si_c)), controller ((tol_c) held or (tol_event) continuous)
     and adaptation law θ̂̇ = Γ Yᵀ r.
 
-    ``s`` state (13), ``p`` parameters (θ (5), λ, κ, α, β, Γ, τ_max), ``w`` walls and
-    disturbance (pos, side, K, B per joint, amplitude (2)), ``u`` held inputs (τ (2), received
-    target (2), operator K (2), B (2), is-master), ``e`` stage inputs (env, F (2), ref (2), on).
+    ``s`` state (13), ``p`` parameters (θ (5), λ, κ, α, β, Γ, τ̄ (2): the effort bound per
+    joint), ``w`` walls and disturbance (pos, side, K, B per joint, amplitude (2)), ``u`` held
+    inputs (τ (2), received target (2), operator K (2), B (2), is-master), ``e`` stage inputs
+    (env, F (2), ref (2), on); with ``friction`` the plant's friction ``fr`` (b, c, s per
+    joint) acts too (the controller does not know it).
     """
     q0, q1, dq0, dq1, x0, x1, dx0, dx1, h0, h1, h2, h3, h4 = s
-    t0, t1, t2, t3, t4, lam, kappa, alpha, beta, gam, lim = p
+    t0, t1, t2, t3, t4, lam, kappa, alpha, beta, gam, lim, lim1 = p
     c1, c2, s2, c12 = trig_s(q0, q1)
     # the controller's τ (continuous, eq. (tol_event)) or the held τ(t_k) (eq. (tol_c)); the
     # regressor product is dead code for held torques and compiled away
@@ -182,7 +197,9 @@ def _rhs(s, p, w, u, e, g, continuous):
     f1 = w[9] * e[0] + _wall_1(q1, dq1, w[4], w[5], w[6], w[7]) + on * (
         e[2] + u[5] * (e[4] - q1) - u[7] * dq1)
     v0 = min(max(v0, -lim), lim) + f0
-    v1 = min(max(v1, -lim), lim) + f1
+    v1 = min(max(v1, -lim1), lim1) + f1
+    if friction:
+        v0, v1 = _friction_2(v0, v1, dq0, dq1, fr)
     dd0, dd1 = forward_dynamics_s(t0, t1, t2, t3, t4, c1, c2, s2, c12, dq0, dq1, v0, v1, g)
     w0, w1, w2, w3, w4 = adaptation_law_s(c1, c2, s2, c12, dq0, dq1, a0, a1, b0, b1, r0, r1,
                                           gam, g)
@@ -240,7 +257,7 @@ def load_state(ag, j, L):  # noqa: N803
 
 
 @njit(cache=True, inline="always")
-def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous):  # noqa: N803
+def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous, friction):  # noqa: N803
     """RK4 step and step-end outputs of the agent at flat index j (row 0) with L lanes.
 
     ``tgt`` = (master's target (2), received master value (2)): a slave's target is the
@@ -251,7 +268,9 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous):  # noqa: N803
     gn = j + R_GAIN * L
     p = (ag[t], ag[t + L], ag[t + 2 * L], ag[t + 3 * L], ag[t + 4 * L],
          ag[gn + G_LAM * L], ag[gn + G_KAPPA * L], ag[gn + G_ALPHA * L], ag[gn + G_BETA * L],
-         ag[gn + G_GAMMA * L], ag[gn + G_TAUMAX * L])
+         ag[gn + G_GAMMA * L], ag[j + R_PHYS * L], ag[j + (R_PHYS + 1) * L])
+    ph = j + (R_PHYS + NQ) * L
+    fr = (ag[ph], ag[ph + L], ag[ph + 2 * L], ag[ph + 3 * L], ag[ph + 4 * L], ag[ph + 5 * L])
     wl = j + R_WALL * L
     w = (ag[wl], ag[wl + L], ag[wl + 2 * L], ag[wl + 3 * L], ag[wl + 4 * L], ag[wl + 5 * L],
          ag[wl + 6 * L], ag[wl + 7 * L], ag[wl + 8 * L], ag[wl + 9 * L])
@@ -262,10 +281,10 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous):  # noqa: N803
     u = (ag[j + R_TAU * L], ag[j + (R_TAU + 1) * L], tg0, tg1, opk[0], opk[1], opk[2], opk[3],
          master)
     half = 0.5 * dt
-    k1 = _rhs(s, p, w, u, e0, g, continuous)
-    k2 = _rhs(_axpy(s, half, k1), p, w, u, e1, g, continuous)
-    k3 = _rhs(_axpy(s, half, k2), p, w, u, e1, g, continuous)
-    k4 = _rhs(_axpy(s, dt, k3), p, w, u, e2, g, continuous)
+    k1 = _rhs(s, p, w, u, e0, g, continuous, fr, friction)
+    k2 = _rhs(_axpy(s, half, k1), p, w, u, e1, g, continuous, fr, friction)
+    k3 = _rhs(_axpy(s, half, k2), p, w, u, e1, g, continuous, fr, friction)
+    k4 = _rhs(_axpy(s, dt, k3), p, w, u, e2, g, continuous, fr, friction)
     n = _rk4(s, k1, k2, k3, k4, dt)
     for c in range(NS):
         ag[j + c * L] = n[c]
@@ -294,29 +313,44 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous):  # noqa: N803
 # The block loops start at 0 so that LLVM knows every index is non-negative (Numba's
 # negative-index wraparound then folds away and the lane accesses stay contiguous).
 @njit(**_KERNEL)
-def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous):
+def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False):
     """Advance the agents of the first ``nblk`` blocks one step, 4 lanes per block.
 
     ``e0, e1, e2`` are the stage inputs at t, t + dt/2, t + dt (:data:`NSTAGE` each),
     ``opk`` the operator's (K0, K1, B0, B1), ``tgt`` the targets (see :func:`_lane`);
-    ``continuous`` selects eq. (tol_event) (etcom) over the held torque of eq. (tol_c).
+    ``continuous`` selects eq. (tol_event) (etcom) over the held torque of eq. (tol_c);
+    ``friction`` adds the plant's friction (rows ``R_PHYS``; a separate loop, so the ideal
+    plant's loop is the one compiled before).
     """
+    if friction:
+        for b in range(nblk):
+            for k in range(LANES_SMALL):
+                _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt,
+                      g, continuous, True)
+        return
     for b in range(nblk):
         for k in range(LANES_SMALL):
             _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt, g,
-                  continuous)
+                  continuous, False)
 
 
 @njit(**_KERNEL)
-def step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous):
+def step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False):
     """As :func:`step_lanes4`, 8 lanes per block."""
+    if friction:
+        for b in range(nblk):
+            for k in range(LANES):
+                _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g,
+                      continuous, True)
+        return
     for b in range(nblk):
         for k in range(LANES):
-            _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g, continuous)
+            _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g, continuous,
+                  False)
 
 
 @njit(cache=True, parallel=True)
-def step_lanes8_par(ag, nblk, nchunk, e0, e1, e2, opk, tgt, dt, g, continuous):
+def step_lanes8_par(ag, nblk, nchunk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False):
     """As :func:`step_lanes8` over ``nblk`` blocks cut into ``nchunk`` contiguous chunks
     that Numba's threads share (many agents). Each chunk is a view starting at its first
     block, so the vectorized serial kernel runs on it unchanged."""
@@ -324,4 +358,14 @@ def step_lanes8_par(ag, nblk, nchunk, e0, e1, e2, opk, tgt, dt, g, continuous):
         lo = c * nblk // nchunk
         hi = (c + 1) * nblk // nchunk
         step_lanes8(ag[lo * (NR * LANES):hi * (NR * LANES)], hi - lo, e0, e1, e2, opk, tgt,
-                    dt, g, continuous)
+                    dt, g, continuous, friction)
+
+
+@njit(cache=True)
+def friction_on(ag, lg, A):  # noqa: N803
+    """Whether any agent's friction rows (b or c, ``R_PHYS``) are non-zero (2**lg lanes)."""
+    for k in range(A):
+        for r in range(R_PHYS + NQ, R_PHYS + 3 * NQ):
+            if ag[index(lg, k, r)] != 0.0:
+                return True
+    return False

@@ -195,7 +195,22 @@ def _agent_columns(sc: Scenario, wallp: np.ndarray) -> dict[int, np.ndarray]:
     cols.update({La.R_WALL + c: wallp[c] for c in range(La.NWALLP)})
     cols.update({La.R_OFF + j: sc.offsets[:, j] for j in range(sc.n)})
     cols[La.R_MASTER] = (np.arange(A) == 0).astype(float)
+    cols.update(_physics_rows(sc))
     return cols
+
+
+def _physics_rows(sc: Scenario) -> dict[int, np.ndarray]:
+    """The lanes' ``R_PHYS`` rows (:mod:`smms.sim.lanes`): effort bound τ̄ = min(τ_max, effort
+    limit) and friction b, c, s per joint (:mod:`smms.plants.physics`)."""
+    from smms.plants.physics import effort_bounds, friction_arrays
+
+    A = sc.N + 1
+    bound = effort_bounds(sc.data["plant"], None, A, La.NQ, sc.tau_max)
+    fric, _ = friction_arrays(sc.data["plant"], A, La.NQ)
+    rows = {La.R_PHYS + j: bound[:, j] for j in range(La.NQ)}
+    for c in range(3):
+        rows.update({La.R_PHYS + La.NQ * (1 + c) + j: fric[:, j, c] for j in range(La.NQ)})
+    return rows
 
 
 def _float_config(sc: Scenario) -> np.ndarray:
@@ -237,7 +252,9 @@ def _int_config(sc: Scenario, opkind: int, wallp: np.ndarray, lanes: int,
     icfg[E.I_OPKIND] = opkind
     icfg[E.I_DKF] = sc.forward.code
     icfg[E.I_DKB] = sc.backward.code
-    icfg[E.I_SATURATE] = int(sc.tau_max is not None)
+    bound = _physics_rows(sc)
+    icfg[E.I_SATURATE] = int(any(bool(np.any(np.isfinite(bound[La.R_PHYS + j])))
+                                 for j in range(La.NQ)))
     icfg[E.I_NAGENTS] = A
     icfg[E.I_FORCES] = int(opkind != OPK_NONE or bool(np.any(wallp[8:] != 0)))
     icfg[E.I_NU_UNIFORM] = int(np.all(sc.nu == sc.nu[0]))
