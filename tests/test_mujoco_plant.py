@@ -214,10 +214,15 @@ def test_mujoco_effort_limit_and_sensor():
                                    "plant.sensor": {"counts_per_rev": 4096}})
     kern = AgentKernels(sc)
     kern.initialize([1])  # a slave: no operator force on top of sat(τ)
-    kern.step(0, [1])
     robot = kern.plant(1)
-    assert np.all(np.abs(robot.data.qfrc_applied) <= 0.5 + 1e-12)
-    assert np.max(np.abs(kern.tau(1))) > 0.5  # the controller asked for more
+    asked = 0.0
+    for n in range(100):  # the unsupported arm sags, the controller pushes back
+        kern.step(n, [1])
+        assert np.all(np.abs(robot.data.qfrc_applied) <= 0.5 + 1e-12)
+        kern.step_end([1])
+        kern.take_update(1)
+        asked = max(asked, float(np.max(np.abs(kern.tau(1)))))
+    assert asked > 0.5  # the controller asked for more than the plant applied
     q, _ = robot.read()
     quantum = 2 * np.pi / 4096
     assert np.allclose(q / quantum, np.round(q / quantum), atol=1e-9, rtol=0)

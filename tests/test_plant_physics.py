@@ -22,12 +22,12 @@ G = 9.81
 SHORT = {"duration": 0.3, "operator": {"kind": "none"}}
 
 
-def _planar2_pair(extra: dict):
+def _planar2_pair(extra: dict, scheme: str = "etc"):
     """paper-etc (θ̂ = θ, Γ = 0) on the closed-form engine and as a DH chain, both with the
     ``[plant]`` keys ``extra``."""
     from test_chain import _planar2_dh
 
-    sc = load_scenario("paper-etc", {"duration": 1.0, "gains.theta0": "true",
+    sc = load_scenario("paper-etc", {"duration": 1.0, "gains.theta0": "true", "scheme": scheme,
                                      "gains.Gamma": 0.0, "formation.radius": 0.0})
     raw = sc.data
     arms = [raw["plant"]["master"], *raw["plant"]["slaves"]]
@@ -44,17 +44,19 @@ def _planar2_pair(extra: dict):
         simulate(from_dict({**base, "plant": plant_g}))
 
 
-@pytest.mark.parametrize("extra", [
-    {"friction": {"viscous": [0.3, 0.1], "coulomb": 0.2, "smoothing": 0.05}},
-    {"effort_limit": [2.0, 0.5]},
+@pytest.mark.parametrize("extra,scheme", [
+    ({"friction": {"viscous": [0.3, 0.1], "coulomb": 0.2, "smoothing": 0.05}}, "etc"),
+    # saturation: periodic updates, since under etc a saturated loop flips events on rounding
+    # differences (1e-15 at t = 0.1 s grew to 3e-10 at 0.2 s and an event apart by 0.3 s)
+    ({"effort_limit": [2.0, 0.5]}, "periodic"),
 ])
-def test_friction_and_saturation_agree_across_engines(extra):
+def test_friction_and_saturation_agree_across_engines(extra, scheme):
     """Friction and per-joint saturation, implemented once per engine, give the same closed
     loop (events exactly, states to 1e-9) — and change it (they are not ignored)."""
-    rc, rg = _planar2_pair(extra)
+    rc, rg = _planar2_pair(extra, scheme)
     assert rc.summary["control_updates"] == rg.summary["control_updates"]
     assert np.allclose(rc.final_state[:, :8], rg.final_state[:, :8], atol=1e-9, rtol=0)
-    ideal, _ = _planar2_pair({})
+    ideal, _ = _planar2_pair({}, scheme)
     assert np.max(np.abs(ideal.final_state[:, :8] - rc.final_state[:, :8])) > 1e-6
     if "effort_limit" in extra:
         assert np.all(np.abs(rg.tau[:, :, 1]) <= 0.5 + 1e-15)
@@ -148,7 +150,7 @@ def test_limit_books_and_joint_stops(tmp_path):
                          "width": 0.5}}
     free = simulate(load_scenario("ur5-etc", over))
     books = free.summary["plant"]["limits"]
-    entry = books["master"]["shoulder_pan_joint"]["position"]
+    entry = books["m"]["shoulder_pan_joint"]["position"]
     assert entry["steps"] > 10 and 0.1 < entry["first"] < 0.6
     assert np.max(free.q[:, 0, 0]) > 0.6
     stops = {"stiffness": 1e4, "damping": 50.0}

@@ -233,6 +233,18 @@ def _coverage_scenarios() -> list[dict]:
     chain["plant"] = {"model": "ur5", "gravity": 9.81, "master": {"q0": [0.0] * 6},
                       "slave": {"count": 3, "q0": [0.1] * 6}}
     out.append(chain)
+    # the plant's unmodelled physics: plant level and per arm, in both arm forms
+    fric, sens = {"viscous": 0.1, "coulomb": 0.1, "smoothing": 0.05}, {"noise": 1e-5}
+    phys = copy.deepcopy(chain)
+    phys["plant"].update(friction=fric, sensor=sens, joint_stops={"stiffness": 500.0})
+    phys["plant"]["master"].update(friction=fric, sensor=sens)
+    phys["plant"]["slave"].update(friction=fric, sensor=sens)
+    out.append(phys)
+    listed = copy.deepcopy(phys)
+    del listed["plant"]["slave"]
+    listed["plant"]["slaves"] = [{"q0": [0.1] * 6, "friction": fric, "sensor": sens},
+                                 {"q0": [0.2] * 6}]
+    out.append(listed)
     return out
 
 

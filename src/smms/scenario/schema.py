@@ -413,4 +413,7 @@ def schema_keys(schema: dict, prefix: str = "") -> dict[str, set[str]]:
     items = schema.get("items")
     if isinstance(items, dict) and "properties" in items:
         out.update(schema_keys(items, f"{prefix}[]"))
+    for alt in schema.get("anyOf", []):  # a value that may be a table (plant.joint_stops)
+        if isinstance(alt, dict) and "properties" in alt:
+            out.update(schema_keys(alt, prefix))
     return out
