@@ -91,8 +91,8 @@ def panda() -> dict:
 
 
 def mujoco() -> dict:
-    from smms.agents import run_local
     from smms.scenario import load_scenario
+    from smms.sim.agents import run_local
     from smms.simulate import simulate
 
     n, over = 6, {"duration": 2.0}

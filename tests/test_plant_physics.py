@@ -83,7 +83,7 @@ def test_effort_limit_urdf_and_per_arm_friction():
     sc = load_scenario("panda-etc", {"duration": 0.01, "plant.effort_limit": "urdf",
                                      "plant.friction": {"coulomb": 0.1},
                                      "plant.slaves.1.friction": {"viscous": [0.5] * 7}})
-    from smms.chain_run import build_chain_state
+    from smms.sim.build import build_chain_state
 
     pl = build_chain_state(sc).agp.plant
     np.testing.assert_array_equal(pl.effort[0], [87.0] * 4 + [12.0] * 3)
@@ -162,7 +162,7 @@ def test_limit_books_and_joint_stops(tmp_path):
 def test_sensor_quantizes_and_is_reproducible():
     """The controller reads an encoder's q: quantized to 2π/n_c and noisy, the same for the
     same seed, different for another; the plant's own state is not quantized."""
-    from smms.chain_run import build_chain_state
+    from smms.sim.build import build_chain_state
     from smms.simulate import run_state
 
     counts = 2**12

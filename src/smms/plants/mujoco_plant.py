@@ -22,7 +22,7 @@ parameters θ (so the payload of ``payload_mass`` / ``payload_com`` is in the la
   friction c as its ``frictionloss`` (MuJoCo's dry-friction constraint: the same level c,
   not the smoothed c tanh(q̇/s) of the smms plant, so the two agree to the smoothing), joint
   stops as two-sided soft joint limits (the walls' conversion below); effort limits are the
-  sat(τ) of :func:`smms.chain_agent.measured_input` before the torque is written (the input
+  sat(τ) of :func:`smms.sim.chain_agent.measured_input` before the torque is written (the input
   also carries the operator's and the disturbance's torques, which a motor limit must not
   clip), and the sensor model is :meth:`MujocoPlant.read` (q quantized and noisy with
   :func:`smms.plants.physics.measure`, the same counter-based stream as the smms model);

@@ -1,9 +1,9 @@
 r"""Unmodelled physics of the plant: what a lab's arm adds to the paper's eqs. (1)-(2).
 
 The controller and its model θ̂ stay ignorant of all of it: these terms act in the plant only
-(both engines, :mod:`smms.lanes` for planar2 and :mod:`smms.chain_agent` for serial chains, and
-the MuJoCo plant). Off (the default), every term is skipped and runs are bit-identical to the
-ideal plant.
+(both engines, :mod:`smms.sim.lanes` for planar2 and :mod:`smms.sim.chain_agent` for serial
+chains, and the MuJoCo plant). Off (the default), every term is skipped and runs are
+bit-identical to the ideal plant.
 
 ==================  ========================================================================
 symbol              meaning (per agent k and joint j; scenario key)
@@ -23,7 +23,8 @@ The plant is M q̈ + C q̇ + G = sat(τ) + f − τ_f(q̇) + τ_stop(q, q̇).
 The smoothed Coulomb term c tanh(q̇/s) has slope c/s at rest: near q̇ = 0 it is a viscous term
 of coefficient c/s, a fast mode −(b + c/s)/M_jj that RK4 integrates only when dt (b + c/s)/M_jj
 stays inside its stability interval (|z| ≤ 2.78 on the negative real axis); the pre-run
-step-size check (:mod:`smms.stiffness`) includes it and names the dt or smoothing that works.
+step-size check (:mod:`smms.scenario.stiffness`) includes it and names the dt or smoothing
+that works.
 
 References
 ----------

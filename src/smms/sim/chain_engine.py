@@ -44,6 +44,7 @@ from smms.laws.triggers import (
     periodic_due,
 )
 from smms.numerics import NO_REFCOUNT
+from smms.plants.physics import count_violations, sense
 from smms.sim.books import (
     EV_CONTROL,
     S_BADAGENT,
@@ -80,7 +81,6 @@ from smms.sim.chain_agent import (  # noqa: F401 - the per-agent kernels, re-exp
     step_end_outputs,
     take_update,
 )
-from smms.plants.physics import count_violations, sense
 
 __all__ = ["initialize", "run_chunk", "agent_step", "step_end_outputs"]
 
