@@ -1,10 +1,10 @@
 """Test-session setup: compile (or load) the compiled kernels once before any test runs.
 
-Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) the controller process
-compiles every kernel family at session start, before the workers exist; the workers then load
-Numba's on-disk cache instead of compiling the same kernels twice at once, and no two processes
-race to write it.
-Without xdist the same warm-up runs in the one test process.
+Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) the controller compiles
+every kernel family at session start, before the workers exist, one process per family at once
+(Numba writes each cache file atomically); the workers then load Numba's on-disk cache instead
+of compiling the same kernels twice each. Without xdist the warm-up runs in the one test
+process.
 """
 
 from __future__ import annotations
@@ -22,20 +22,48 @@ settings.register_profile("smms", deadline=None)
 settings.load_profile("smms")
 
 
-def _warm_kernels() -> None:
-    """Load or compile the planar2 engine (both loops), the batch kernel, the chain engine
-    and the per-agent kernels of the live nodes (planar2 lanes and chains)."""
-    from smms.batch import _warm_kernel
-    from smms.scenario import load_scenario
-    from smms.sim.agents import run_local
-    from smms.simulate import simulate, warm_up
+#: the kernel families, each warmed (loaded, or compiled into Numba's cache) by one snippet
+WARM_FAMILIES = {
+    "planar2 engine, batch kernel": (
+        "from smms.batch import _warm_kernel\n"
+        "from smms.scenario import load_scenario\n"
+        "from smms.simulate import warm_up\n"
+        "for scheme in ('etc', 'etcom'):\n"
+        "    warm_up(load_scenario('paper-etc', {'duration': 0.002, 'scheme': scheme}))\n"
+        "_warm_kernel()\n"),
+    "chain engine": (
+        "from smms.scenario import load_scenario\n"
+        "from smms.simulate import simulate\n"
+        "simulate(load_scenario('ur5-etc', {'duration': 0.002}))\n"),
+    "per-agent kernels (live nodes)": (
+        "from smms.scenario import load_scenario\n"
+        "from smms.sim.agents import run_local\n"
+        "for preset in ('paper-etc', 'ur5-etc'):\n"
+        "    run_local(load_scenario(preset, {'duration': 0.002}))\n"),
+}
 
-    for scheme in ("etc", "etcom"):
-        warm_up(load_scenario("paper-etc", {"duration": 0.002, "scheme": scheme}))
-    _warm_kernel()
-    simulate(load_scenario("ur5-etc", {"duration": 0.002}))
-    for preset in ("paper-etc", "ur5-etc"):
-        run_local(load_scenario(preset, {"duration": 0.002}))
+
+def _warm_kernels(parallel: bool) -> None:
+    """Load or compile every kernel family: the planar2 engine (both loops) and the batch
+    kernel, the chain engine, the live nodes' per-agent kernels. ``parallel``: one process
+    per family at once (Numba writes its cache files atomically), else in this process."""
+    if not parallel:
+        for code in WARM_FAMILIES.values():
+            exec(compile(code, "<warm-up>", "exec"), {})
+        return
+    import subprocess
+    import sys
+
+    procs = {name: subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
+                                    stderr=subprocess.PIPE, text=True)
+             for name, code in WARM_FAMILIES.items()}
+    failed = []
+    for name, proc in procs.items():
+        _out, err = proc.communicate(timeout=1800)
+        if proc.returncode != 0:
+            failed.append(f"{name}: exit {proc.returncode}\n{err[-2000:]}")
+    if failed:
+        raise RuntimeError("warming the compiled kernels failed:\n" + "\n".join(failed))
 
 
 #: test modules that start live processes or time real-time loops: one xdist group, so that at
@@ -56,12 +84,12 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 def pytest_sessionstart(session: pytest.Session) -> None:
     if os.environ.get("PYTEST_XDIST_WORKER") is None:  # the controller, or a plain run
-        _warm_kernels()
+        _warm_kernels(parallel=session.config.getoption("numprocesses", None) is not None)
 
 
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_engine():
-    # in a worker: load what the controller compiled, so the first test's time is its own
-    if os.environ.get("PYTEST_XDIST_WORKER") is not None:
-        _warm_kernels()
+    # load what was compiled (in this process, or by the controller's warm-up processes), so
+    # that the first test's time is its own
+    _warm_kernels(parallel=False)
     yield
