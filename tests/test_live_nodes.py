@@ -37,19 +37,23 @@ from smms.live.transport import Transport  # noqa: E402
 from smms.scenario import load_scenario  # noqa: E402
 from smms.simulate import simulate  # noqa: E402
 
-TIMEOUT = 40.0
+TIMEOUT = 90.0  # node start-up takes 20–40 s at load 20 on this 2-core machine
 
 
-def _same_as_run(res, preset: str, over: dict) -> None:
-    """The live result equals smms run's: events, transmissions, picks, every state bit."""
+def _same_as_run(res, preset: str, over: dict, allow: tuple[str, ...] = ()) -> None:
+    """The live result equals smms run's: events, transmissions, picks, every state bit;
+    status ok (or degraded by health entries of the ``allow`` kinds only)."""
     e = simulate(load_scenario(preset, over))
     s = res.summary
-    assert s["status"] == "ok"
+    assert [h["kind"] for h in s["health"] if h["kind"] not in allow] == [], s["health"]
+    assert s["status"] == ("degraded" if s["health"] else "ok")
     for f in ("control_updates", "transmissions", "tod_picks", "final_sync_error",
               "sync_error_rms", "min_inter_event", "theta_error_final", "steps"):
         assert s[f] == e.summary[f], f
     assert np.array_equal(res.final_state, e.final_state)
     assert np.array_equal(res.q, e.q) and np.array_equal(res.sync_max, e.sync_max)
+    for f in ("t", "agent", "kind", "slave"):  # the event log, row by row in the engine's order
+        assert np.array_equal(res.events[f], e.events[f]), f
 
 
 def _run_through(live: LiveRun):
@@ -214,7 +218,7 @@ def test_lockstep_etcom_with_attack_traffic_equals_smms_run(tmp_path):
     finally:
         live.close()
     res = live.result()
-    _same_as_run(res, "paper-etcom", over)
+    _same_as_run(res, "paper-etcom", over, allow=("rejected",))  # the injected packets
     assert inj.injected["data"] > 50 and inj.injected["control"] > 50
     rej = res.summary["live"]["rejected"]
     assert rej.get("forged", 0) > 0 and rej.get("truncated", 0) > 0
@@ -243,7 +247,11 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
     live = LiveRun("paper-etc", sets, nodes_dir=tmp_path / "nodes", timeout=TIMEOUT)
     res = _run_through(live)
     s = res.summary
-    assert s["status"] == "ok"
+    # a loaded machine may miss > 1 % of a loop's deadlines or starve the netem: then
+    # degraded, saying so
+    assert {h["kind"] for h in s["health"]} <= {"deadline_misses", "slave_absent", "netem_lag"}, \
+        s["health"]
+    assert s["status"] == ("degraded" if s["health"] else "ok")
     assert s["final_sync_error"] < 0.8 * s["sync_error_initial"]
     lv = s["live"]
     assert lv["mode"] == "realtime"
@@ -400,8 +408,10 @@ def test_a_node_that_dies_fails_the_clock_at_once(tmp_path, lockstep):
         p.send_signal(signal.SIGTERM)
         p.wait(10)
         t0 = time.monotonic()
-        with pytest.raises(RuntimeError, match=r"live node slave2 exited with code -15"):
-            live.run_clock()
+        live.run_clock()  # a lost node: failed at once, the others stopped safely
         assert time.monotonic() - t0 < 10.0
+        assert live.failed and "slave2" in live.failed
+        lost = [h for h in live.health if h["kind"] == "node_lost"]
+        assert lost and lost[0]["node"] == "slave2" and lost[0]["severity"] == "failed"
     finally:
         live.close()

@@ -180,7 +180,11 @@ def test_realtime_delay_change_and_pause(tmp_path):
         live.wait(TIMEOUT)
         res = live.result()
     s = res.summary
-    assert s["status"] == "ok" and s["steps"] == sc.n_steps
+    # a loaded machine may miss > 1 % of a loop's deadlines or starve the netem: degraded,
+    # saying so (docs/live.md, Faults and safety); nothing else may degrade it
+    assert {h["kind"] for h in s["health"]} <= {"deadline_misses", "netem_lag",
+                                                 "slave_absent"}, s["health"]
+    assert s["status"] == ("degraded" if s["health"] else "ok") and s["steps"] == sc.n_steps
     assert s["live"]["paused"]["pauses"] == 1 and s["live"]["paused"]["seconds"] >= 0.9
     reps = read_reports(tmp_path / "nodes")
     net = reps["netem"]

@@ -140,7 +140,8 @@ def start_live_console(live: Any, *, port: int = 0):
         raise ValueError("start_live_console: start the LiveRun first (its session is closed)")
     feed = LiveFeed(live.sc, live.run_name, live.key, live.tr,
                     recording=bool(getattr(live, "record", True)))
-    cmds = Commands(live.tr, live.run_name, live.key, n=live.sc.n, N=live.sc.N)
+    cmds = Commands(live.tr, live.run_name, live.key, n=live.sc.n, N=live.sc.N,
+                    ready=getattr(live, "command_refusal", None))
     return ConsoleServer(feed, cmds, port=port).start()
 
 

@@ -38,7 +38,7 @@ from typing import Any
 PROTOCOL_VERSION = 1
 MAC_BYTES = 32
 MAX_PACKET = 65536
-COMMANDS = ("target", "network", "trigger", "protocol", "slave", "pause", "record")
+COMMANDS = ("target", "network", "trigger", "protocol", "slave", "pause", "record", "estop")
 
 
 class CommandError(ValueError):
@@ -101,13 +101,13 @@ def validate(obj: Any, *, n: int | None = None, N: int | None = None) -> dict[st
                "network": {"channel", "delay_bound", "loss"},
                "trigger": {"sigma", "c_m", "c_s"}, "protocol": {"protocol"},
                "slave": {"slave", "action"}, "pause": {"paused"},
-               "record": {"recording"}}[cmd]
+               "record": {"recording"}, "estop": {"engaged"}}[cmd]
     extra = set(obj) - allowed - {"cmd", "v", "seq", "t"}
     if extra:
         raise CommandError(f"{cmd}: unknown field(s) {', '.join(sorted(extra))}")
     out: dict[str, Any] = {"cmd": cmd}
     need = {"target": ("q",), "protocol": ("protocol",), "slave": ("slave", "action"),
-            "pause": ("paused",), "record": ("recording",)}.get(cmd, ())
+            "pause": ("paused",), "record": ("recording",), "estop": ("engaged",)}.get(cmd, ())
     for f in need:
         if f not in obj:
             raise CommandError(f"{cmd}: field {f!r} is required")
@@ -150,6 +150,8 @@ def validate(obj: Any, *, n: int | None = None, N: int | None = None) -> dict[st
         out.update(slave=i, action=obj["action"])
     elif cmd == "pause":
         out["paused"] = _bool(obj, "paused")
+    elif cmd == "estop":  # every robot node: safe hold (true) / an explicit resume (false)
+        out["engaged"] = _bool(obj, "engaged")
     else:
         out["recording"] = _bool(obj, "recording")
     return out
@@ -246,9 +248,12 @@ class Commands:
     """
 
     def __init__(self, transport: Any, run: str, key: Any, *, n: int | None = None,
-                 N: int | None = None) -> None:  # noqa: N803
+                 N: int | None = None, ready: Any = None) -> None:  # noqa: N803
         self.transport = transport
         self.run = run
+        #: ``ready()`` → None, or why no command can be taken yet (the run has not started:
+        #: the nodes may not be subscribed, so a command would vanish); refused, not sent
+        self.ready = ready
         self._key = key
         self.n, self.N = n, N
         self._seq = time.time_ns() // 1000
@@ -267,6 +272,9 @@ class Commands:
             If :func:`validate` refuses it (nothing is published).
         """
         body = validate(command, n=self.n, N=self.N)
+        why = self.ready() if self.ready is not None else None
+        if why:
+            raise CommandError(f"{body['cmd']}: refused: {why}")
         with self._lock:
             self._seq += 1
             body = {"v": PROTOCOL_VERSION, **body, "seq": self._seq, "t": time.time()}

@@ -4,7 +4,9 @@ r"""Command line of the live runtime: ``smms live`` (every node on this machine)
 ``add_live_commands(subparsers)`` registers both on the main parser's subparsers;
 ``python -m smms.live`` runs the same commands today.
 
-Exit codes follow ``smms run``: 0 ok, 1 error, 2 usage, 3 diverged, 130 interrupted.
+Exit codes follow ``smms run``: 0 ok, 1 error or a ``failed`` run, 2 usage, 3 diverged,
+4 a ``degraded`` run (docs/live.md, "Faults and safety"), 130 interrupted (Ctrl-C), 143
+terminated (SIGTERM).
 """
 
 from __future__ import annotations
@@ -16,6 +18,21 @@ import tempfile
 from pathlib import Path
 
 EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
+
+from smms.live.outcome import (  # noqa: E402 - after the exit codes it shares
+    EXIT_TERMINATED,
+    STATUS_EXIT,
+    Terminated,
+    certify_summary,
+    cmd_merge,
+    command_lines,  # noqa: F401 - re-exported (smms.live.cli's summary lines)
+    ended,
+    health_lines,  # noqa: F401 - re-exported
+    human_summary,
+    kept_line,
+    on_sigterm,
+    scheduling_lines,  # noqa: F401 - re-exported
+)
 
 
 def _parse_slaves(text: str) -> tuple[int, ...]:
@@ -77,6 +94,12 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="real time: SCHED_FIFO priority of each node's control loop (1-99; "
                         "0: normal scheduling; default 10; without the permission the node "
                         "runs normally and its report says so; docs/realtime.md)")
+    p.add_argument("--watchdog", type=float, default=None, metavar="S",
+                   help="real time: a robot node whose inputs are silent this long enters a "
+                        "safe hold (default max(0.5, 5h + the larger delay bound); 0: off)")
+    p.add_argument("--catch-up", default="skip", choices=("skip", "burst"),
+                   help="real time: a loop that fell behind skips the missed steps (integrated "
+                        "silently, no message; default) or runs them back to back (burst)")
     p.add_argument("--rt-others-priority", default=5,
                    type=_int_in("--rt-others-priority", 0, 99,
                                 "a SCHED_FIFO priority; 0: off"), metavar="Q",
@@ -124,11 +147,28 @@ def add_live_commands(subparsers) -> None:
                     help="group K slaves in one process (default 1)")
     lv.add_argument("--run", default=None, metavar="NAME",
                     help="run name in the key expressions (default live<pid>)")
+    lv.add_argument("--max-miss", type=float, default=0.01, metavar="F",
+                    help="a loop missing more than this fraction of its deadlines makes the "
+                         "run degraded (default 0.01)")
     lv.set_defaults(func=cmd_live)
+
+    mg = subparsers.add_parser("merge", help="rebuild a live run's summary and result from "
+                                              "its node files (also of a crashed run)")
+    mg.add_argument("nodes_dir", metavar="NODES_DIR", help="the run's node files (nodes/)")
+    mg.add_argument("--out", required=True, metavar="DIR", help="new result directory")
+    mg.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    mg.add_argument("--no-plots", action="store_true", help="do not write figures")
+    mg.add_argument("--max-miss", type=float, default=0.01, metavar="F",
+                    help="miss fraction above which a loop makes the run degraded")
+    mg.set_defaults(func=cmd_merge)
 
     nd = subparsers.add_parser("node", help="run one node of a live run (multi-machine use)")
     nd.add_argument("role", choices=("master", "slave", "gateway", "netem", "coordinator",
-                                     "ros2-bridge"))
+                                      "ros2-bridge", "estop"),
+                    help="a node, the coordinator, the ROS 2 bridge, or estop: send the signed "
+                         "e-stop command to a running run (--resume: leave the safe hold)")
+    nd.add_argument("--resume", action="store_true",
+                    help="estop: the explicit resume (every robot node leaves its safe hold)")
     nd.add_argument("scenario", nargs="?", default=None, help="preset name or TOML path")
     _common(nd)
     nd.add_argument("--run", required=True, metavar="NAME", help="run name (same on every node)")
@@ -159,6 +199,9 @@ def add_live_commands(subparsers) -> None:
     nd.add_argument("--record-epoch", type=float, default=None, metavar="EPOCH",
                     help="ros2 bags in lockstep: the epoch of run time 0 (real time: the "
                          "START epoch)")
+    nd.add_argument("--duration", type=_positive, default=None, metavar="S",
+                    help="run length in seconds (the scenario's duration key; the same on "
+                         "every node, which the HELLO fingerprint checks)")
     nd.add_argument("--paused-s", type=float, default=0.0, metavar="S",
                     help="real time: seconds the run has been paused before this node "
                          "joins (a restarted incarnation)")
@@ -177,6 +220,8 @@ def cmd_node(args) -> int:
     from smms.live.transport import TransportConfig, loopback
     from smms.scenario import ScenarioError
 
+    if args.duration is not None:
+        args.set = [*args.set, f"duration={args.duration!r}"]
     try:
         key = load_key(args.key_file)
         listen = tuple(args.listen) if args.listen is not None else \
@@ -187,6 +232,8 @@ def cmd_node(args) -> int:
             return _coordinate(args, key, tcfg)
         if args.role == "ros2-bridge":
             return _ros2_bridge(args, key, tcfg)
+        if args.role == "estop":
+            return _estop(args, key, tcfg)
         if args.role == "slave" and not args.slaves:
             return _err("--slaves: a slave node needs its slave indices (e.g. --slaves 2)")
         from smms.live.nodes import load_spec_scenario
@@ -199,7 +246,8 @@ def cmd_node(args) -> int:
                         paused_s=args.paused_s, rt_priority=args.rt_priority,
                         rt_others_priority=args.rt_others_priority, ros2=args.ros2,
                         ros2_max_force=args.ros2_max_force, ros2_watchdog=args.ros2_watchdog,
-                        record_format=args.record_format, record_epoch=args.record_epoch)
+                        record_format=args.record_format, record_epoch=args.record_epoch,
+                        catch_up=args.catch_up, watchdog=args.watchdog)
         if not spec.slave_processes:
             spec.slave_processes = load_spec_scenario(spec).N
         sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
@@ -227,6 +275,36 @@ def _ros2_bridge(args, key, tcfg) -> int:
     return EXIT_OK
 
 
+def _estop(args, key, tcfg) -> int:
+    """``smms node estop --run NAME``: publish the signed ``estop`` command (every robot
+    node enters its safe hold at its next step; ``--resume`` leaves it)."""
+    import time
+
+    from smms.console.commands import Commands
+    from smms.live.transport import Transport
+
+    if args.mode == "peer" and args.listen is None:
+        tcfg = type(tcfg)(listen=(), connect=tcfg.connect, mode=tcfg.mode, gossip=tcfg.gossip)
+    with Transport(tcfg) as tr:
+        if tcfg.connect and not tr.wait_linked(len(tcfg.connect), args.timeout):
+            return _err(f"--connect: linked to {tr.linked()} of {len(tcfg.connect)} "
+                        f"endpoints ({', '.join(tcfg.connect)}) within {args.timeout:g} s "
+                        f"(listening on {', '.join(tcfg.listen) or 'nothing'})")
+        sender = Commands(tr, args.run, key)
+        sender.match_timeout = min(args.timeout, 5.0)
+        # sent 5 times over 0.2 s (each with its own sequence number; a node already in
+        # hold ignores the repeats): a subscriber whose route was still being set up gets
+        # one of them
+        body = sender.send({"cmd": "estop", "engaged": not args.resume})
+        for _ in range(4):
+            time.sleep(0.05)
+            sender.send({"cmd": "estop", "engaged": not args.resume})
+        time.sleep(0.5)  # let the packets leave before the session closes
+    sys.stderr.write(f"smms node estop: {'resume' if args.resume else 'e-stop'} sent to run "
+                     f"{args.run} at {body['t']:.3f} (seq {body['seq']})\n")
+    return EXIT_OK
+
+
 def _coordinate(args, key, tcfg) -> int:
     """The clock of a multi-machine run: lockstep steps, or the real-time START; the
     console's ``pause`` holds it (``slave`` is refused: the nodes run on other machines)."""
@@ -248,7 +326,11 @@ def _coordinate(args, key, tcfg) -> int:
     keys = Keys(args.run)
     pause = PauseState()
     done = threading.Event()
+    from smms.live.clocksync import ClockServer, run_fingerprint
+
+    fp = run_fingerprint(sc)
     with Transport(tcfg) as tr:
+        clock = None if args.lockstep else ClockServer(tr, keys, key)
         ops = CommandInbox(key, {"pause": pause.handle, "slave": lambda c: "remote"},
                            n=sc.n, N=sc.N, name="coordinator")
         ops.subscribe(tr, args.run)
@@ -260,15 +342,23 @@ def _coordinate(args, key, tcfg) -> int:
         applier = threading.Thread(target=apply_commands, daemon=True)
         applier.start()
         sys.stderr.write(f"smms coordinator: run {args.run}, waiting for {', '.join(names)}\n")
+        from smms.live.clock import fifo_process
+
+        sched, _undo = fifo_process(args.rt_priority)  # the clock's and router's threads too
+        if sched["refused"]:
+            sys.stderr.write(f"smms coordinator: --rt-priority refused: "
+                             f"{'; '.join(sched['refused'])}\n")
         try:
             if args.lockstep:
                 st = pausable_coordinator(pause.resumed, tr, keys, key, ids,
-                                          timeout=args.timeout,
-                                          settle=0.3).run(lockstep_steps(sc.n_steps))
+                                          timeout=args.timeout, settle=0.3, fingerprint=fp,
+                                          names=dict(zip(ids, names, strict=True))
+                                          ).run(lockstep_steps(sc.n_steps))
                 sys.stderr.write(f"smms coordinator: {st.steps} lockstep steps in "
                                  f"{st.wall_time_s:.1f} s\n")
             else:
-                t0 = announce_start(tr, keys, key, ids, timeout=args.timeout)
+                t0 = announce_start(tr, keys, key, ids, timeout=args.timeout, fingerprint=fp,
+                                    names=dict(zip(ids, names, strict=True)))
                 sys.stderr.write(f"smms coordinator: started at epoch {t0:.3f}\n")
                 while not pause.resumed.is_set() or \
                         time.time() < t0 + sc.duration + 0.5 + pause.total():
@@ -276,6 +366,8 @@ def _coordinate(args, key, tcfg) -> int:
         finally:
             done.set()
             applier.join(1.0)
+            if clock is not None:
+                clock.close()
         rep = ops.report()
         sys.stderr.write(f"smms coordinator: console commands applied {rep['applied']}, "
                          f"refused {rep['refused']}; paused {pause.pauses} times, "
@@ -284,24 +376,26 @@ def _coordinate(args, key, tcfg) -> int:
 
 
 def cmd_live(args) -> int:
-    """``smms live``: every node as a process on this machine; prints the summary."""
+    """``smms live``: every node as a process on this machine; prints the summary.
+
+    Ctrl-C (130) and SIGTERM (143) end it in any phase: the nodes stop cleanly (they close
+    their MCAP files and write their reports), the session key file and the temporary
+    directories are removed, and one line says what was kept."""
     import signal
 
     from smms.live.run import LiveRun
-    from smms.result import json_safe
     from smms.scenario import ScenarioError
 
     # Ctrl-C must stop the run even when this process was started with SIGINT ignored
     # (a background job); the handler raises KeyboardInterrupt, handled below
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, on_sigterm)
     overrides = list(args.set)
     if args.duration is not None:
         overrides.append(f"duration={args.duration!r}")
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
         return _err(f"--out {out}: exists and is not an empty directory")
-    nodes_dir = (out / "nodes") if out is not None else \
-        Path(tempfile.mkdtemp(prefix="smms-live-"))
     ros2 = bool(getattr(args, "ros2", False))
     node_args = ["--ros2", "--ros2-max-force", repr(args.ros2_max_force), "--ros2-watchdog",
                  repr(args.ros2_watchdog)] if ros2 else []
@@ -311,28 +405,55 @@ def cmd_live(args) -> int:
         import time
 
         node_args += ["--record-format", args.record_format, "--record-epoch", repr(time.time())]
+    live = None
     try:
-        dom = None
-        if ros2:
-            from smms.live.ros2 import domain_id
+        try:
+            dom = None
+            if ros2:
+                from smms.live.ros2 import domain_id
 
-            dom = domain_id(args.ros2_domain)
-        live = LiveRun(args.scenario or "paper-etc", overrides, lockstep=args.lockstep,
-                       nodes_dir=nodes_dir, slaves_per_process=args.slaves_per_process,
-                       absent_after=args.absent_after, run=args.run,
-                       record=not args.no_record, timeout=args.timeout,
-                       rt_priority=args.rt_priority,
-                       rt_others_priority=args.rt_others_priority, node_args=node_args)
-    except (ValueError, ScenarioError) as exc:
-        return _err(str(exc))
+                dom = domain_id(args.ros2_domain)
+            live = LiveRun(args.scenario or "paper-etc", overrides, lockstep=args.lockstep,
+                           nodes_dir=out / "nodes" if out is not None else Path("."),
+                           slaves_per_process=args.slaves_per_process,
+                           absent_after=args.absent_after, run=args.run,
+                           record=not args.no_record, timeout=args.timeout,
+                           rt_priority=args.rt_priority,
+                           rt_others_priority=args.rt_others_priority, node_args=node_args,
+                           max_miss=getattr(args, "max_miss", 0.01), catch_up=args.catch_up,
+                           watchdog=args.watchdog)
+        except (ValueError, ScenarioError) as exc:
+            return _err(str(exc))
+        if out is None:  # only now: a bad scenario leaves no temporary directory behind
+            live.nodes_dir = Path(tempfile.mkdtemp(prefix="smms-live-"))
+        return _drive(args, live, out, ros2=ros2, dom=dom)
+    except KeyboardInterrupt as exc:  # before the run's own handling (start-up)
+        if live is not None:
+            live.interrupt()
+            live.close()
+        return ended(live, out, exc)
+
+
+def _drive(args, live, out: Path | None, *, ros2: bool = False, dom=None) -> int:
+    """Start, run and stop ``live``; merge, write and print its result."""
+    from smms.result import json_safe
+
+    nodes_dir = live.nodes_dir
     if not args.json:
         sys.stderr.write(f"smms live: {len(live.specs)} node processes "
                          f"({', '.join(live.specs)}), "
                          f"{'lockstep' if live.lockstep else 'real time'}, run "
                          f"{live.run_name}, key fingerprint {live.key.fingerprint()}\n")
     console = bridge = ros = None
+    stop: KeyboardInterrupt | None = None
     try:
         live.start()
+        if not args.json:
+            from smms.live.transport import loopback
+
+            sys.stderr.write(f"smms live: e-stop from another terminal: smms node estop --run "
+                             f"{live.run_name} --key-file {live.key_file} --mode client "
+                             f"--connect {loopback(live.ports['coordinator'])}\n")
         if ros2:
             from smms.live.ros2 import start_ros2
 
@@ -355,10 +476,12 @@ def cmd_live(args) -> int:
             sys.stderr.flush()
         try:
             live.run_clock()
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
+            stop = exc
             live.interrupt()
         live.wait()
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        stop = exc
         bridge = _close_bridge(bridge)
         ros = _close_bridge(ros)
         live.interrupt()
@@ -373,9 +496,14 @@ def cmd_live(args) -> int:
             console.stop()
         _close_bridge(bridge)
         _close_bridge(ros)
+        live.close()  # idempotent: the key file and its directory are gone in every case
+    if stop is not None and live.t0 is None and not live.lockstep:
+        return ended(live, out, stop)  # stopped before START: nothing ran, nothing to merge
     try:
         res = live.result()
     except ValueError as exc:
+        if stop is not None or live.failed:
+            return ended(live, out, stop)
         return _err(f"{exc} (node logs in {nodes_dir})")
     if ros is not None:
         res.summary["live"]["ros2"] = ros.stats()
@@ -383,8 +511,14 @@ def cmd_live(args) -> int:
         from smms.live.ros2_bag import write_bag_metadata
 
         write_bag_metadata(nodes_dir)  # the node files as one ROS 2 bag (docs/ros2.md)
+    stopped = res.summary["status"] == "interrupted"
+    if stopped:  # Ctrl-C / SIGTERM: end now (no LMI solve, no figures)
+        res.summary["certified"] = {"certified": None, "theorem": None, "status": "skipped",
+                                    "margin": None, "reason": "the run was interrupted"}
+    else:
+        certify_summary(res)
     if out is not None:
-        res.save(out, plots=not args.no_plots)
+        res.save(out, plots=not (args.no_plots or stopped))
     if args.json:
         sys.stdout.write(json.dumps(json_safe(res.summary), allow_nan=False) + "\n")
     else:
@@ -393,8 +527,11 @@ def cmd_live(args) -> int:
         if out is not None:
             print(f"wrote      {out}")
     st = res.summary["status"]
-    return {"ok": EXIT_OK, "diverged": EXIT_DIVERGED,
-            "interrupted": EXIT_INTERRUPTED}.get(st, EXIT_ERROR)
+    if st in ("interrupted", "failed"):
+        sys.stderr.write(kept_line(live, out, st) + "\n")
+    if st == "interrupted" and isinstance(stop, Terminated):
+        return EXIT_TERMINATED
+    return STATUS_EXIT.get(st, EXIT_ERROR)
 
 
 def _close_bridge(bridge) -> None:
@@ -405,93 +542,6 @@ def _close_bridge(bridge) -> None:
             bridge.close()
         except Exception as exc:  # noqa: BLE001
             sys.stderr.write(f"smms live: closing {type(bridge).__name__}: {exc}\n")
-
-
-def _f(v, spec: str = ".4g") -> str:
-    return "-" if v is None else format(v, spec)
-
-
-def human_summary(s: dict) -> str:
-    """A few lines: the run's outcome, then per node timing and per channel traffic."""
-    lv = s["live"]
-    lines = [
-        f"{s['name']}: {s['scheme']}/{s['protocol']}, N = {s['N']}, {lv['mode']}, "
-        f"status {s['status']}, {s['steps']} steps",
-        f"sync error initial {_f(s['sync_error_initial'])}, final {_f(s['final_sync_error'])} "
-        f"rad; RMS {_f(s['sync_error_rms'])}",
-        f"controller updates {s['control_updates']}; transmissions forward "
-        f"{s['transmissions']['forward']}, backward {s['transmissions']['backward']}; "
-        f"TOD picks {s['tod_picks']}",
-        "node        steps  work p50/p99/max (µs)     late p99 (µs)  misses",
-    ]
-    for name, nd in lv["nodes"].items():
-        lp = nd["loop"]
-        if lp:
-            lines.append(f"{name:<11} {nd['steps']:>5}  {lp['work_p50'] * 1e6:7.0f} "
-                         f"{lp['work_p99'] * 1e6:7.0f} {lp['work_max'] * 1e6:8.0f}   "
-                         f"{lp['late_p99'] * 1e6:10.0f}  {lp['deadline_misses']} "
-                         f"({100 * lp['miss_fraction']:.2f} %)")
-        else:
-            lines.append(f"{name:<11} {nd['steps']:>5}  (event-driven or lockstep)")
-    lines += scheduling_lines(lv["nodes"])
-    lines.append("channel                         sent  recv  rejected  latency p50/p99 (ms)")
-    for key, ch in sorted(lv["channels"].items()):
-        lat = ch["latency"]
-        rej = sum(ch["rejected"].values())
-        short = key.split("/", 2)[-1]
-        lines.append(f"{short:<30} {ch['sent']:>5} {ch['received']:>5} {rej:>9}  "
-                     + (f"{lat['p50'] * 1e3:.3f} / {lat['p99'] * 1e3:.3f}" if lat else "-"))
-    if lv.get("links"):
-        lines.append("netem " + "; ".join(f"{d}: {v}" for d, v in lv["links"].items()))
-    lines += command_lines(lv.get("commands"))
-    if lv.get("ros2"):
-        r = lv["ros2"]
-        js = sum(v for k, v in r["counts"].items() if k.endswith("/joint_states"))
-        bad = sum(sum(v.values()) for v in r["rejected"].values())
-        lines.append(f"ros2 bridge: DDS domain {r['domain']}, {js} joint states published, "
-                     f"{r['counts'].get('operator_forwarded', 0)} operator forces forwarded, "
-                     f"{bad} refused")
-    return "\n".join(lines)
-
-
-def scheduling_lines(nodes: dict) -> list[str]:
-    """What real-time measures the loops ran with (RealtimeLoop's ``measures``), once when
-    every node had the same, else per node; refusals always named."""
-    seen = {}
-    for name, nd in nodes.items():
-        m = (nd.get("loop") or {}).get("measures")
-        if m:
-            sched = (f"SCHED_FIFO {m['priority']}" if m.get("sched") == "fifo" else
-                     "normal scheduling")
-            if m.get("others_priority"):
-                sched += f", other threads FIFO {m['others_priority']}"
-            sched += f", GC {m.get('gc')}, spin {m.get('spin_us', 0):g} µs"
-            if m.get("refused"):
-                sched += f" (refused: {'; '.join(map(str, m['refused']))})"
-            seen[name] = sched
-    if not seen:
-        return []
-    if len(set(seen.values())) == 1:
-        return [f"loops      {next(iter(seen.values()))} (docs/realtime.md)"]
-    return [f"loop {name:<6} {v}" for name, v in seen.items()]
-
-
-def command_lines(cmds: dict | None) -> list[str]:
-    """The console's commands of the run: applied and refused (by reason) per process."""
-    if not cmds:
-        return []
-    per = dict(cmds.get("nodes") or {})
-    if cmds.get("coordinator"):
-        per["coordinator"] = cmds["coordinator"]
-    out = []
-    for name, r in per.items():
-        if not (r.get("applied") or r.get("refused")):
-            continue
-        app = ", ".join(f"{c} {v}" for c, v in sorted(r.get("applied", {}).items())) or "-"
-        ref = ", ".join(f"{c} {why} {v}" for c, rs in sorted(r.get("refused", {}).items())
-                        for why, v in sorted(rs.items())) or "-"
-        out.append(f"console commands {name}: applied {app}; refused {ref}")
-    return out
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -206,6 +206,25 @@ def _os_measures(priority: int | None, cpus: tuple[int, ...] | None, nice: int |
     return out
 
 
+def fifo_process(priority: int | None) -> tuple[dict[str, Any], list[Callable[[], None]]]:
+    """``SCHED_FIFO`` at ``priority`` for every thread of this process now running (the
+    netem's forwarders and Zenoh's threads, a router-mode coordinator): the infrastructure
+    gets the robots' scheduling (``--rt-priority``). Returns what is in effect — ``sched``,
+    ``priority``, ``threads``, ``refused`` (why) — and the undo list (:func:`revert`)."""
+    undo: list[Callable[[], None]] = []
+    refused: list[str] = []
+    if not priority:
+        return {"sched": "other", "priority": 0, "threads": 0, "refused": []}, undo
+    n = _fifo_others(-1, int(priority), undo, refused)
+    return {"sched": "fifo" if n and not refused else "other", "priority": int(priority),
+            "threads": n, "refused": refused}, undo
+
+
+def revert(undo: list[Callable[[], None]]) -> None:
+    """Undo :func:`fifo_process`."""
+    _revert(undo)
+
+
 def _revert(undo: list[Callable[[], None]]) -> None:
     for f in reversed(undo):
         try:
@@ -435,4 +454,4 @@ class RealtimeLoop:
         return now
 
 
-__all__ = ["CATCH_UP", "GC_POLICIES", "LoopStats", "RealtimeLoop"]
+__all__ = ["CATCH_UP", "GC_POLICIES", "LoopStats", "RealtimeLoop", "fifo_process", "revert"]

@@ -45,6 +45,25 @@ class LockstepTimeout(RuntimeError):
     """The lockstep coordinator made no progress for its timeout."""
 
 
+class Refused(RuntimeError):
+    """A node's HELLO carried another run fingerprint (scenario or smms version) than the
+    coordinator's (:func:`smms.live.clocksync.run_fingerprint`); the message names it."""
+
+
+def refusal(node: str, theirs: int, ours: int) -> str:
+    """The one line of a refused node."""
+    return (f"node {node} refused: its scenario/smms-version fingerprint {theirs:016x} "
+            f"differs from the coordinator's {ours:016x} (every machine needs the same "
+            f"scenario, --set overrides, duration and smms version)")
+
+
+def _check_hello(msg: Message, fingerprint: int, names: dict[int, str] | None) -> None:
+    """Raise :class:`Refused` if a HELLO's fingerprint (its ``sent``) differs (0: none)."""
+    if fingerprint and int(msg.sent) and int(msg.sent) != int(fingerprint):
+        name = (names or {}).get(int(msg.sender), f"id {int(msg.sender)}")
+        raise Refused(refusal(name, int(msg.sent), int(fingerprint)))
+
+
 # --------------------------------------------------------------------------- lockstep
 @dataclass
 class _NodeState:
@@ -91,9 +110,12 @@ class LockstepCoordinator:
     def __init__(self, transport, keys, key: SessionKey, nodes: Sequence[int], *,
                  timeout: float = 10.0, resend: float = 0.5, settle: float = 0.2,
                  gate: threading.Event | None = None,
-                 check: Callable[[], None] | None = None) -> None:
+                 check: Callable[[], None] | None = None, fingerprint: int = 0,
+                 names: dict[int, str] | None = None) -> None:
         if not nodes:
             raise ValueError("lockstep: no nodes")
+        self.fingerprint, self.names = int(fingerprint), names
+        self.refused: Refused | None = None
         self.gate = gate  # clear: no STEP is issued (the console's pause)
         self.check = check  # raises when the run cannot go on (a node process died)
         self.nodes = {int(i): _NodeState() for i in nodes}
@@ -112,6 +134,12 @@ class LockstepCoordinator:
             if st is None:
                 return
             if msg.command == Command.HELLO:
+                try:
+                    _check_hello(msg, self.fingerprint, self.names)
+                except Refused as exc:
+                    self.refused = self.refused or exc
+                    self._cv.notify_all()
+                    return
                 st.hello = True
             elif msg.command == Command.DONE:
                 st.done_step = max(st.done_step, msg.step)
@@ -129,6 +157,8 @@ class LockstepCoordinator:
         now = time.monotonic()
         deadline, next_resend = now + self.timeout, now + self.resend
         while not cond():
+            if self.refused is not None:
+                raise self.refused
             if self.check is not None:
                 self.check()
             now = time.monotonic()
@@ -196,8 +226,10 @@ class LockstepNode:
     """
 
     def __init__(self, transport, keys, key: SessionKey, node_id: int,
-                 on_step: Callable[[int], int], *, hello_every: float = 0.1) -> None:
+                 on_step: Callable[[int], int], *, hello_every: float = 0.1,
+                 fingerprint: int = 0) -> None:
         self.node_id = int(node_id)
+        self.fingerprint = int(fingerprint)
         self.on_step = on_step
         self.hello_every = float(hello_every)
         self.receiver = Receiver(key)
@@ -270,7 +302,8 @@ class LockstepNode:
                 if self.stopped.is_set():
                     return
                 if hello:
-                    self._pub.send(Kind.CONTROL, command=int(Command.HELLO))
+                    self._pub.send(Kind.CONTROL, command=int(Command.HELLO),
+                                   sent=self.fingerprint)
                 elif todo > self.done_step:
                     for k in range(self.done_step + 1, todo + 1):
                         n = int(self.on_step(k))
@@ -292,20 +325,28 @@ class LockstepNode:
 # --------------------------------------------------------------------------- real-time start
 def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
                    timeout: float = 60.0, lead: float = 0.5, settle: float = 0.3,
-                   check: Callable[[], None] | None = None) -> float:
+                   check: Callable[[], None] | None = None, fingerprint: int = 0,
+                   names: dict[int, str] | None = None) -> float:
     """Coordinator side of a real-time start: wait for ``HELLO`` from every node in
     ``nodes`` (at most ``timeout`` s; :class:`LockstepTimeout` names the silent ones), then
     publish ``START`` with the run's epoch t0 = now + ``lead`` (wall clock, seconds) as the
     message's ``t_send``, three times. Returns t0. ``check`` is called every 0.2 s while
-    waiting and raises to give up at once (a node process that exited)."""
+    waiting and raises to give up at once (a node process that exited). A HELLO with another
+    ``fingerprint`` raises :class:`Refused` naming the node (``names``: id → name); START
+    carries the coordinator's."""
     seen: set[int] = set()
+    refused: list[Refused] = []
     cv = threading.Condition()
     want = {int(i) for i in nodes}
 
     def on_ctl(msg: Message, _key: str) -> None:
         if msg.kind == Kind.CONTROL and msg.command == Command.HELLO:
             with cv:
-                seen.add(int(msg.sender))
+                try:
+                    _check_hello(msg, fingerprint, names)
+                    seen.add(int(msg.sender))
+                except Refused as exc:
+                    refused.append(exc)
                 cv.notify_all()
 
     rx = Receiver(key)
@@ -315,6 +356,8 @@ def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
         deadline = time.monotonic() + timeout
         with cv:
             while not want <= seen:
+                if refused:
+                    raise refused[0]
                 if check is not None:
                     check()
                 left = deadline - time.monotonic()
@@ -325,7 +368,7 @@ def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
         time.sleep(settle)
         t0 = time.time() + lead
         for _ in range(3):
-            pub.send(Kind.CONTROL, command=int(Command.START), t_send=t0)
+            pub.send(Kind.CONTROL, command=int(Command.START), t_send=t0, sent=int(fingerprint))
             time.sleep(0.02)
         return t0
     finally:
@@ -333,15 +376,21 @@ def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
 
 
 def await_start(transport, keys, key: SessionKey, node_id: int, *, timeout: float = 60.0,
-                hello_every: float = 0.1, stop: threading.Event | None = None) -> float | None:
-    """Node side of a real-time start: send ``HELLO`` every ``hello_every`` s until a
-    ``START`` arrives; returns its epoch t0, or None on ``timeout`` or ``stop``."""
+                hello_every: float = 0.1, stop: threading.Event | None = None,
+                fingerprint: int = 0) -> float | None:
+    """Node side of a real-time start: send ``HELLO`` (with the node's run ``fingerprint``)
+    every ``hello_every`` s until a ``START`` arrives; returns its epoch t0, or None on
+    ``timeout`` or ``stop``. A START with another fingerprint raises :class:`Refused`."""
     got: list[float] = []
+    bad: list[int] = []
     ev = threading.Event()
 
     def on_ctl(msg: Message, _key: str) -> None:
         if msg.kind == Kind.CONTROL and msg.command == Command.START:
-            got.append(float(msg.t_send))
+            if fingerprint and int(msg.sent) and int(msg.sent) != int(fingerprint):
+                bad.append(int(msg.sent))
+            else:
+                got.append(float(msg.t_send))
             ev.set()
 
     rx = Receiver(key)
@@ -352,12 +401,17 @@ def await_start(transport, keys, key: SessionKey, node_id: int, *, timeout: floa
         while not ev.is_set():
             if time.monotonic() > deadline or (stop is not None and stop.is_set()):
                 return None
-            pub.send(Kind.CONTROL, command=int(Command.HELLO))
+            pub.send(Kind.CONTROL, command=int(Command.HELLO), sent=int(fingerprint))
             ev.wait(hello_every)
+        if not got:
+            raise Refused(f"START refused: the coordinator's scenario/smms-version fingerprint "
+                          f"{bad[0]:016x} differs from this node's {int(fingerprint):016x} "
+                          f"(every machine needs the same scenario, --set overrides, "
+                          f"duration and smms version)")
         return got[0]
     finally:
         sub.undeclare()
 
 
-__all__ = ["LockstepCoordinator", "LockstepNode", "LockstepStats", "LockstepTimeout",
+__all__ = ["LockstepCoordinator", "LockstepNode", "LockstepStats", "LockstepTimeout", "Refused",
            "announce_start", "await_start"]

@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import threading
-import time
 from typing import Any
 
 import numpy as np
@@ -15,6 +14,8 @@ import numpy as np
 from smms.live.messages import FLAG_FIRED, Kind, Message, SessionKey
 from smms.live.node import LINGER, Node, NodeSpec
 from smms.live.transport import TransportConfig
+
+LAG_BOUND = 0.05  #: s of netem release lag (beyond the reorder delay) counted as late
 
 
 class GatewayNode(Node):
@@ -142,8 +143,8 @@ class GatewayNode(Node):
     def realtime_step(self, n: int) -> None:
         self.delivery(n)
 
-    def report(self) -> dict[str, Any]:
-        rep = super().report()
+    def report(self, checkpoint: bool = False) -> dict[str, Any]:
+        rep = super().report(checkpoint)
         rep.update({"instants": self.instants, "picks": self.gw.picks.tolist(),
                     "xhat_log": self.xhat_log,
                     "skipped": self.gw.skipped, "events": self.gw.events,
@@ -176,6 +177,7 @@ class NetemNode(Node):
         self.fwd = None
         self.forwarders: dict[str, Any] = {}  # real time: direction → Forwarder
         self.network_changes: list[dict[str, Any]] = []
+        self.lag: dict[str, dict[str, Any]] = {}  # release lag per direction (real time)
 
     # ------------------------------------------------------------------ console commands
     def command_handlers(self) -> dict[str, Any]:
@@ -208,6 +210,24 @@ class NetemNode(Node):
                                                           if k not in ("cmd", "seq", "t")}})
         return None
 
+    def _note_lag(self, route, t: float, data: bytes) -> None:
+        """Release lag: the release time minus the delay model's delivery time of the
+        packet's send time (its header's ``t_send``: the hop to the netem, ≈ 1 ms, is
+        counted in it). A starved netem shows here first (issue 18: 0.46 → 4.5 s)."""
+        from smms.live.messages import peek
+
+        h = peek(data)
+        if h is None:
+            return
+        lag = t - route.link.delivery_time(float(h.t_send))
+        d = "forward" if route is self.routes[0] else "backward"
+        st = self.lag.setdefault(d, {"count": 0, "over": 0, "max": 0.0, "sum": 0.0})
+        st["count"] += 1
+        st["sum"] += lag
+        st["max"] = max(st["max"], lag)
+        if lag > LAG_BOUND + self.links[d].faults.reorder_delay:
+            st["over"] += 1
+
     def _link_state(self) -> dict[str, Any]:
         return {d: {"delay": {"kind": lk.delay.kind, "bound": lk.delay.bound,
                               "rate": lk.delay.rate},
@@ -220,6 +240,8 @@ class NetemNode(Node):
 
     def _on_forward(self, route, t: float, data: bytes) -> None:
         self.channels.sent(route.dst)
+        if not self.spec.lockstep:
+            self._note_lag(route, t, data)
         if self.rec is not None:
             from smms.live.messages import peek
 
@@ -233,7 +255,8 @@ class NetemNode(Node):
         self.fwd = LockstepForwarder(self.tr, self.keys, self.key, self.id, self.routes,
                                      self.dt, first_delivery=1, on_packet=self._on_packet,
                                      on_forward=self._on_forward,
-                                     on_step=lambda _k: self.apply_commands())
+                                     on_step=lambda _k: self.apply_commands(),
+                                     fingerprint=self.fingerprint)
         self.lockstep_node = self.fwd.node
         self.fwd.start()
         self.watch_lockstep(self.fwd.node)
@@ -245,32 +268,43 @@ class NetemNode(Node):
         from smms.live.coordinator import await_start
         from smms.live.netem import Forwarder
 
+        self.sync_clock()
         if self.t0 is None:
             t0 = await_start(self.tr, self.keys, self.key, self.id, timeout=self.spec.timeout,
-                             stop=self.stop_event)
+                             stop=self.stop_event, fingerprint=self.fingerprint)
             if t0 is None:
                 self.status = "interrupted" if self.stop_event.is_set() else "error"
                 return
             self.t0 = t0
         for d, r in zip(("forward", "backward"), self.routes, strict=True):
             self.forwarders[d] = Forwarder(
-                self.tr, r.src, r.dst, r.link, clock=time.time, t0=self.t0,
+                self.tr, r.src, r.dst, r.link, clock=self.wall, t0=self.t0,
                 on_forward=lambda t, data, r=r: self._on_forward(r, t, data))
+        from smms.live.clock import fifo_process, revert
+
+        # the robots' scheduling for the forwarders and Zenoh's threads (--rt-priority)
+        self.sched, undo = fifo_process(self.spec.rt_priority)
         end = self.t0 + (self.n_steps + 1) * self.dt + LINGER
-        # the console's commands every 20 ms; a pause moves the end of the run
-        while not self.stop_event.wait(0.02):
-            self.apply_commands()
-            if not self.paused and time.time() >= end + self.paused_total():
-                break
+        try:  # the console's commands every 20 ms; a pause moves the end of the run
+            while not self.stop_event.wait(0.02):
+                self.apply_commands()
+                if not self.paused and self.wall() >= end + self.paused_total():
+                    break
+        finally:
+            revert(undo)
         for f in self.forwarders.values():
             f.close()
         if self.stop_event.is_set():
             self.status = "interrupted"
         self.steps_done = self.n_steps
 
-    def report(self) -> dict[str, Any]:
-        rep = super().report()
+    def report(self, checkpoint: bool = False) -> dict[str, Any]:
+        rep = super().report(checkpoint)
         rep["links"] = {d: lk.stats.as_dict() for d, lk in self.links.items()}
+        rep["sched"] = getattr(self, "sched", None)
+        rep["release_lag"] = {d: {"count": v["count"], "over": v["over"], "max": v["max"],
+                                  "mean": v["sum"] / v["count"] if v["count"] else None,
+                                  "bound": LAG_BOUND} for d, v in self.lag.items()}
         rep["faults"] = self.faults.__dict__
         rep["links_final"] = self._link_state()
         rep["network_changes"] = self.network_changes

@@ -44,7 +44,11 @@ def _rows_by_step(rep: dict, k: int) -> dict[int, list[float]]:
 
 
 def _agent_logs(sc, reports: dict[str, dict[str, Any]]):
-    """(report per agent, final states (A, ·), log steps, logged rows (L, A, · + n))."""
+    """(report per agent, final states (A, ·), log steps, logged rows (L, A, · + n)).
+
+    The log steps are those of every robot report (a master lost mid-run does not cut the
+    slaves' rows); an agent whose node left no final report (lost mid-run) has its rows up
+    to its last checkpoint and a NaN final state (its state at the end is unknown)."""
     A, n = sc.N + 1, sc.n
     width = 4 * n + sc.p
     agent_rep: dict[int, dict] = {}
@@ -53,8 +57,13 @@ def _agent_logs(sc, reports: dict[str, dict[str, Any]]):
             agent_rep[int(k)] = rep
     S = np.full((A, width), np.nan)  # noqa: N806
     for k, rep in agent_rep.items():
-        S[k] = rep["final_state"][str(k)]
-    log_steps = list(reports["master"]["log_steps"])
+        if not rep.get("running"):
+            S[k] = rep["final_state"][str(k)]
+    steps: set[int] = set()
+    for rep in agent_rep.values():
+        for r in [*rep.get("incarnations", []), rep]:
+            steps.update(int(st) for st in r.get("log_steps", []))
+    log_steps = sorted(steps)
     full = np.full((len(log_steps), A, width + n), np.nan)
     for k, rep in agent_rep.items():
         rows = _rows_by_step(rep, k)
@@ -85,7 +94,9 @@ def _events(sc, agent_rep: dict[int, dict], master: dict, gw: dict):
     for tt, _step, picked in inst:
         p = picked[0] + 1 if len(picked) == 1 else -2
         ev += [(tt, p if p > 0 else -1, 2, p)]
-    ev.sort(key=lambda e: (e[0], e[2]))
+    # the engine's order at one time: at t = 0 the controllers' first updates, then the
+    # transmissions; at t > 0 forward, backward, then control (smms.sim.engine.run_steps)
+    ev.sort(key=lambda e: (e[0], e[2] if e[0] == 0.0 else (e[2] + 2) % 3))
     events = {"t": np.array([e[0] for e in ev], dtype=float),
               "agent": np.array([e[1] for e in ev], dtype=np.int64),
               "kind": np.array([e[2] for e in ev], dtype=np.int64),
@@ -93,14 +104,20 @@ def _events(sc, agent_rep: dict[int, dict], master: dict, gw: dict):
     return events, ctrl, ctrl_ie, fwd_t, inst
 
 
-def _run_status(reports: dict[str, dict[str, Any]], interrupted: bool) -> str:
-    """diverged > interrupted > error > ok over the nodes' statuses."""
+def _run_status(reports: dict[str, dict[str, Any]], interrupted: bool,
+                health: list[dict[str, Any]]) -> str:
+    """diverged > failed > interrupted > degraded > ok (:mod:`smms.live.health`)."""
+    from smms.live.health import status_of
+
     statuses = {r.get("status") for r in reports.values()}
     if "diverged" in statuses:
         return "diverged"
+    h = status_of(health)
+    if h == "failed":
+        return "failed"
     if interrupted or "interrupted" in statuses:
         return "interrupted"
-    return "error" if "error" in statuses else "ok"
+    return h
 
 
 def _network_error(sc, gw: dict, log_steps: list[int], full: np.ndarray):
@@ -129,28 +146,49 @@ def _network_error(sc, gw: dict, log_steps: list[int], full: np.ndarray):
 
 def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_time: float,
                   interrupted: bool = False, key_fingerprint: str | None = None,
-                  nodes_dir: Path | None = None):
+                  nodes_dir: Path | None = None, health: list[dict[str, Any]] | None = None,
+                  max_miss: float = 0.01, expected: Sequence[str] | None = None):
     """A :class:`smms.result.Result` with every field of ``smms run --json`` built from the
     node reports as :meth:`smms.result.Result.from_state` builds it from the engine, plus
     ``summary["live"]`` (:func:`live_stats`): mode, per-node loop timing (p50/p99/max,
     deadline misses), per channel packets sent/received/rejected and one-way latency, netem
-    link counters, per kind totals.
+    link counters, per kind totals; ``summary["health"]``
+    (:func:`smms.live.health.derive_health` after the coordinator's ``health`` entries) and
+    the status it gives (ok, degraded, failed; diverged and interrupted as before).
 
     Raises
     ------
     ValueError
         If the master's report is missing (the run produced nothing to merge).
     """
-    from smms.result import EVENT_KINDS, Result, final_sync_errors, settling_time
-
     if "master" not in reports:
         raise ValueError("live run: no report from the master node (see its log)")
+    import warnings
+
+    with warnings.catch_warnings():  # a lost agent's NaN rows: the statistics skip them
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _merge(sc, reports, mode=mode, wall_time=wall_time, interrupted=interrupted,
+                      key_fingerprint=key_fingerprint, nodes_dir=nodes_dir, health=health,
+                      max_miss=max_miss, expected=expected)
+
+
+def _merge(sc, reports, *, mode, wall_time, interrupted, key_fingerprint, nodes_dir, health,
+           max_miss, expected):
+    """:func:`merge_reports` (its body)."""
+    from smms.result import EVENT_KINDS, Result, final_sync_errors, settling_time
+
     assert EVENT_KINDS == ("control", "forward", "backward")
     N, n, A = sc.N, sc.n, sc.N + 1  # noqa: N806
     width = 4 * n + sc.p
+    from smms.live.health import derive_health
+
     master, gw = reports["master"], reports.get("gateway", {})
     agent_rep, S, log_steps, full = _agent_logs(sc, reports)  # noqa: N806
-    steps, L = int(master["steps"]), len(log_steps)  # noqa: N806
+    steps = max(int(r["steps"]) for r in agent_rep.values()) if agent_rep else 0
+    L = len(log_steps)  # noqa: N806
+    health = derive_health(sc, reports, max_miss=max_miss, known=health,
+                           expected=list(expected) if expected is not None else None,
+                           lockstep=mode == "lockstep")
     t = np.asarray(log_steps, dtype=float) * sc.dt
     q = full[:, :, :n]
     e2 = ((q[:, :1, :] - (q[:, 1:, :] - sc.offsets[None, 1:, :])) ** 2).sum(axis=2)
@@ -163,13 +201,13 @@ def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_tim
     fwd, bwd = len(fwd_t), len(inst)
     periodic = steps // sc.h_steps + 1
     errs = final_sync_errors(S, sc.offsets)
-    status = _run_status(reports, interrupted)
+    status = _run_status(reports, interrupted, health)
     n_ev = int(events["t"].shape[0])
     summary: dict[str, Any] = {
         "name": sc.name, "scheme": sc.scheme, "protocol": sc.protocol, "N": N,
         "duration": sc.duration, "dt": sc.dt, "h": sc.h, "seed": sc.seed,
         "log_dt_effective": sc.log_every * sc.dt,
-        "status": status, "t_end": steps * sc.dt, "steps": steps,
+        "status": status, "health": health, "t_end": steps * sc.dt, "steps": steps,
         "final_sync_error": float(np.nanmax(errs)) if N else 0.0,
         "sync_error_rms": float(math.sqrt(np.nanmean(sync_ms))) if L else None,
         "sync_error_max": float(np.nanmax(sync_max)) if L else None,
@@ -203,6 +241,8 @@ def merge_reports(sc, reports: dict[str, dict[str, Any]], *, mode: str, wall_tim
         msg = next(v for name, v in errors.items() if reports[name].get("status") == "diverged")
         summary["divergence"] = {"time": steps * sc.dt, "agent": None, "quantity": None,
                                  "message": msg}
+    if N and not np.all(np.isfinite(errs)):  # a lost node: the final error is over the rest
+        summary["final_sync_error_slaves"] = [i + 1 for i in range(N) if np.isfinite(errs[i])]
     summary["live"] = live_stats(reports, mode=mode, key_fingerprint=key_fingerprint,
                                  nodes_dir=nodes_dir, errors=errors)
     extra = {}
@@ -230,7 +270,8 @@ def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
                        "start_step": r.get("start_step", 0),
                        "incarnations": 1 + len(r.get("incarnations", [])),
                        "loop": loop, "receiver": r.get("receiver"),
-                       "mcap": r.get("mcap"), "mcap_counts": r.get("mcap_counts")}
+                       "mcap": r.get("mcap"), "mcap_counts": r.get("mcap_counts"),
+                       "clock": r.get("clock"), "running": bool(r.get("running"))}
         if "operator_targets" in r:  # the console's haptic-device commands (master)
             nodes[name]["operator_targets"] = r["operator_targets"]
         nodes[name]["commands"] = r.get("commands")  # the console's commands it consumed
@@ -248,12 +289,12 @@ def live_stats(reports: dict[str, dict[str, Any]], *, mode: str,
             if c["received"]:
                 ch["receivers"].append({"node": name, **c["latency"]})
     for ch in channels.values():  # the worst receiver's latency is the channel's
-        lat = [x for x in ch["receivers"] if x["count"]]
+        lat = [x for x in ch["receivers"] if x["count"] and x["p50"] is not None]
         if lat:
             ch["latency"] = {"p50": max(x["p50"] for x in lat),
                              "p99": max(x["p99"] for x in lat),
                              "max": max(x["max"] for x in lat)}
-    robots = [v["loop"] for v in nodes.values() if v["loop"]]
+    robots = [v["loop"] for v in nodes.values() if v["loop"] and not v["loop"].get("running")]
     netem = reports.get("netem", {})
     kinds: dict[str, dict[str, Any]] = {}
     for key, ch in channels.items():  # one message kind per key (see smms.live.transport)

@@ -83,6 +83,8 @@ class Command(IntEnum):
     RECEIVED = 4  # node → coordinator: ``received`` grew after DONE
     STOP = 5  # coordinator → nodes: stop
     START = 6  # coordinator → nodes: real-time run starts at wall-clock t_send (epoch s)
+    PING = 7  # node → coordinator: clock probe, the node's wall clock in t_send, nonce in step
+    PONG = 8  # coordinator → node ``received``: its wall clock in t_send, the nonce in step
 
 
 #: the typed fields after x, per kind: (name, struct code)

@@ -365,7 +365,7 @@ class LockstepForwarder:
                  first_delivery: int = 0,
                  on_packet: Callable[[Route, float, bytes, int], None] | None = None,
                  on_forward: Callable[[Route, float, bytes], None] | None = None,
-                 on_step: Callable[[int], None] | None = None) -> None:
+                 on_step: Callable[[int], None] | None = None, fingerprint: int = 0) -> None:
         from smms.live.coordinator import LockstepNode
 
         if not dt > 0:
@@ -378,7 +378,8 @@ class LockstepForwarder:
         self._now = 0.0
         self._in_delivery = False
         self._pubs = {id(r): transport.raw_publisher(r.dst) for r in self.routes}
-        self.node = LockstepNode(transport, keys, key, node_id, self._on_step)
+        self.node = LockstepNode(transport, keys, key, node_id, self._on_step,
+                                 fingerprint=fingerprint)
         for r in self.routes:
             transport.subscribe_raw(r.src, lambda data, r=r: self._on_packet(r, data))
 

@@ -11,12 +11,13 @@ import os
 import threading
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
+from smms.live.clocksync import run_fingerprint, skewed_wall
+from smms.live.counters import Channels
+from smms.live.journal import CHECKPOINT_S, NodeReport, journal_lines, read_reports  # noqa: F401 - re-exported
 from smms.live.messages import (
     SENDER_GATEWAY,
     SENDER_NETEM,
@@ -32,8 +33,6 @@ from smms.live.transport import Keys, Transport, TransportConfig
 
 ROLES = ("master", "slave", "gateway", "netem")
 LINGER = 0.3  # s a real-time node stays subscribed after its last step
-
-
 def lockstep_steps(n_steps: int) -> int:
     """Lockstep steps of a run of ``n_steps`` base steps (module docstring)."""
     return 2 + 2 * int(n_steps)
@@ -103,6 +102,15 @@ class NodeSpec:
         ``json`` (:mod:`smms.live.recording`) or ``ros2`` (ROS 2 bags, :mod:`smms.live.ros2_bag`).
     record_epoch : float, optional
         ``ros2`` bags: epoch of run time 0 in lockstep (real time uses the START epoch t0).
+    catch_up : {"skip", "burst"}
+        Real time: what a loop that fell behind does. ``skip`` (default): the missed steps
+        are integrated silently (the plant and the controller's own updates; no message, no
+        communication trigger; :meth:`Node.skip_steps`), counted as ``skipped``, and the
+        loop goes on with the step that is due — never a burst of messages.
+        ``burst``: every step runs, back to back.
+    watchdog : float, optional
+        Real time, robot nodes: seconds without input before a safe hold (None: the default
+        bound :func:`smms.live.robot_nodes.watchdog_bound`; 0: off).
     """
 
     role: str
@@ -127,6 +135,8 @@ class NodeSpec:
     ros2_watchdog: float = 0.1
     record_format: str = "json"
     record_epoch: float | None = None
+    catch_up: str = "skip"
+    watchdog: float | None = None
 
     def __post_init__(self) -> None:
         if self.role not in ROLES:
@@ -153,56 +163,8 @@ def load_spec_scenario(spec: NodeSpec):
     return load_scenario(spec.scenario, list(spec.overrides))
 
 
-def _quantiles(a: list[float]) -> dict[str, float | int | None]:
-    if not a:
-        return {"count": 0, "p50": None, "p99": None, "max": None}
-    v = np.asarray(a)
-    return {"count": int(v.size), "p50": float(np.percentile(v, 50)),
-            "p99": float(np.percentile(v, 99)), "max": float(v.max())}
-
-
 class Diverged(RuntimeError):
     """An agent's state left ``limits.divergence``."""
-
-
-class _Channels:
-    """Per key counters of one node: sent, accepted, rejected by reason, latency."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.data: dict[str, dict[str, Any]] = {}
-
-    def _ch(self, key: str) -> dict[str, Any]:
-        ch = self.data.get(key)
-        if ch is None:
-            ch = self.data[key] = {"sent": 0, "received": 0, "rejected": {}, "lat": []}
-        return ch
-
-    def sent(self, key: str) -> None:
-        with self.lock:
-            self._ch(key)["sent"] += 1
-
-    def received(self, key: str, latency: float) -> None:
-        with self.lock:
-            ch = self._ch(key)
-            ch["received"] += 1
-            ch["lat"].append(latency)
-
-    def arrived(self, key: str) -> None:
-        """A packet reached a forwarding node (no latency: it is not the destination)."""
-        with self.lock:
-            self._ch(key)["received"] += 1
-
-    def rejected(self, key: str, reason: str) -> None:
-        with self.lock:
-            r = self._ch(key)["rejected"]
-            r[reason] = r.get(reason, 0) + 1
-
-    def report(self) -> dict[str, Any]:
-        with self.lock:
-            return {k: {"sent": c["sent"], "received": c["received"],
-                        "rejected": dict(c["rejected"]), "latency": _quantiles(c["lat"])}
-                    for k, c in self.data.items()}
 
 
 class Node:
@@ -227,7 +189,10 @@ class Node:
         self.n_steps = self.sc.n_steps
         self.t0 = spec.t0
         self.stop_event = threading.Event()
-        self.channels = _Channels()
+        self.clock_offset = 0.0  # coordinator − own clock (sync_clock), seconds
+        self.clock: dict[str, Any] | None = None
+        self.fingerprint = run_fingerprint(self.sc)
+        self.channels = Channels()
         self.lockstep_node = None
         self.loop = None
         self.loop_stats: dict | None = None
@@ -242,6 +207,7 @@ class Node:
         self.pauses = 0
         self._pause_t = 0.0
         self._step_cmds: tuple[str, ...] = ()  # commands applied at the loop's ticks
+        self._last_tick = -1  # the loop's last k (a jump: steps skipped after a stall)
         self._loop_done = threading.Event()
         self.receiver = Receiver(key, max_age=None if spec.lockstep else spec.max_age,
                                  clock=self.now)
@@ -249,6 +215,10 @@ class Node:
         self._pubs: dict[str, Any] = {}
         self._fanout: dict[str, int] = {}
         self.recorders: dict[str, Any] = {}
+        self.health: list[dict[str, Any]] = []  # this node's entries (docs/live.md, Health)
+        self._journal_at: dict[tuple[str, str], int] = {}
+        self._ckpt_lock = threading.Lock()
+        self._final = False
         spec.out.mkdir(parents=True, exist_ok=True)
 
     # ------------------------------------------------------------------ time and io
@@ -256,7 +226,32 @@ class Node:
         """Run time: virtual in lockstep, wall − t0 in real time (0 before the start)."""
         if self.spec.lockstep:
             return self.vtime
-        return time.time() - self.t0 if self.t0 is not None else 0.0
+        return self.wall() - self.t0 if self.t0 is not None else 0.0
+
+    def wall(self) -> float:
+        """The coordinator's wall clock as this node estimates it: its own (with the test
+        hook's skew, :func:`smms.live.clocksync.skewed_wall`) plus the offset measured at
+        HELLO (:meth:`sync_clock`)."""
+        return skewed_wall() + self.clock_offset
+
+    def sync_clock(self) -> None:
+        """Real time: estimate this node's clock offset to the coordinator (min-RTT probes,
+        :func:`smms.live.clocksync.estimate_offset`) and run on the coordinator's clock from
+        now on; an offset beyond the staleness bound is a ``clock_offset`` health entry."""
+        from smms.live.clocksync import estimate_offset
+
+        est = estimate_offset(self.tr, self.keys, self.key, self.id, wall=skewed_wall)
+        if est is None:
+            self.clock = {"offset": None, "rtt": None, "samples": 0,
+                          "note": "no answer from the coordinator: own clock used"}
+            return
+        self.clock_offset = float(est["offset"])
+        self.clock = est
+        if abs(self.clock_offset) > self.spec.max_age:
+            self.note_health("clock_offset", f"clock {self.clock_offset:+.3f} s from the "
+                             f"coordinator's (RTT {est['rtt'] * 1e3:.1f} ms): beyond the "
+                             f"staleness bound {self.spec.max_age:g} s; corrected, but check "
+                             f"the machine's time synchronisation", offset=self.clock_offset)
 
     def recorder(self, name: str, state_fields: dict[str, int] | None = None):
         if not self.spec.record:
@@ -364,9 +359,23 @@ class Node:
     def _tick(self, k: int, _t: float) -> None:
         """One tick of the real-time loop: the console's commands at the step boundary (all
         but ``pause``, which :meth:`_watch_pause` applies), then base step start + k."""
+        if k > self._last_tick + 1 and self._last_tick >= 0:
+            try:
+                self.skip_steps(self.start_step + self._last_tick + 1, self.start_step + k)
+            except Diverged as exc:
+                self.status, self.error = "diverged", str(exc)
+                self.stop_event.set()
+                self.loop.stop()
+                return
+        self._last_tick = k
         if self.ops is not None:
             self.ops.apply(only=self._step_cmds)
         self.realtime_step(self.start_step + k)
+
+    def skip_steps(self, first: int, stop: int) -> None:
+        """Steps ``first`` … ``stop`` − 1 that the loop skipped after a stall
+        (``catch_up = "skip"``): nothing for a node without a plant (the gateway performs no
+        instant for them, the netem is event-driven)."""
 
     def _watch_pause(self) -> None:
         """Real time: apply ``pause`` commands as they come (every 10 ms), also while the
@@ -437,16 +446,69 @@ class Node:
         if self.lockstep_node is not None:
             self.lockstep_node.stopped.set()
 
+    def note_health(self, kind: str, detail: str, severity: str = "degraded",
+                    **extra: Any) -> None:
+        """A health entry of this node (run time t; merged into the run's ``health``)."""
+        self.health.append({"kind": kind, "node": self.spec.file_stem, "t": self.now(),
+                            "severity": severity, "detail": detail, **extra})
+
+    def _checkpoints(self) -> None:
+        """Every :data:`CHECKPOINT_S`: MCAP chunks flushed to disk, the report rewritten
+        (``running: true``, growing lists appended to the journal) — so a SIGKILL loses at
+        most about the last second."""
+        while not self._final:
+            try:
+                self.checkpoint()
+            except Exception as exc:  # noqa: BLE001 - a checkpoint never stops the node
+                self.error = self.error or f"checkpoint: {type(exc).__name__}: {exc}"
+            if self.stop_event.wait(CHECKPOINT_S):
+                return
+
+    def checkpoint(self) -> None:
+        """One checkpoint (see :meth:`_checkpoints`)."""
+        for r in list(self.recorders.values()):
+            flush = getattr(r, "flush", None)  # a ROS 2 bag recorder has none
+            if flush is not None:
+                flush()
+        with self._ckpt_lock:
+            if self._final:
+                return
+            for _ in range(3):  # a dict that another thread grows: try again
+                try:
+                    rep = self.report(checkpoint=True)
+                    break
+                except RuntimeError:
+                    continue
+            else:
+                return
+            lines = journal_lines(rep, self._journal_at, self.now())
+            if lines:
+                with open(self.spec.out / f"{self.spec.file_stem}.journal", "a") as fh:
+                    fh.write("\n".join(lines) + "\n")
+            self._write_report(rep)
+
+    def _write_report(self, rep: dict[str, Any]) -> None:
+        path = self.spec.out / f"{self.spec.file_stem}.json"
+        tmp = path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(_json_safe(rep), allow_nan=False))
+        os.replace(tmp, path)
+
     def run(self) -> int:
         """Run the node to its end (or a stop); writes the report. Returns an exit code."""
         threading.Thread(target=self._watch_parent, daemon=True).start()
+        threading.Thread(target=self._checkpoints, name="checkpoint", daemon=True).start()
         try:
             # HELLO only once linked to every endpoint it connects to (a full mesh on one
             # machine; the router(s) across machines), so no first message is lost
             want = len(self.tr.config.connect)
-            if not self.tr.wait_linked(want, self.spec.timeout):
-                raise TimeoutError(f"--connect: linked to {self.tr.linked()} of {want} "
-                                   f"endpoints after {self.spec.timeout} s")
+            deadline = time.monotonic() + self.spec.timeout
+            while not self.tr.wait_linked(want, 0.2):  # a stop (Ctrl-C) ends the wait
+                if self.stop_event.is_set():
+                    self.status = "interrupted"
+                    return 0
+                if time.monotonic() >= deadline:
+                    raise TimeoutError(f"--connect: linked to {self.tr.linked()} of {want} "
+                                       f"endpoints after {self.spec.timeout} s")
             self.on_linked()
             if self.spec.lockstep:
                 self._run_lockstep()
@@ -474,7 +536,7 @@ class Node:
         from smms.live.coordinator import LockstepNode
 
         self.lockstep_node = LockstepNode(self.tr, self.keys, self.key, self.id,
-                                          self.on_lockstep)
+                                          self.on_lockstep, fingerprint=self.fingerprint)
         self.lockstep_node.start()
         self.watch_lockstep(self.lockstep_node)
         if self.stop_event.is_set() and self.status == "ok":
@@ -500,9 +562,10 @@ class Node:
     def _run_realtime(self) -> None:
         from smms.live.coordinator import await_start
 
+        self.sync_clock()
         if self.t0 is None:
             t0 = await_start(self.tr, self.keys, self.key, self.id, timeout=self.spec.timeout,
-                             stop=self.stop_event)
+                             stop=self.stop_event, fingerprint=self.fingerprint)
             if t0 is None:
                 if self.stop_event.is_set():
                     self.status = "interrupted"
@@ -512,7 +575,7 @@ class Node:
         for r in self.recorders.values():
             if hasattr(r, "epoch"):  # a ROS 2 bag: log times in epoch time from t0
                 r.epoch = self.t0
-        self.start_step = max(0, math.ceil((time.time() - self.t0 - self.paused_s) / self.dt
+        self.start_step = max(0, math.ceil((self.wall() - self.t0 - self.paused_s) / self.dt
                                            - 1e-9))
         self.run_wall(self.start_step)
 
@@ -524,8 +587,8 @@ class Node:
         from smms.live.clock import RealtimeLoop
 
         due = self.t0 + self.paused_s + start * self.dt
-        while time.time() < due - 0.002 and not self.stop_event.is_set():
-            time.sleep(min(0.05, max(due - time.time() - 0.002, 0.0)))
+        while self.wall() < due - 0.002 and not self.stop_event.is_set():
+            time.sleep(min(0.05, max(due - self.wall() - 0.002, 0.0)))
         if self.stop_event.is_set():
             self.status = "interrupted"
             return
@@ -535,7 +598,8 @@ class Node:
             self.join_phase(start)
         spec = self.spec
         self.loop = RealtimeLoop(self.dt, self._tick, priority=spec.rt_priority or None,
-                                 others_priority=spec.rt_others_priority or None)
+                                 others_priority=spec.rt_others_priority or None,
+                                 catch_up=spec.catch_up)
         watcher = threading.Thread(target=self._watch_pause, name="pause", daemon=True)
         watcher.start()
         status = StatusPublisher(self.tr, self.spec.run, self.spec.file_stem, self.key,
@@ -552,19 +616,35 @@ class Node:
             self.status = "interrupted"
 
     # ------------------------------------------------------------------ report
-    def report(self) -> dict[str, Any]:
+    def report(self, checkpoint: bool = False) -> dict[str, Any]:
+        """The node's report (``checkpoint``: while it runs, cheap fields only)."""
+        from smms import __version__
+
+        loop = self.loop_stats
+        if loop is None and self.loop is not None:
+            steps, misses, skipped = self.loop.progress()
+            loop = {"steps": steps, "deadline_misses": misses, "skipped": skipped,
+                    "running": True}
         return {"role": self.spec.role, "name": self.spec.name, "tag": self.spec.tag,
                 "pid": os.getpid(), "lockstep": self.spec.lockstep, "status": self.status,
+                "running": False, "scenario": self.spec.scenario,
+                "overrides": list(self.spec.overrides), "version": __version__,
+                "health": list(self.health), "clock": self.clock,
+                "fingerprint": f"{self.fingerprint:016x}",
                 "error": self.error, "steps": self.steps_done, "start_step": self.start_step,
-                "slaves": list(self.spec.slaves), "loop": self.loop_stats,
-                "channels": self.channels.report(), "receiver": self.receiver.stats(),
+                "slaves": list(self.spec.slaves), "loop": loop,
+                "channels": self.channels.report(latency=not checkpoint),
+                "receiver": self.receiver.stats(),
                 "key_fingerprint": self.key.fingerprint(),
                 "mcap": {n: str(r.path) for n, r in self.recorders.items()},
                 "commands": self.ops.report() if self.ops is not None else None,
                 "pauses": self.pauses, "paused_s": self.paused_total()}
 
     def finish(self) -> None:
-        """Close the recordings and write ``<node>.json`` (atomically); close the session."""
+        """Close the recordings and write ``<node>.json`` (atomically; the journal of the
+        checkpoints is then removed); close the session."""
+        with self._ckpt_lock:
+            self._final = True
         for r in self.recorders.values():
             try:
                 r.close()
@@ -573,10 +653,8 @@ class Node:
         rep = self.report()
         for name, r in self.recorders.items():
             rep.setdefault("mcap_counts", {})[name] = dict(r.counts)
-        path = self.spec.out / f"{self.spec.file_stem}.json"
-        tmp = path.with_suffix(".json.tmp")
-        tmp.write_text(json.dumps(_json_safe(rep), allow_nan=False))
-        os.replace(tmp, path)
+        self._write_report(rep)
+        (self.spec.out / f"{self.spec.file_stem}.journal").unlink(missing_ok=True)
         try:
             self.tr.close()
         except Exception:  # noqa: BLE001
@@ -587,29 +665,3 @@ def _json_safe(obj):
     from smms.result import json_safe
 
     return json_safe(obj)
-
-
-@dataclass
-class NodeReport:
-    """A node's report read back (:func:`read_reports`)."""
-
-    name: str
-    data: dict[str, Any] = field(default_factory=dict)
-
-
-def read_reports(directory: str | Path) -> dict[str, dict[str, Any]]:
-    """``{node name: report}`` of the ``<node>[.<tag>].json`` files in ``directory``; of
-    several incarnations of one node the last tag (``r1`` < ``r2``) wins, the others are kept
-    under ``"incarnations"``."""
-    out: dict[str, dict[str, Any]] = {}
-    for p in sorted(Path(directory).glob("*.json")):
-        rep = json.loads(p.read_text())
-        name = rep["name"]
-        prev = out.get(name)
-        if prev is None or (rep.get("tag") or "") > (prev.get("tag") or ""):
-            if prev is not None:
-                rep.setdefault("incarnations", []).append(prev)
-            out[name] = rep
-        else:
-            prev.setdefault("incarnations", []).append(rep)
-    return out

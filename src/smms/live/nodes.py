@@ -78,17 +78,37 @@ NODE_CLASSES = {"master": MasterNode, "slave": SlaveNode, "gateway": GatewayNode
 
 
 def run_node(spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> int:
-    """Build and run one node in this process (SIGINT/SIGTERM stop it cleanly); returns the
-    exit code (0 ok or interrupted, 1 error or divergence)."""
+    """Build and run one node in this process (SIGINT/SIGTERM stop it cleanly, in every
+    phase: a signal during start-up — loading kernels, opening the session — ends the node
+    as soon as it is built, with no traceback); returns the exit code (0 ok or interrupted,
+    1 error or divergence). The node gets SIGTERM when its parent dies
+    (:func:`smms.live.journal.die_with_parent`)."""
     import faulthandler
+    import os
+
+    from smms.live.journal import die_with_parent
 
     faulthandler.register(signal.SIGUSR1, all_threads=True)  # stack dump for a stuck node
-    node = NODE_CLASSES[spec.role](spec, key, transport)
+    ppid = os.getppid()
+    die_with_parent(signal.SIGTERM)
+    box: list = []
+    signalled = threading.Event()
 
     def handler(signum, frame) -> None:
-        node.stop()
+        signalled.set()
+        if box:
+            box[0].stop()
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, handler)
         signal.signal(signal.SIGTERM, handler)
+    if os.getppid() != ppid:  # the parent died before the death signal was armed
+        return 0
+    node = NODE_CLASSES[spec.role](spec, key, transport)
+    box.append(node)
+    if signalled.is_set():  # stopped while starting: report it and end
+        node.status = "interrupted"
+        node.stop()
+        node.finish()
+        return 0
     return node.run()

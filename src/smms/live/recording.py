@@ -207,6 +207,14 @@ class Recorder:
         self._write("drops", t, {"t": float(t), "key": key, "reason": str(reason),
                                  "size": int(size)})
 
+    def flush(self) -> None:
+        """Write the chunk in progress and flush the file (a node's checkpoint, every second:
+        a killed node's file then holds everything up to about its last second, readable
+        with :func:`read_partial_counts`)."""
+        with self._lock:
+            if not self._closed:
+                self._writer.flush()
+
     def close(self) -> None:
         """Finish the file (summary, statistics, index) and close it; idempotent."""
         with self._lock:
@@ -245,6 +253,27 @@ def read_counts(path: str | Path) -> dict[str, int]:
         raise ValueError(f"MCAP file {path}: no statistics in its summary")
     counts = summary.statistics.channel_message_counts
     return {ch.topic: int(counts.get(cid, 0)) for cid, ch in summary.channels.items()}
+
+
+def read_partial_counts(path: str | Path) -> dict[str, int]:
+    """``{topic: message count}`` of an MCAP file that may be unfinished (a node killed
+    mid-run): its records are read in order up to the last complete one."""
+    from mcap.stream_reader import StreamReader
+
+    channels: dict[int, str] = {}
+    counts: dict[str, int] = {}
+    with open(path, "rb") as fh:
+        try:
+            for rec in StreamReader(fh, emit_chunks=False).records:
+                name = type(rec).__name__
+                if name == "Channel":
+                    channels[rec.id] = rec.topic
+                    counts.setdefault(rec.topic, 0)
+                elif name == "Message" and rec.channel_id in channels:
+                    counts[channels[rec.channel_id]] += 1
+        except Exception:  # noqa: BLE001 - the torn end of a killed node's file
+            pass
+    return counts
 
 
 def read_schemas(path: str | Path) -> dict[str, str]:

@@ -15,6 +15,17 @@ from smms.live.node import Diverged, Node, NodeSpec
 from smms.live.transport import TransportConfig
 
 STATE_FIELDS = ("q", "dq", "x", "dx", "theta_hat", "tau")
+WATCHDOG_MIN = 0.5  #: s, the shortest default watchdog bound
+
+
+def watchdog_bound(sc) -> float:
+    """The default watchdog bound W = max(0.5 s, 5 h + d̄), d̄ the larger delay bound of the
+    two links: a robot node's input stream (the master's values for a slave, the picks for
+    the master) has a gap of at most h + d̄ between two arrivals when nothing is lost (a
+    value is sent at least every h — Assumption 2 — and arrives within d̄); 5 h covers four
+    values lost in a row and the scheduling jitter of a loaded machine."""
+    d = max(float(sc.forward.bound), float(sc.backward.bound))
+    return max(WATCHDOG_MIN, 5.0 * float(sc.h) + d)
 
 
 class _RobotNode(Node):
@@ -50,6 +61,75 @@ class _RobotNode(Node):
             from smms.live.ros2_link import StatePublisher
 
             self.ros_states = StatePublisher(self.tr, spec.run, spec.file_stem, key, self.dt)
+        w = spec.watchdog
+        self.watchdog = watchdog_bound(sc) if w is None else float(w)  # 0: off
+        self.hold_q: dict[int, np.ndarray] | None = None  # safe hold: the positions held
+        self.holds: list[dict[str, Any]] = []
+        self.last_input: float | None = None  # run time of the last accepted input
+
+    # ------------------------------------------------------------------ safety
+    def check_watchdog(self) -> None:
+        """Real time: silent inputs for longer than the watchdog bound → safe hold."""
+        if self.spec.lockstep or not self.watchdog or self.hold_q is not None:
+            return
+        now = self.now()
+        if self.last_input is None:  # the first step (at t = 0, or a restarted node's join)
+            self.last_input = now
+        last = self.last_input
+        if now - last > self.watchdog:
+            what = "picks" if self.agents == [0] else "master values"
+            self.enter_hold("watchdog", f"no {what} for {now - last:.3f} s (watchdog bound "
+                            f"{self.watchdog:g} s)")
+
+    def enter_hold(self, cause: str, detail: str, **extra: Any) -> None:
+        """Safe hold from the next step on (:meth:`smms.sim.agents.AgentKernels.hold`: the arm
+        held where it is, with damping and gravity compensation from θ̂); left only by an
+        explicit resume (the ``estop`` command with ``engaged = false``)."""
+        self.hold_q = {k: self.kern.q(k) for k in self.agents}
+        t = self.now()
+        self.holds.append({"t": t, "cause": cause, "step": self.steps_done, **extra})
+        self.note_health("safe_hold", f"{cause}: {detail}; holding position with damping and "
+                         f"gravity compensation until an explicit resume", cause=cause, **extra)
+        for r in self.agent_rec.values():
+            if r is not None:
+                r.event(t, "safe_hold", info=f"{cause}: {detail}")
+        import sys
+
+        sys.stderr.write(f"smms node {self.spec.name}: safe hold at t = {t:.3f} s ({cause}: "
+                         f"{detail})\n")
+
+    def on_resume(self, duration: float) -> None:
+        """After the console's pause the inputs restart: the watchdog counts from now."""
+        super().on_resume(duration)
+        self.last_input = self.now()
+
+    def hold_step(self, n: int) -> int:
+        """One step in safe hold: the RK4 step, then the hold torque (every step)."""
+        n1 = self.advance(n)
+        for k in self.agents:
+            self.kern.hold(k, self.hold_q[k])
+        return n1
+
+    def _cmd_estop(self, c: dict[str, Any]) -> str | None:
+        """``estop``: engaged → safe hold at this step boundary (its latency from the
+        command's time ``t``, on the coordinator's clock); false → resume."""
+        from smms.live.operator import IGNORED
+
+        if c["engaged"]:
+            if self.hold_q is not None:
+                return IGNORED
+            lat = self.wall() - float(c["t"]) if "t" in c else None
+            self.enter_hold("estop", "e-stop command" + (f" ({lat * 1e3:.1f} ms after it was "
+                                                        f"sent)" if lat is not None else ""),
+                            latency=lat)
+            return None
+        if self.hold_q is None:
+            return IGNORED
+        self.hold_q = None
+        self.last_input = self.now()  # the watchdog counts from the resume
+        self.holds.append({"t": self.now(), "cause": "resume", "step": self.steps_done})
+        self.note_health("resumed", "safe hold left by an explicit resume", "info")
+        return None
 
     def _state_dict(self, k: int) -> dict[str, np.ndarray]:
         s = self.kern.state(k)
@@ -108,10 +188,27 @@ class _RobotNode(Node):
             elif self.sc.scheme == "periodic":
                 self.kern.take_update(k)
 
+    def skip_steps(self, first: int, stop: int) -> None:
+        """The steps a stalled loop skipped, integrated silently: one RK4 step each of the
+        own plants with the held inputs, the controller's own updates (Algorithm 1; in safe
+        hold the hold torque), logged as usual — but no message and no communication
+        trigger, so nothing leaves the node in a burst. (Holding the last torque over a
+        stall of a second or more was tried and diverged the planar arms; the controller
+        runs in the same process as the plant model, so it is integrated with it.)"""
+        for n in range(first, min(stop, self.n_steps)):
+            if self.hold_q is not None:
+                n1 = self.hold_step(n)
+            else:
+                n1 = self.advance(n)
+                self.control(n1)
+            self.log(n1)
+            self.steps_done = n1
+
     # ------------------------------------------------------------------ console commands
     def command_handlers(self) -> dict[str, Any]:
         h = super().command_handlers()
         h["trigger"] = self._cmd_trigger
+        h["estop"] = self._cmd_estop
         return h
 
     def _cmd_trigger(self, c: dict[str, Any]) -> str | None:
@@ -140,9 +237,10 @@ class _RobotNode(Node):
     def _enqueue(self, msg: Message, _key: str) -> None:
         with self.lock:
             self.inbox.append(msg)
+        self.last_input = self.now()  # the watchdog's input (picks; the master's values)
 
-    def report(self) -> dict[str, Any]:
-        rep = super().report()
+    def report(self, checkpoint: bool = False) -> dict[str, Any]:
+        rep = super().report(checkpoint)
         if self.sc.scheme != "etc":
             upd = {k: self.steps_done + 1 for k in self.agents}
         else:
@@ -158,6 +256,8 @@ class _RobotNode(Node):
                         "final": {str(k): {"sigma": self.kern.sigma(k),
                                            "c": float(self.kern.c[k])} for k in self.agents}},
             "plant_engine": self.kern.engine,
+            "safety": {"watchdog_s": self.watchdog, "holds": self.holds,
+                       "holding": self.hold_q is not None},
         })
         return rep
 
@@ -237,6 +337,12 @@ class MasterNode(_RobotNode):
         return self._send(0)
 
     def compute(self, n: int) -> int:
+        self.check_watchdog()
+        if self.hold_q is not None:  # safe hold: inputs ignored, x̄_m = q_hold every h
+            self.take_inbox()
+            n1 = self.hold_step(n)
+            self.log(n1)
+            return self._send(n1) if n1 % self.sc.h_steps == 0 else 0
         N = self.sc.N
         if self.op_input is not None:
             self._operator_force()
@@ -262,8 +368,8 @@ class MasterNode(_RobotNode):
         self.log(n1)
         return sent
 
-    def report(self) -> dict[str, Any]:
-        rep = super().report()
+    def report(self, checkpoint: bool = False) -> dict[str, Any]:
+        rep = super().report(checkpoint)
         rep.update({"forward_times": self.forward_t, "stale_picks": self.stale_picks,
                     "operator_targets": {
                         "applied": self.targets_applied,
@@ -323,6 +429,16 @@ class SlaveNode(_RobotNode):
             self._report_x(k, n, False)
 
     def compute(self, n: int) -> int:
+        self.check_watchdog()
+        if self.hold_q is not None:  # safe hold: inputs ignored, x_si = q_hold reported
+            self.take_inbox()
+            with self.lock:
+                self.picks_seen = []
+            n1 = self.hold_step(n)
+            self.log(n1)
+            if self.sc.scheme != "etcom" and n1 % self.sc.h_steps:
+                return 0
+            return sum(self._report_x(k, n1, False) for k in self.agents)
         with self.lock:
             picks, self.picks_seen = self.picks_seen, []
         for m in picks:  # a slave-side instant: x̄_si := x_si at that instant (every slave)

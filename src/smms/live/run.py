@@ -27,11 +27,28 @@ from typing import Any
 
 import numpy as np
 
+from smms.live.health import CORE, entry
 from smms.live.merge import live_stats, merge_reports  # noqa: F401 - re-exported
 from smms.live.messages import SessionKey, generate_key, write_key
 from smms.live.nodes import lockstep_steps, node_id, node_name, read_reports
 from smms.live.operator import PauseState, merge_command_reports
 from smms.live.transport import Keys, Transport, TransportConfig, free_port, loopback
+
+SUPERVISE_S = 0.05  #: how often the coordinator checks its node processes (real time)
+GRACE_S = 1.8  #: s the nodes get to stop after Ctrl-C or SIGTERM before they are killed
+
+
+class NodeLost(RuntimeError):
+    """A node process ended before the run did and the run cannot go on without it."""
+
+
+def _exit_text(code: int) -> str:
+    if code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return f"exit code {code}"
 
 
 def slave_groups(N: int, per_process: int) -> list[tuple[int, ...]]:  # noqa: N803
@@ -110,7 +127,9 @@ class LiveRun:
                  run: str | None = None, record: bool = True, timeout: float = 60.0,
                  rt_priority: int = 10, rt_others_priority: int = 5,
                  extra_lockstep_nodes: Sequence[int] = (),
-                 extra_sessions: Sequence[str] = (), node_args: Sequence[str] = ()) -> None:
+                 extra_sessions: Sequence[str] = (), node_args: Sequence[str] = (),
+                 max_miss: float = 0.01, catch_up: str = "skip",
+                 watchdog: float | None = None) -> None:
         from smms.scenario import load_scenario
 
         self.scenario = str(scenario)
@@ -128,6 +147,25 @@ class LiveRun:
         self.rt_others_priority = int(rt_others_priority)
         self.extra = [int(i) for i in extra_lockstep_nodes]
         self.node_args = [str(a) for a in node_args]
+        if not 0.0 <= float(max_miss) <= 1.0:
+            raise ValueError(f"--max-miss {max_miss}: must be a fraction in [0, 1]")
+        self.max_miss = float(max_miss)
+        if catch_up not in ("skip", "burst"):
+            raise ValueError(f"--catch-up {catch_up!r}: must be skip or burst")
+        self.catch_up = catch_up
+        if watchdog is not None and not (watchdog >= 0 and watchdog < float("inf")):
+            raise ValueError(f"--watchdog {watchdog}: must be a number of seconds ≥ 0")
+        self.watchdog = watchdog
+        self._sender = None  # the coordinator's command sender (estop)
+        self.health: list[dict[str, Any]] = []  # the coordinator's entries (smms.live.health)
+        self.failed: str | None = None  # why the run could not go on
+        self._lost: set[str] = set()
+        self.stopping = False  # a safe stop in progress: the nodes' ends are no loss
+        self.node_env: dict[str, dict[str, str]] = {}  # extra environment per node (tests)
+        self.clock_server = None
+        from smms.live.clocksync import run_fingerprint
+
+        self.fingerprint = run_fingerprint(self.sc)
         self.key: SessionKey = generate_key()
         self._keydir = Path(tempfile.mkdtemp(prefix="smms-key-"))  # 0700
         self.key_file = write_key(self._keydir / "session.key", self.key)
@@ -146,6 +184,7 @@ class LiveRun:
         self.wall_time = 0.0
         self.startup_s = 0.0
         self.interrupted = False
+        self._interrupt_t = 0.0
         self.coordinator = None
         self.lockstep_stats = None
         self.ops = None  # the console's slave and pause commands (CommandInbox)
@@ -188,6 +227,9 @@ class LiveRun:
             cmd += ["--paused-s", repr(paused_s)]
         if not self.record:
             cmd.append("--no-record")
+        cmd += ["--catch-up", self.catch_up]
+        if self.watchdog is not None:
+            cmd += ["--watchdog", repr(self.watchdog)]
         cmd += ["--rt-priority", str(self.rt_priority),
                 "--rt-others-priority", str(self.rt_others_priority)]
         return cmd + self.node_args
@@ -195,7 +237,7 @@ class LiveRun:
     def _spawn(self, name: str, **kw) -> subprocess.Popen:
         tag = kw.get("tag", "")
         log = open(self.nodes_dir / f"{name}{'.' + tag if tag else ''}.log", "wb")  # noqa: SIM115
-        env = child_env()
+        env = {**child_env(), **self.node_env.get(name, {})}
         p = subprocess.Popen(self.command(name, **kw), stdout=log, stderr=subprocess.STDOUT,
                              stdin=subprocess.DEVNULL, env=env)
         log.close()
@@ -209,6 +251,10 @@ class LiveRun:
         warm_kernels(self.sc)
         self.startup_s = time.perf_counter() - t
         self.tr = Transport(self.transport_config("coordinator"))
+        if not self.lockstep:
+            from smms.live.clocksync import ClockServer
+
+            self.clock_server = ClockServer(self.tr, self.keys, self.key)
         self.listen_commands()
         for name in self.specs:
             self._spawn(name)
@@ -222,7 +268,8 @@ class LiveRun:
 
         if self.ops is not None:
             return
-        self.ops = CommandInbox(self.key, {"slave": self._cmd_slave, "pause": self.pause.handle},
+        self.ops = CommandInbox(self.key, {"slave": self._cmd_slave, "pause": self.pause.handle,
+                                           "estop": self._cmd_estop},
                                 n=self.sc.n, N=self.sc.N, name="coordinator")
         self.ops.subscribe(self.tr, self.run_name)
 
@@ -233,6 +280,41 @@ class LiveRun:
         self._ops_thread = threading.Thread(target=loop, name="smms console commands",
                                             daemon=True)
         self._ops_thread.start()
+
+    def _cmd_estop(self, c: dict[str, Any]) -> str | None:
+        """The coordinator's record of an e-stop or resume (the robot nodes act on it)."""
+        self.health.append(entry("estop" if c["engaged"] else "resume", "coordinator",
+                                 self.run_time(), "e-stop command" if c["engaged"] else
+                                 "explicit resume of the safe hold", "info"))
+        return None
+
+    def command_refusal(self) -> str | None:
+        """Why the console's commands cannot be taken yet (None: they can): before START
+        (real time) or before every node's HELLO (lockstep) a node may not be subscribed
+        yet, and a command would vanish — the console refuses it with this reason."""
+        if self.failed or self.stopping:
+            return "the run is stopping"
+        if self.lockstep:
+            c = self.coordinator
+            if c is not None and all(st.hello for st in c.nodes.values()):
+                return None
+        elif self.t0 is not None:
+            return None
+        return ("the run has not started yet (its nodes are still starting); send it again "
+                "once it runs")
+
+    def estop(self, engaged: bool = True) -> dict[str, Any]:
+        """The e-stop (Python API): publish the signed ``estop`` command on the run's
+        session; every robot node enters its safe hold at its next step (``engaged=False``:
+        the explicit resume). Returns the command body sent (with its ``t``)."""
+        from smms.console.commands import Commands
+
+        if self.tr is None:
+            raise ValueError("estop: the run has not started")
+        if self._sender is None:
+            self._sender = Commands(self.tr, self.run_name, self.key, n=self.sc.n,
+                                         N=self.sc.N)
+        return self._sender.send({"cmd": "estop", "engaged": bool(engaged)})
 
     def slave_process(self, i: int) -> str:
         """The name of the process that runs slave ``i`` (1-based)."""
@@ -270,10 +352,17 @@ class LiveRun:
     def node_ids(self) -> list[int]:
         return [node_id(role, sl) for role, sl in self.specs.values()]
 
+    def node_names(self) -> dict[int, str]:
+        """Sender id → node name (for the messages that name a node)."""
+        return {node_id(role, sl): name for name, (role, sl) in self.specs.items()}
+
     def kill(self, name: str) -> None:
-        """SIGKILL one node's process (a crash: it writes nothing more)."""
+        """SIGKILL one node's process (a crash: it writes nothing more); on purpose, so an
+        ``info`` health entry, not a loss."""
         p = self.procs[name]
         self.killed.add(name)
+        self.health.append(entry("node_killed", name, self.run_time(),
+                                 "killed on purpose (LiveRun.kill or the console)", "info"))
         p.kill()
         p.wait(10)
 
@@ -285,34 +374,99 @@ class LiveRun:
             raise ValueError("restart: the run has not started")
         self.tags[name] = self.tags.get(name, 0) + 1
         self.killed.discard(name)
+        self._lost.discard(name)
+        self.health.append(entry("node_restarted", name, self.run_time(),
+                                 f"incarnation r{self.tags[name]} started", "info"))
         self._spawn(name, t0=self.t0, tag=f"r{self.tags[name]}", paused_s=self.paused_total())
 
+    def run_time(self) -> float | None:
+        """Seconds since the real-time epoch (None before the start or in lockstep)."""
+        return None if self.t0 is None else time.time() - self.t0
+
+    def _log_line(self, name: str) -> str:
+        """The last non-empty line of a node's log (its error, if it wrote one)."""
+        tag = f".r{self.tags[name]}" if name in self.tags else ""
+        log = self.nodes_dir / f"{name}{tag}.log"
+        try:
+            lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+        except OSError:
+            return ""
+        return lines[-1][-300:] if lines else ""
+
     def _check_alive(self) -> None:
-        """Raise, with the tail of its log, if a node process exited with an error (one killed
-        on purpose or stopped by Ctrl-C is not an error): the clock then fails at once
-        instead of waiting out its timeout for the node's HELLO or DONE."""
-        if self.interrupted:
+        """Record every node process that ended before the run did (not killed on purpose,
+        not stopped by Ctrl-C or a safe stop) as a health entry; raise :class:`NodeLost` if
+        the run cannot go on: before the start, in lockstep, or a core node (master,
+        gateway, netem). A lost slave in real time is ``degraded`` and the run goes on."""
+        if self.interrupted or self.stopping:
             return
         for name, p in self.procs.items():
-            if name not in self.killed and p.poll() is not None and p.returncode != 0:
-                log = self.nodes_dir / f"{name}.log"
-                tail = log.read_text(errors="replace")[-2000:] if log.exists() else ""
-                raise RuntimeError(f"live node {name} exited with code {p.returncode}:\n{tail}")
+            if name in self.killed or name in self._lost or p.poll() is None:
+                continue
+            self._lost.add(name)
+            fatal = self.t0 is None or self.lockstep or self.specs[name][0] in CORE
+            why = _exit_text(p.returncode)
+            line = self._log_line(name) if p.returncode > 0 else ""  # its error, if any
+            phase = "before the start" if self.t0 is None and not self.lockstep else \
+                "during the run"
+            self.health.append(entry("node_lost", name, self.run_time(),
+                                     f"process ended {phase} ({why})" +
+                                     (f"; its log ends: {line}" if line else ""),
+                                     "failed" if fatal else "degraded"))
+            sys.stderr.write(f"smms live: node {name} lost {phase} ({why})"
+                             + ("; the run stops safely, keeping every file" if fatal else
+                                "; the run goes on without it") + "\n")
+            sys.stderr.flush()
+            if fatal and self.failed is None:
+                self.failed = f"node {name} lost ({why})"
+        if self.failed is not None:
+            raise NodeLost(self.failed)
+
+    def safe_stop(self) -> None:
+        """The run cannot go on: every robot node first enters its safe hold (the e-stop,
+        real time), then every node that still runs stops cleanly (SIGINT: each closes its
+        MCAP file and writes its report), without marking the run interrupted."""
+        self.stopping = True
+        if not self.lockstep and self.t0 is not None and self.tr is not None:
+            try:
+                self.estop()
+                time.sleep(0.05)  # a few steps in hold before the loops stop
+            except Exception:  # noqa: BLE001 - the stop must happen anyway
+                pass
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
 
     # ------------------------------------------------------------------ clock
     def run_clock(self) -> None:
-        """Drive the run to its end: the lockstep clock, or START and the real-time wait."""
+        """Drive the run to its end: the lockstep clock, or START and the real-time wait. A
+        lost node that the run cannot go on without (:meth:`_check_alive`), or a clock that
+        times out, ends it at once with a ``failed`` health entry and a safe stop."""
+        from smms.live.coordinator import LockstepTimeout, Refused
+
         t_start = time.monotonic()
         ids = self.node_ids()
-        if self.lockstep:
-            coord = pausable_coordinator(self.resumed, self.tr, self.keys, self.key,
-                                         ids + self.extra, timeout=self.timeout, settle=0.3,
-                                         check=self._check_alive)
-            self.coordinator = coord
-            self.lockstep_stats = coord.run(lockstep_steps(self.sc.n_steps))
-        else:
-            self.start_realtime()
-            self.finish_realtime()
+        try:
+            if self.lockstep:
+                coord = pausable_coordinator(self.resumed, self.tr, self.keys, self.key,
+                                             ids + self.extra, timeout=self.timeout,
+                                             settle=0.3, check=self._check_alive,
+                                             fingerprint=self.fingerprint,
+                                             names=self.node_names())
+                self.coordinator = coord
+                self.lockstep_stats = coord.run(lockstep_steps(self.sc.n_steps))
+            else:
+                self.start_realtime()
+                self.finish_realtime()
+        except (NodeLost, LockstepTimeout, Refused) as exc:
+            if not isinstance(exc, NodeLost):
+                self.failed = str(exc)
+                refused = isinstance(exc, Refused)
+                who = str(exc).split()[1] if refused else "coordinator"
+                self.health.append(entry("refused" if refused else "timeout", who,
+                                         self.run_time(), str(exc), "failed"))
+                sys.stderr.write(f"smms live: {exc}\n")
+            self.safe_stop()
         self.wall_time = time.monotonic() - t_start
 
     def start_realtime(self) -> float:
@@ -320,21 +474,27 @@ class LiveRun:
         from smms.live.coordinator import announce_start
 
         self.t0 = announce_start(self.tr, self.keys, self.key, self.node_ids(),
-                                 timeout=self.timeout, check=self._check_alive)
+                                 timeout=self.timeout, check=self._check_alive,
+                                 fingerprint=self.fingerprint, names=self.node_names())
         sys.stderr.write(f"smms live: started (t0 = {self.t0:.3f})\n")
         sys.stderr.flush()
         return self.t0
 
     def finish_realtime(self) -> None:
-        """Sleep until the run's end (t0 + duration + the time paused)."""
+        """Sleep until the run's end (t0 + duration + the time paused), checking the node
+        processes every :data:`SUPERVISE_S` (:meth:`_check_alive` raises :class:`NodeLost`
+        when the run cannot go on)."""
         end = self.t0 + self.sc.duration
         while not self.resumed.is_set() or time.time() < end + self.paused_total():
-            time.sleep(min(0.05, max(end + self.paused_total() - time.time(), 0.01)))
+            self._check_alive()
+            time.sleep(min(SUPERVISE_S, max(end + self.paused_total() - time.time(), 0.01)))
         self.wall_time = self.sc.duration + self.paused_total()
 
     def wait(self, timeout: float | None = None) -> None:
         """Wait for every node to exit (bounded); a node that does not is stopped."""
         deadline = time.monotonic() + (self.timeout if timeout is None else timeout)
+        if self.interrupted:  # Ctrl-C / SIGTERM: the nodes stop at once (close kills the rest)
+            deadline = min(deadline, self._interrupt_t + GRACE_S)
         for p in self.procs.values():
             try:
                 p.wait(max(deadline - time.monotonic(), 0.1))
@@ -343,19 +503,24 @@ class LiveRun:
         self.close()
 
     def interrupt(self) -> None:
-        """Ctrl-C: SIGINT to every node (they flush their recordings and reports)."""
+        """Ctrl-C: SIGINT to every node (they flush their recordings and reports); every
+        later wait ends ``GRACE_S`` after the first call."""
+        if not self.interrupted:
+            self._interrupt_t = time.monotonic()
         self.interrupted = True
         for p in self.procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
 
     def close(self) -> None:
-        """Stop every process still running (SIGINT, then SIGKILL after 10 s), close the
-        session and delete the key file."""
+        """Stop every process still running (SIGINT, then SIGKILL after 10 s; ``GRACE_S`` after
+        a Ctrl-C or SIGTERM: a node still starting has nothing to lose), close the session
+        and delete the key file (idempotent)."""
         for p in self.procs.values():
             if p.poll() is None:
                 p.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 10.0
+        deadline = (self._interrupt_t + GRACE_S) if self.interrupted else \
+            time.monotonic() + 10.0
         for p in self.procs.values():
             try:
                 p.wait(max(deadline - time.monotonic(), 0.1))
@@ -365,6 +530,9 @@ class LiveRun:
         self._ops_stop.set()
         if self._ops_thread is not None:
             self._ops_thread.join(2.0)
+        if self.clock_server is not None:
+            self.clock_server.close()
+            self.clock_server = None
         if self.tr is not None:
             self.tr.close()
             self.tr = None
@@ -382,7 +550,9 @@ class LiveRun:
         res = merge_reports(self.sc, read_reports(self.nodes_dir),
                             mode="lockstep" if self.lockstep else "realtime",
                             wall_time=self.wall_time, interrupted=self.interrupted,
-                            key_fingerprint=self.key.fingerprint(), nodes_dir=self.nodes_dir)
+                            key_fingerprint=self.key.fingerprint(), nodes_dir=self.nodes_dir,
+                            health=self.health, max_miss=self.max_miss,
+                            expected=list(self.specs))
         res.summary["startup_s"] = self.startup_s
         cmds = res.summary["live"]["commands"]
         cmds["coordinator"] = self.ops.report() if self.ops is not None else None

@@ -403,6 +403,32 @@ class AgentKernels:
             return True
         return False
 
+    def hold(self, k: int, q_hold: np.ndarray) -> None:
+        """Safe hold of agent k (a live node's watchdog or e-stop), at a step end: its virtual
+        system pinned at rest at ``q_hold`` (x = q_hold, ẋ = 0) and a new torque from the
+        paper's own controller on that reference,
+        τ = −κ r − Y(q, q̇, λ q̇, λ e) θ̂ with e = q − q_hold, r = q̇ + λ e
+        — damping κ q̇, a spring κ λ e to the hold position, and the estimated dynamics; at
+        rest Y(q, 0, 0, 0) θ̂ = −Ĝ(q) (property P6), i.e. gravity compensation from θ̂.
+        Call it after every step while holding (the torque is then updated every step).
+
+        References
+        ----------
+        Paper eq. (tol_c) (the controller τ_z, with Y_z of eq. (Y_z1)) for x_z := q_hold,
+        ẋ_z := 0; property P6 for Y θ = M a + C b − G.
+        """
+        k = int(k)
+        n = self.n
+        q = np.asarray(q_hold, dtype=float)
+        if self.closed_form:
+            for j in range(n):
+                self.st.ag[index(self.lg, k, La.R_S + 2 * n + j)] = q[j]
+                self.st.ag[index(self.lg, k, La.R_S + 3 * n + j)] = 0.0
+        else:
+            self.st.ags.S[k, 2 * n:3 * n] = q
+            self.st.ags.S[k, 3 * n:4 * n] = 0.0
+        self.initialize([k])  # the step-end outputs and the new torque, held
+
     def take_update(self, k: int) -> None:
         """Hold the step-end torque of agent k (a controller event; periodic: every step)."""
         if self.closed_form:

@@ -345,6 +345,8 @@ function setupOperator() {
   $("ctl-protocol").addEventListener("change", (e) => send({ cmd: "protocol", protocol: e.target.value }));
   $("ctl-release").addEventListener("click", () => { S.target = null; send({ cmd: "target", q: S.meta.q0, active: false }); });
   $("ctl-pause").addEventListener("click", (e) => { S.paused = !S.paused; e.target.textContent = S.paused ? "resume" : "pause"; send({ cmd: "pause", paused: S.paused }); });
+  // e-stop: every robot node holds (docs/live.md, Faults and safety); a second click is the explicit resume
+  $("ctl-estop").addEventListener("click", (e) => { S.estop = !S.estop; e.target.textContent = S.estop ? "resume from e-stop" : "E-STOP"; send({ cmd: "estop", engaged: S.estop }); });
   $("ctl-record").addEventListener("click", (e) => { S.recording = !S.recording; e.target.textContent = S.recording ? "stop recording" : "start recording"; send({ cmd: "record", recording: S.recording }); });
   const sb = $("slave-buttons");
   for (let i = 1; i <= m.N && i <= 16; i++) for (const action of ["kill", "restart"]) {
