@@ -342,9 +342,11 @@ def _coordinate(args, key, tcfg) -> int:
         applier = threading.Thread(target=apply_commands, daemon=True)
         applier.start()
         sys.stderr.write(f"smms coordinator: run {args.run}, waiting for {', '.join(names)}\n")
-        from smms.live.clock import fifo_process
+        from smms.live.clock import fifo_process, revert
 
-        sched, _undo = fifo_process(args.rt_priority)  # the clock's and router's threads too
+        # real time: the router's threads get the robots' scheduling (not in lockstep: the
+        # virtual clock needs none, and a FIFO thread that polls would starve the nodes)
+        sched, undo = fifo_process(0 if args.lockstep else args.rt_priority)
         if sched["refused"]:
             sys.stderr.write(f"smms coordinator: --rt-priority refused: "
                              f"{'; '.join(sched['refused'])}\n")
@@ -364,6 +366,7 @@ def _coordinate(args, key, tcfg) -> int:
                         time.time() < t0 + sc.duration + 0.5 + pause.total():
                     time.sleep(0.05)
         finally:
+            revert(undo)
             done.set()
             applier.join(1.0)
             if clock is not None:
