@@ -165,14 +165,14 @@ def test_commands_are_validated_and_authenticated():
     assert rx.accept(pkt[:10]) == "truncated"
     assert rx.accept(encode_command({**body, "seq": 7, "paused": 1}, key)) == "invalid"
     assert rx.accept(encode_command({**body, "seq": 8, "v": 2}, key)) == "malformed"
-    assert rx.rejected == {"truncated": 1, "forged": 1, "malformed": 1, "invalid": 1,
-                           "replayed": 1, "stale": 0}
+    assert rx.rejected == {"truncated": 1, "forged": 1, "malformed": 1, "misrouted": 0,
+                           "invalid": 1, "replayed": 1, "stale": 0}
 
 
 def test_view_cli_refuses_a_directory_that_is_not_a_result(tmp_path):
     p = subprocess.run([sys.executable, "-m", "smms.console", str(tmp_path)],
                        capture_output=True, text=True, timeout=60)
-    assert p.returncode == 1 and "no summary.json" in p.stderr
+    assert p.returncode == 2 and "no summary.json" in p.stderr
 
 
 def test_view_and_ui_arguments_register_on_a_parser():
@@ -349,16 +349,19 @@ def test_live_feed_and_commands_over_zenoh_in_chromium(tmp_path):
         def publish(step: int) -> None:
             t = step * 0.01
             xm = np.array([0.6 + t, -0.4])
-            data = master.encode(Kind.MASTER, xm, t_send=t, step=step)[1]
+            data, fdata = (master.encode(Kind.MASTER, xm, t_send=t, step=step, channel=c)[1]
+                           for c in (keys.master_x, keys.master_x_net))
             pm.put(data)
             for i in (1, 2, 3):
                 xs = xm + sc.offsets[i] + 0.1 * i * np.exp(-t)
-                ps[i].put(ss[i].encode(Kind.SLAVE, xs, t_send=t, step=step, slave=i - 1)[1])
+                ps[i].put(ss[i].encode(Kind.SLAVE, xs, t_send=t, step=step, slave=i - 1,
+                                       channel=keys.slave_x(i))[1])
             i = 1 + step % 3
-            pick = gw.encode(Kind.PICK, xm + sc.offsets[i], t_send=t, step=step, slave=i - 1,
-                             instant=step)[1]
+            pick, fpick = (gw.encode(Kind.PICK, xm + sc.offsets[i], t_send=t, step=step,
+                                     slave=i - 1, instant=step, channel=c)[1]
+                           for c in (keys.gw_pick, keys.gw_pick_net))
             pg.put(pick)
-            released.append((data, pick))
+            released.append((fdata, fpick))  # (a direct link without netem signs net/ itself)
 
         for step in range(5):
             publish(step)

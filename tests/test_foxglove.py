@@ -266,7 +266,8 @@ def test_rejected_packets_reach_the_drops_topics(tmp_path):
             c = _watch(bridge, ["/master/rx", "/master/drops", "/slave1/rx"])
             try:
                 msg, good = Sender(KEY, 0xFFFF0000, start_seq=5).encode(
-                    Kind.PICK, [0.1, 0.2], t_send=0.5, step=500, slave=1, instant=3)
+                    Kind.PICK, [0.1, 0.2], t_send=0.5, step=500, slave=1, instant=3,
+                    channel=keys.gw_pick_net)
                 forged = encode(msg, SessionKey(b"x" * 32))
                 for data in (forged, good, good):  # the second good one is a replay
                     tr.put_raw(keys.gw_pick_net, data)

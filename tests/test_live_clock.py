@@ -27,7 +27,7 @@ from smms.live.messages import (  # noqa: E402
     Sender,
     SessionKey,
 )
-from smms.live.netem import Faults, Link, LockstepForwarder, Route  # noqa: E402
+from smms.live.netem import Faults, Link, LockstepForwarder, Route, resigner  # noqa: E402
 from smms.live.transport import Keys, Transport, free_port, mesh_configs  # noqa: E402
 
 KEY = SessionKey(b"c" * 32)
@@ -116,7 +116,7 @@ def test_lockstep_names_a_missing_node():
         coord = LockstepCoordinator(a, keys, KEY, [1, 2], timeout=1.0, settle=0.0)
         node = LockstepNode(b, keys, KEY, 1, lambda k: 0).start()
         t0 = time.monotonic()
-        with pytest.raises(LockstepTimeout, match=r"no HELLO from nodes \[2\]"):
+        with pytest.raises(LockstepTimeout, match=r"no HELLO from nodes slave2"):
             coord.run(5)
         assert time.monotonic() - t0 < 5.0
         node._on_ctl(Sender(KEY, SENDER_COORDINATOR).message(Kind.CONTROL, command=5), "")
@@ -189,8 +189,10 @@ def test_lockstep_netem_delivers_at_the_engine_step(delay, faults):
         coord = LockstepCoordinator(trs[0], keys, KEY, [1, 2, SENDER_NETEM], timeout=20.0,
                                     settle=0.3)
         link = Link(delay, faults, seed=7, tol=1e-9 * dt)
+        hop = resigner(Receiver(KEY), Sender(KEY, SENDER_NETEM), keys.master_x,
+                       keys.master_x_net)  # the netem's hop: verify, re-sign for net/m/x
         fwd = LockstepForwarder(trs[1], keys, KEY, SENDER_NETEM,
-                                [Route(keys.master_x, keys.master_x_net, link)], dt)
+                                [Route(keys.master_x, keys.master_x_net, link, 1, hop)], dt)
         spub = trs[2].publisher(keys.master_x, Sender(KEY, 0))
 
         def send_step(k: int) -> int:

@@ -147,6 +147,35 @@ def test_inbox_applies_at_the_boundary_and_counts_outcomes():
         CommandInbox(key, {"steer": lambda c: None})
 
 
+def test_inbox_binds_each_command_to_its_key_and_shares_one_replay_window():
+    """Issue 22: a signed command re-published on another command key is ``misrouted`` (a
+    captured pause on ctl/op/record, a trigger on ctl/op/network: no KeyError), a command
+    seen once is ``replayed`` after (one window per console for every key), a signed but
+    odd body is refused, never raised."""
+    from smms.console.commands import encode_command
+
+    key = generate_key()
+    got = []
+    box = CommandInbox(key, {"record": lambda c: got.append(c) or None,
+                             "network": lambda c: got.append(c) or None,
+                             "pause": lambda c: None}, n=2, N=3)
+    pause = _packet(key, 20, cmd="pause", paused=True)
+    trig = _packet(key, 21, cmd="trigger", sigma=0.5)
+    box.on_packet("record", pause)
+    box.on_packet("network", trig)
+    box.on_packet("pause", pause)
+    box.on_packet("record", pause)       # the same seq, now on another key
+    box.on_packet("pause", pause)        # and on its own
+    body = {"v": 1, "cmd": "record", "recording": True, "t": 1.0}
+    for odd in ({**body, "seq": True}, {**body, "seq": -1}, {**body, "seq": 30, "t": 10**400},
+                {**body, "seq": 31, "src": ["x"]}, {**body, "seq": 32, "recording": 10**400}):
+        box.on_packet("record", encode_command(odd, key))
+    assert box.apply() == 1 and got == []
+    ref = box.report()["refused"]
+    assert ref["record"] == {"misrouted": 2, "malformed": 4, "invalid": 1}
+    assert ref["network"] == {"misrouted": 1} and ref["pause"] == {"replayed": 1}
+
+
 def test_inbox_refuses_what_a_handler_cannot_take():
     key = generate_key()
 

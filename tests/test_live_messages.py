@@ -129,7 +129,7 @@ def test_each_rejection_reason_is_typed_and_counted():
     st_ = r.stats()
     assert st_["accepted"] == 1
     assert st_ == {"accepted": 1, "truncated": 2, "bad_magic": 1, "bad_version": 1,
-                   "malformed": 4, "forged": 1, "stale": 1, "replayed": 1}
+                   "malformed": 4, "forged": 1, "misrouted": 0, "stale": 1, "replayed": 1}
 
 
 def test_non_finite_payload_under_a_valid_mac_is_malformed():
@@ -233,3 +233,35 @@ def test_peek_reads_the_header_without_the_key(msg):
 def test_peek_never_raises(blob):
     h = peek(blob)
     assert h is None or blob[:4] == b"SMMS"
+
+
+def test_the_route_is_signed_and_each_key_takes_only_its_senders():
+    """A packet is authentic only on the key it was signed for, and a key takes only its
+    kinds/senders/hops (transport.expect_for); the netem's re-signed forward is accepted on
+    net/m/x, the master's original copy re-published there is ``misrouted``."""
+    from smms.live.messages import SENDER_NETEM
+    from smms.live.transport import Keys, expect_for
+
+    k = Keys("route")
+    master = Sender(KEY, 0, start_seq=1)
+    netem = Sender(KEY, SENDER_NETEM, start_seq=1)
+    msg, pkt = master.encode(Kind.MASTER, np.array([1.0, 2.0]), t_send=0.0, channel=k.master_x)
+    r = Receiver(KEY)
+    assert isinstance(r.accept(pkt, expect_for(k.master_x)), Message)
+    assert r.accept(pkt, expect_for(k.master_x_net)) is Reject.MISROUTED   # re-routed
+    assert r.accept(pkt, expect_for(k.slave_x(1))) is Reject.MISROUTED     # cross-posted
+    fwd = netem.forward(msg, k.master_x_net)
+    got = r.accept(fwd, expect_for(k.master_x_net))
+    assert isinstance(got, Message) and (got.sender, got.hop) == (SENDER_NETEM, 1)
+    np.testing.assert_array_equal(got.x, msg.x)
+    # the right channel but the wrong kind or sender (a key holder's bug) is misrouted too
+    _, wrong = master.encode(Kind.PICK, np.array([0.0, 0.0]), channel=k.gw_pick)
+    assert r.accept(wrong, expect_for(k.gw_pick)) is Reject.MISROUTED
+    s3 = Sender(KEY, 3, start_seq=1)
+    _, other_slave = s3.encode(Kind.SLAVE, np.zeros(2), slave=2, channel=k.slave_x(1))
+    assert r.accept(other_slave, expect_for(k.slave_x(1))) is Reject.MISROUTED
+    _, own = s3.encode(Kind.SLAVE, np.zeros(2), slave=2, channel=k.slave_x(3))
+    assert isinstance(r.accept(own, expect_for(k.slave_x(3))), Message)
+    assert r.stats()["misrouted"] == 4
+    # a misrouted packet never moves a replay window: the same seq still passes on its key
+    assert r.windows[0].highest == msg.seq

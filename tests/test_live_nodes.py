@@ -33,7 +33,7 @@ from smms.live.messages import (  # noqa: E402
 from smms.live.nodes import read_reports  # noqa: E402
 from smms.live.recording import iter_records, read_counts, write_result_mcap  # noqa: E402
 from smms.live.run import LiveRun, child_env  # noqa: E402
-from smms.live.transport import Transport  # noqa: E402
+from smms.live.transport import Transport, expect_for  # noqa: E402
 from smms.scenario import load_scenario  # noqa: E402
 from smms.simulate import simulate  # noqa: E402
 
@@ -156,13 +156,20 @@ class Injector:
         self.rng = np.random.default_rng(3)
         self.injected = {"data": 0, "control": 0}
         self.per_key = dict.fromkeys(self.fanout, 0)
+        # authentic packets re-published on another key (re-routed past the netem, or
+        # cross-posted): misrouted at every subscriber, never in the lockstep balance
+        self.reroutes = [(k.master_x, k.master_x_net), (k.gw_pick, k.gw_pick_net),
+                         (k.master_x, k.slave_x(1)), (k.slave_x(1), k.slave_x(2)),
+                         (k.master_x_net, k.gw_pick_net)]
+        self.misrouted = 0
         self.lock = threading.Lock()
         for key in self.fanout:
             tr.subscribe_raw(key, lambda d, key=key: self._capture(key, d))
         self.node = LockstepNode(tr, live.keys, live.key, node_id, self.on_step)
 
     def _capture(self, key: str, data: bytes) -> None:
-        if isinstance(decode(data, self.key), Message):  # authentic (not our own injections)
+        # authentic for this key (not our own injections, nor our re-routed copies)
+        if isinstance(decode(data, self.key, expect=expect_for(key)), Message):
             with self.lock:
                 self.captured.setdefault(key, data)  # the first real packet, replayed later
 
@@ -192,12 +199,19 @@ class Injector:
             for pkt in self.packets(key)[:5]:
                 self.tr.put_raw(key, pkt)
                 self.injected["control"] += 1
+        for src, dst in self.reroutes:
+            with self.lock:
+                pkt = self.captured.get(src)
+            if pkt is not None:
+                self.tr.put_raw(dst, pkt)
+                self.misrouted += self.fanout[dst]
         return sent
 
 
 def test_lockstep_etcom_with_attack_traffic_equals_smms_run(tmp_path):
     """paper-etcom on the lockstep clock while forged, replayed, malformed, truncated and
-    random packets arrive on every key: all rejected and counted, the run still equals
+    random packets arrive on every key, and authentic packets are re-routed past the netem
+    and cross-posted on other keys: all rejected and counted by reason, the run still equals
     smms run bit for bit."""
     over = {"duration": 0.3}
     inj_id = 0xFFFF0100
@@ -223,12 +237,13 @@ def test_lockstep_etcom_with_attack_traffic_equals_smms_run(tmp_path):
     rej = res.summary["live"]["rejected"]
     assert rej.get("forged", 0) > 0 and rej.get("truncated", 0) > 0
     assert rej.get("bad_version", 0) > 0 and rej.get("replayed", 0) > 0
-    # every injected data packet was rejected by each node that decoded it: directly, and
-    # downstream of the netem (which forwards bytes without decoding)
+    # every injected data packet was rejected once by each node subscribed to its key (the
+    # netem verifies before it forwards, so nothing bad passes it); every re-routed one too
     k, P = live.keys, len(live.groups)
     n = inj.per_key
-    expect = 3 * n[k.master_x] + P * n[k.master_x_net] + (P + 1) * n[k.gw_pick] + \
-        n[k.gw_pick_net] + sum(n[k.slave_x(i)] for i in (1, 2, 3))
+    assert inj.misrouted > 20 and rej["misrouted"] == inj.misrouted
+    expect = n[k.master_x] + P * n[k.master_x_net] + (P + 1) * n[k.gw_pick] + \
+        n[k.gw_pick_net] + sum(n[k.slave_x(i)] for i in (1, 2, 3)) + inj.misrouted
     reps = read_reports(tmp_path / "nodes")
     got = sum(v for r in reps.values() for why, v in r["receiver"].items() if why != "accepted")
     per_key = {}
@@ -382,16 +397,16 @@ def test_cli_registers_and_validates(tmp_path, capsys):
         _parse_slaves("0")
     (tmp_path / "full").mkdir()
     (tmp_path / "full" / "x").write_text("")
-    assert main(["live", "paper-etc", "--out", str(tmp_path / "full")]) == 1
+    assert main(["live", "paper-etc", "--out", str(tmp_path / "full")]) == 2  # bad input
     assert "--out" in capsys.readouterr().err
     assert main(["node", "slave", "paper-etc", "--run", "r", "--key-file",
-                 str(tmp_path / "missing.key")]) == 1
+                 str(tmp_path / "missing.key")]) == 2
     assert "key file" in capsys.readouterr().err
     from smms.live.messages import generate_key, write_key
 
     kf = write_key(tmp_path / "k.hex", generate_key())
     assert oct(kf.stat().st_mode & 0o777) == "0o600"
-    assert main(["node", "slave", "paper-etc", "--run", "r", "--key-file", str(kf)]) == 1
+    assert main(["node", "slave", "paper-etc", "--run", "r", "--key-file", str(kf)]) == 2
     assert "--slaves" in capsys.readouterr().err
 
 

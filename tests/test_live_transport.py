@@ -16,8 +16,16 @@ import pytest
 zenoh = pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' extra)")
 
 from smms.laws.network import DelayModel  # noqa: E402
-from smms.live.messages import Kind, Message, Receiver, Sender, SessionKey, generate_key  # noqa: E402
-from smms.live.netem import Faults, Forwarder, Link  # noqa: E402
+from smms.live.messages import (  # noqa: E402
+    SENDER_NETEM,
+    Kind,
+    Message,
+    Receiver,
+    Sender,
+    SessionKey,
+    generate_key,
+)
+from smms.live.netem import Faults, Forwarder, Link, resigner  # noqa: E402
 from smms.live.transport import (  # noqa: E402
     Keys,
     Transport,
@@ -41,17 +49,19 @@ with Transport(TransportConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",),
     pub = tr.raw_publisher(keys.slave_x(1))
     assert pub.wait_matching(10.0), "no subscriber"
     s = Sender(key, 1, clock=time.time)
+    ch = keys.slave_x(1)  # packets are signed for the key they are published on
     forger = Sender(SessionKey(os.urandom(32)), 1, start_seq=2**62)
     rng = np.random.default_rng(0)
     bad = {"forged": 0, "replayed": 0, "truncated": 0, "random": 0, "stale": 0, "bad_magic": 0}
     last = None
     for k in range(n_good):
-        msg, data = s.encode(Kind.SLAVE, np.array([k, 0.5 * k]), step=k, slave=1)
+        msg, data = s.encode(Kind.SLAVE, np.array([k, 0.5 * k]), step=k, slave=0, channel=ch)
         pub.put(data)
         if k % 10 == 5:
             what = list(bad)[(k // 10) % len(bad)]
             if what == "forged":
-                pkt = forger.encode(Kind.SLAVE, np.array([-1.0, -1.0]), step=-1, slave=1)[1]
+                pkt = forger.encode(Kind.SLAVE, np.array([-1.0, -1.0]), step=-1, slave=0,
+                                    channel=ch)[1]
             elif what == "replayed":
                 pkt = last
             elif what == "truncated":
@@ -60,7 +70,7 @@ with Transport(TransportConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",),
                 pkt = bytes(rng.integers(0, 256, int(rng.integers(1, 120)), dtype=np.uint8))
             elif what == "stale":
                 pkt = s.encode(Kind.SLAVE, np.array([-2.0, -2.0]), t_send=time.time() - 60.0,
-                               step=-2, slave=1)[1]
+                               step=-2, slave=0, channel=ch)[1]
             else:
                 pkt = b"EVIL" + data[4:]
             pub.put(pkt)
@@ -124,8 +134,11 @@ def test_netem_forwarder_over_zenoh_delays_and_drops():
     with Transport(cfg_a) as a, Transport(cfg_b) as b:
         link = Link(DelayModel("constant", 0.03, 0.0, value=0.03), Faults(loss=0.2), seed=4)
         forwarded: list[float] = []
+        # the netem's hop: verify for m/x, re-sign as the netem for net/m/x
+        resign = resigner(Receiver(key), Sender(key, SENDER_NETEM), keys.master_x,
+                          keys.master_x_net)
         fwd = Forwarder(a, keys.master_x, keys.master_x_net, link,
-                        on_forward=lambda t, data: forwarded.append(t))
+                        on_forward=lambda t, data: forwarded.append(t), resign=resign)
         rx = Receiver(key)
         arrivals: list[tuple[float, Message]] = []
         b.subscriber(keys.master_x_net, rx,

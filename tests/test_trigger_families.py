@@ -138,6 +138,7 @@ def test_paper_kind_is_the_default():
 
 
 @pytest.mark.parametrize("over,key", [({"trigger.kind": "quiet"}, "trigger.kind"),
+                                      ({"trigger.comm_kind": "mixed"}, "trigger.comm_kind"),
                                       ({"trigger.tau_min": -1.0}, "trigger.tau_min"),
                                       ({"trigger.theta_eta": 0.0}, "trigger.theta_eta")])
 def test_bad_family_input(over, key):

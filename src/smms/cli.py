@@ -139,14 +139,16 @@ def _load(args, budget):
 # --------------------------------------------------------------------------- commands
 def cmd_run(args) -> int:
     from smms.certify.certificates import certified_status
-    from smms.outputs import RUN_FILES, AtomicDir
+    from smms.outputs import RUN_FILES, AtomicDir, AtomicFile
     from smms.scenario import guards
     from smms.simulate import simulate
 
     budget = _budget(args)
-    target = None
+    target = mcap = None
     if args.out is not None:  # the path is checked before anything is loaded or run
         target = AtomicDir(args.out, "--out", force=args.force, owned=RUN_FILES)
+    if args.mcap:
+        mcap = AtomicFile(args.mcap, "--mcap", force=args.force, within=target)
     sc = _load(args, budget)
     est = guards.check_run(sc, budget)
     try:
@@ -155,6 +157,8 @@ def cmd_run(args) -> int:
             target.check()
             args.kept = f"nothing was written to {target.final} (an earlier directory there " \
                         "is unchanged)"
+        if mcap is not None:
+            mcap.check()
         with _stdout_to_stderr(args.json) as stdout:
             res = simulate(sc, progress=None if not args.json else False)
             if not args.no_certify:
@@ -162,7 +166,7 @@ def cmd_run(args) -> int:
             if args.mcap:  # the run in the live runtime's MCAP layout (docs/live.md)
                 from smms.live.recording import write_result_mcap
 
-                write_result_mcap(res, args.mcap)
+                mcap.write(lambda tmp: write_result_mcap(res, tmp))
             out = None
             if target is not None:
                 out = target.write(lambda tmp: res.save(tmp, plots=not args.no_plots))
@@ -170,6 +174,8 @@ def cmd_run(args) -> int:
             if args.json:
                 _print_json(res.summary, stdout)
     except BaseException:
+        if mcap is not None:
+            mcap.discard()
         if target is not None:
             target.discard()
         raise
@@ -203,7 +209,9 @@ def _human_cert(d: dict) -> str:
              f"{_fmt((d.get('solve_time_s') or 0) * 1e3, '.1f')} ms"]
     if d.get("reason"):
         lines.append(f"  why: {d['reason']}")
-    if d.get("Q") is not None:
+    if isinstance(d.get("Q"), dict):
+        lines.append(f"  TOD weights Q_i: all {d['Q']['uniform']:.4g} ({d['Q']['count']} slaves)")
+    elif d.get("Q") is not None:
         q = d["Q"]
         lines.append(f"  TOD weights Q_i: {[round(v, 4) for v in q[:10]]}"
                      f"{' …' if len(q) > 10 else ''}")
@@ -247,6 +255,9 @@ def cmd_certify(args) -> int:
         for what in dict.fromkeys(args.max or []):
             d[f"max_{what}"] = search_scenario(sc, what, theorem, method=args.method).to_dict()
         d["scenario"] = sc.name
+        q = d.get("Q")
+        if isinstance(q, list) and len(q) > 16 and not args.full_q and len(set(q)) == 1:
+            d["Q"] = {"uniform": q[0], "count": len(q)}  # --full-q: the list
         tr = sc.data["trigger"]
         kind = tr["comm_kind"] if sc.scheme == "etcom" else tr["kind"]
         if sc.scheme != "periodic" and kind != "paper":
@@ -379,7 +390,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default=None, metavar="DIR",
                    help="write results and figures into this new directory (atomically)")
     r.add_argument("--force", action="store_true",
-                   help="replace an existing results directory given with --out")
+                   help="replace an existing results directory given with --out (and an "
+                        "existing --mcap file)")
     r.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     r.add_argument("--no-plots", action="store_true", help="do not write figures with --out")
     r.add_argument("--mcap", default=None, metavar="FILE",
@@ -400,6 +412,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--method", choices=("auto", "symmetric", "reduced", "scalar", "full"),
                    default="auto")
     c.add_argument("--json", action="store_true")
+    c.add_argument("--full-q", action="store_true",
+                   help="print every TOD weight Q_i (a uniform Q is summarized otherwise)")
     _guard_flags(c)
     c.set_defaults(func=cmd_certify)
 

@@ -15,15 +15,21 @@ through :class:`AtomicDir`:
    parent directory it created: an earlier results directory is left byte-identical, and
    nothing half-written is left behind.
 
+A single output file (``smms run --mcap FILE``) goes through :class:`AtomicFile` the same
+way: checked before any work (not a symlink, not a directory or device, an existing file only
+with ``force``, the directory writable — proved by creating the temporary sibling), written
+aside, and renamed over the final name (``os.replace``) only when complete.
+
 Errors are :class:`OutputError`, one line naming the flag, the path and the reason.
 
-Public API: :class:`OutputError`, :class:`AtomicDir`, :func:`check_target`,
+Public API: :class:`OutputError`, :class:`AtomicDir`, :class:`AtomicFile`, :func:`check_target`,
 :func:`make_dirs`, :func:`remove_created`, :func:`human_bytes`, :data:`RUN_FILES`,
 :data:`REPORT_FILES`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import shutil
@@ -37,7 +43,8 @@ from pathlib import Path
 TMP_SUFFIX = ".smms-tmp"
 OLD_SUFFIX = ".smms-old"
 #: what ``smms run --out`` writes (a directory holding only these may be replaced with --force)
-RUN_FILES = re.compile(r"^(summary\.json|result\.npz|scenario\.toml|[\w.-]+\.(png|pdf|svg))$")
+RUN_FILES = re.compile(r"^(summary\.json|result\.npz|scenario\.toml|files"
+                       r"|[\w.-]+\.(png|pdf|svg|mcap))$")
 #: what ``smms reproduce --out`` writes (top-level entries)
 REPORT_FILES = re.compile(r"^(report\.html|summary\.json|figures|E\d+)$")
 
@@ -266,3 +273,92 @@ class AtomicDir:
             remove_created(self.created)
             self.created = []
 
+
+
+class AtomicFile:
+    """One output file written under a temporary sibling name and renamed at the end.
+
+    Parameters
+    ----------
+    path : str or Path
+        The final file.
+    flag : str
+        The option that named it (``"--mcap"``).
+    force : bool
+        Replace an existing regular file.
+    within : AtomicDir, optional
+        The run's results directory: a file named directly inside it (``--out R --mcap
+        R/run.mcap``) is written into its temporary directory and moves with it.
+
+    Raises
+    ------
+    OutputError
+        From :meth:`check`: a symlink, a directory, a device or FIFO (``/dev/full``), an
+        existing file without ``force``, a missing or unwritable directory.
+    """
+
+    def __init__(self, path: str | Path, flag: str = "--mcap", *, force: bool = False,
+                 within: AtomicDir | None = None) -> None:
+        if path is None or str(path).strip() == "":
+            raise OutputError(flag, "" if path is None else path, "an empty path")
+        self.flag, self.given, self.force = flag, path, force
+        self.final = Path(os.path.abspath(os.path.expanduser(str(path))))
+        self.within = within
+        self.tmp: Path | None = None
+
+    def check(self) -> AtomicFile:
+        """Refuse an unusable path now and create the temporary sibling; returns ``self``."""
+        f, flag, given = self.final, self.flag, self.given
+        if self.within is not None and f.parent == self.within.final:
+            if self.within.tmp is None:
+                self.within.check()
+            self.final = self.within.tmp / f.name  # renamed with the directory
+            return self
+        if self.within is not None and self.within.final in f.parents:
+            raise OutputError(flag, given, f"inside --out {self.within.given} but not directly "
+                              "in it (give FILE in the results directory itself, or outside)")
+        if f.is_symlink():
+            raise OutputError(flag, given, "is a symlink (smms does not write through one)")
+        if f.exists():
+            if not f.is_file():
+                raise OutputError(flag, given, "exists and is not a regular file")
+            if not self.force:
+                raise OutputError(flag, given, "exists; nothing was changed in it. Use --force "
+                                  "to replace it, or give a new file name")
+        if not f.parent.is_dir():
+            raise OutputError(flag, given, f"its directory {f.parent} does not exist")
+        try:
+            fd, tmp = tempfile.mkstemp(prefix=f".{f.name}.", suffix=TMP_SUFFIX, dir=f.parent)
+            os.close(fd)
+        except OSError as exc:
+            raise OutputError(flag, given, f"cannot write in {f.parent}: {_why(exc)}") from None
+        self.tmp = Path(tmp)
+        return self
+
+    def write(self, fn: Callable[[Path], object]) -> Path:
+        """Call ``fn(tmp)``, then rename onto the final path; on any error or Ctrl-C delete
+        the temporary file and re-raise (an :class:`OSError` as :class:`OutputError`)."""
+        if self.tmp is None and (self.within is None or self.final.parent != self.within.tmp):
+            self.check()
+        target = self.tmp if self.tmp is not None else self.final
+        try:
+            fn(target)
+            if self.tmp is not None:
+                with no_interrupt():
+                    os.replace(self.tmp, self.final)
+                    self.tmp = None
+        except OSError as exc:
+            self.discard()
+            raise OutputError(self.flag, self.given, f"writing failed: {_why(exc)}; nothing "
+                              "was kept") from None
+        except BaseException:
+            self.discard()
+            raise
+        return self.final
+
+    def discard(self) -> None:
+        """Delete the temporary file (idempotent)."""
+        if self.tmp is not None:
+            with contextlib.suppress(OSError):
+                self.tmp.unlink()
+            self.tmp = None

@@ -123,19 +123,32 @@ class Result:
     # ------------------------------------------------------------------ I/O
     def save(self, out: str | Path, plots: bool = True) -> Path:
         """Write ``summary.json``, ``result.npz``, the resolved ``scenario.toml`` and
-        (unless ``plots=False``) the figures into directory ``out``."""
+        (unless ``plots=False``) the figures into directory ``out``.
+
+        The directory is self-contained: the files the scenario names (``plant.urdf``, a
+        ``trace`` delay's ``file``) are copied into ``out/files/`` and ``scenario.toml``
+        refers to the copies. One random fingerprint is written into all three files
+        (``summary.json``'s ``fingerprint``, ``result.npz``'s ``fingerprint``, the first line
+        of ``scenario.toml``); :meth:`load` refuses files whose fingerprints differ."""
+        import dataclasses
+        import secrets
+
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").write_text(json.dumps(json_safe(self.summary), indent=1,
-                                                    allow_nan=False))
+        fp = secrets.token_hex(8)
+        data = _bundle_files(self.scenario.data, out)
+        (out / "summary.json").write_text(json.dumps(json_safe({**self.summary,
+                                                                "fingerprint": fp}), indent=1,
+                                                     allow_nan=False))
         np.savez_compressed(
             out / "result.npz", t=self.t, q=self.q, dq=self.dq, x=self.x, dx=self.dx,
             theta_hat=self.theta_hat, tau=self.tau, log_agents=self.log_agents, sync=self.sync,
             sync_max=self.sync_max, sync_ms=self.sync_ms, theta=self.theta, offsets=self.offsets,
             final_state=self.final_state, net_err_max=self.net_err_max,
-            net_err_mean=self.net_err_mean,
+            net_err_mean=self.net_err_mean, fingerprint=np.array(fp),
             **{f"events_{k}": v for k, v in self.events.items()})
-        self.scenario.save(out / "scenario.toml")
+        toml = dataclasses.replace(self.scenario, data=data).to_toml()
+        (out / "scenario.toml").write_text(f"{FINGERPRINT_LINE}{fp}\n{toml}")
         if plots:
             from smms.analysis.plots import save_figures
 
@@ -144,21 +157,89 @@ class Result:
 
     @classmethod
     def load(cls, out: str | Path) -> Result:
-        """Read a result written by :meth:`save` (scenario re-validated from its TOML)."""
+        """Read a result written by :meth:`save` (scenario re-validated from its TOML).
+
+        Raises
+        ------
+        ValueError
+            Naming the file: ``result.npz`` not a NumPy archive of a result, ``summary.json``
+            not a JSON object, or the three files' fingerprints differ (files of different
+            runs put together).
+        """
+        import zipfile
+
         from smms.scenario import load_scenario
 
         out = Path(out)
-        z = np.load(out / "result.npz")
+        try:
+            with open(out / "result.npz", "rb") as fh, np.load(fh) as npz:  # no pickles
+                z = {k: npz[k] for k in npz.files}
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile, AttributeError,
+                TypeError) as exc:
+            raise ValueError(f"{out / 'result.npz'}: not a result archive written by smms "
+                             f"({type(exc).__name__})") from None
+        missing = sorted({"t", "q", "dq", "x", "dx", "theta_hat", "tau", "log_agents", "sync",
+                          "sync_max", "sync_ms", "theta", "offsets", "final_state"} - set(z))
+        if missing:
+            raise ValueError(f"{out / 'result.npz'}: not a result archive written by smms "
+                             f"(no {', '.join(missing)})")
         summary = json.loads((out / "summary.json").read_text())
+        if not isinstance(summary, dict):
+            raise ValueError(f"{out / 'summary.json'}: not a JSON object (a summary written "
+                             "by smms)")
+        text = (out / "scenario.toml").read_text()
+        fps = {"summary.json": summary.get("fingerprint"),
+               "result.npz": str(z["fingerprint"]) if "fingerprint" in z else None,
+               "scenario.toml": text.split("\n", 1)[0][len(FINGERPRINT_LINE):]
+               if text.startswith(FINGERPRINT_LINE) else None}
+        if any(v is not None for v in fps.values()) and len(set(fps.values())) != 1:
+            raise ValueError(f"{out}: summary.json, result.npz and scenario.toml are not of one "
+                             "run (fingerprints " + ", ".join(f"{k} {v or 'none'}"
+                                                              for k, v in fps.items()) + ")")
         sc = load_scenario(out / "scenario.toml")
-        events = {k[len("events_"):]: z[k] for k in z.files if k.startswith("events_")}
+        events = {k[len("events_"):]: z[k] for k in z if k.startswith("events_")}
         return cls(scenario=sc, t=z["t"], q=z["q"], dq=z["dq"], x=z["x"], dx=z["dx"],
                    theta_hat=z["theta_hat"], tau=z["tau"], log_agents=z["log_agents"],
                    sync=z["sync"], sync_max=z["sync_max"], sync_ms=z["sync_ms"], events=events,
                    summary=summary, theta=z["theta"], offsets=z["offsets"],
-                   final_state=z["final_state"],
-                   net_err_max=z["net_err_max"] if "net_err_max" in z.files else None,
-                   net_err_mean=z["net_err_mean"] if "net_err_mean" in z.files else None)
+                   final_state=z["final_state"], net_err_max=z.get("net_err_max"),
+                   net_err_mean=z.get("net_err_mean"))
+
+
+FINGERPRINT_LINE = "# smms result fingerprint "
+
+
+def _bundle_files(data: dict, out: Path) -> dict:
+    """A copy of the scenario's ``data`` whose file references (``plant.urdf``, a trace
+    delay's ``file``) name copies in ``out/files/`` (copied now), so the directory replays
+    after the originals move."""
+    import copy
+    import shutil
+
+    data = copy.deepcopy(data)
+    used: dict[str, Path] = {}
+
+    def bundle(path: str) -> str:
+        src = Path(path)
+        if not src.is_file():
+            return path  # nothing to copy (a shipped robot, a removed file): keep as it was
+        name = src.name
+        k = 1
+        while name in used and used[name] != src.resolve():
+            name, k = f"{src.stem}-{k}{src.suffix}", k + 1
+        used[name] = src.resolve()
+        (out / "files").mkdir(exist_ok=True)
+        shutil.copyfile(src, out / "files" / name)
+        return f"files/{name}"
+
+    plant = data.get("plant")
+    if isinstance(plant, dict) and isinstance(plant.get("urdf"), str):
+        plant["urdf"] = bundle(plant["urdf"])
+    for table in (data.get("network") or {}).values():
+        if isinstance(table, dict) and table.get("kind") == "trace" and \
+                isinstance(table.get("file"), str):
+            table["file"] = bundle(table["file"])
+    return data
 
 
 def final_sync_errors(S: np.ndarray, offsets: np.ndarray) -> np.ndarray:

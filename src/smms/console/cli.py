@@ -7,7 +7,7 @@ helpers for ``smms live``.
 :func:`start_live_console` serves the page of a started :class:`smms.live.run.LiveRun` on the
 coordinator's Zenoh session (docs/console.md).
 
-Exit codes: 0 ok, 1 error, 2 usage, 130 interrupted.
+Exit codes: 0 ok, 1 error, 2 bad input (an option, a result directory), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -63,9 +63,9 @@ def add_ui_arguments(p: argparse.ArgumentParser) -> None:
                    help="console port on 127.0.0.1 (default: a free one)")
 
 
-def _err(msg: str) -> int:
+def _err(msg: str, code: int = EXIT_USAGE) -> int:
     sys.stderr.write(f"smms: error: {msg}\n")
-    return EXIT_ERROR
+    return code
 
 
 def load_replay(directory: str | Path, max_slaves: int = 16):
@@ -87,6 +87,8 @@ def load_replay(directory: str | Path, max_slaves: int = 16):
             raise ValueError(f"{d}: no {f} (is this a directory written by smms run --out?)")
     try:
         res = Result.load(d)
+    except ValueError as exc:  # names the file and why (Result.load, the scenario's key)
+        raise ValueError(str(exc) if str(d) in str(exc) else f"{d}: {exc}") from None
     except Exception as exc:  # noqa: BLE001 - any unreadable file is one user error
         raise ValueError(f"{d}: cannot read the result: {exc}") from None
     if res.t.size == 0:
@@ -105,8 +107,6 @@ def cmd_view(args: argparse.Namespace) -> int:
         srv = ConsoleServer(feed, port=args.port)
     except ValueError as exc:
         return _err(str(exc))
-    except OSError as exc:
-        return _err(f"--port {args.port}: cannot listen on 127.0.0.1: {exc.strerror or exc}")
     print(f"smms view: {feed.res.scenario.name}, N = {feed.res.scenario.N} — open\n{srv.url}",
           flush=True)
     if args.open:
@@ -140,7 +140,9 @@ def start_live_console(live: Any, *, port: int = 0):
         raise ValueError("start_live_console: start the LiveRun first (its session is closed)")
     feed = LiveFeed(live.sc, live.run_name, live.key, live.tr,
                     recording=bool(getattr(live, "record", True)))
+    desc = getattr(live.sc.model, "desc", None)  # a serial chain: its joint limits
     cmds = Commands(live.tr, live.run_name, live.key, n=live.sc.n, N=live.sc.N,
+                    limits=None if desc is None else (desc.lower, desc.upper),
                     ready=getattr(live, "command_refusal", None))
     return ConsoleServer(feed, cmds, port=port).start()
 

@@ -21,16 +21,25 @@ cmd            fields (besides v, cmd, seq, t)            consumer and meaning
 ``record``     ``recording`` (bool)                       every node: start / stop MCAP
 =============  =========================================  ========================================
 
-Fields other than ``v``, ``cmd``, ``seq``, ``t`` are optional where the table says so (a
-``network`` or ``trigger`` command carries the values that change). ``seq`` is strictly
+Fields other than ``v``, ``cmd``, ``seq``, ``t``, ``src`` are optional where the table says so
+(a ``network`` or ``trigger`` command carries the values that change). ``seq`` is strictly
 increasing per console (starts at the wall clock in µs, as :func:`smms.live.messages
-.initial_sequence`), ``t`` the wall-clock send time (epoch s). :class:`CommandReceiver`
-authenticates, validates and refuses replays; a node needs only it.
+.initial_sequence`), ``src`` names the console (random per :class:`Commands`), ``t`` the
+wall-clock send time (epoch s). :class:`CommandReceiver` authenticates, validates and refuses
+replays; a node needs only it. The body's ``cmd`` must be the command of the key it arrives on
+(else ``misrouted``: a command captured on one key is refused on any other), and every
+command key of a process shares one replay window per ``src`` (:class:`CommandReplay`): the
+console's one sequence counter, checked once for all its commands.
+
+Bounds: ``target.q`` within the arm's joint limits (the URDF/DH ``lower``/``upper``; a joint
+without limits: :data:`MAX_TARGET_Q` rad), ``target.stiffness`` ≤ :data:`MAX_STIFFNESS`,
+``target.damping`` ≤ :data:`MAX_DAMPING`.
 """
 
 from __future__ import annotations
 
 import math
+import secrets
 import threading
 import time
 from typing import Any
@@ -39,6 +48,10 @@ PROTOCOL_VERSION = 1
 MAC_BYTES = 32
 MAX_PACKET = 65536
 COMMANDS = ("target", "network", "trigger", "protocol", "slave", "pause", "record", "estop")
+MAX_STIFFNESS = 1.0e4  # N·m/rad (or N/m), the console target's spring K
+MAX_DAMPING = 1.0e3  # N·m·s/rad, the console target's damper D
+MAX_TARGET_Q = 100.0  # |q*| of a joint without position limits (rad or m)
+MAX_SOURCES = 64  # consoles a process keeps a replay window for
 
 
 class CommandError(ValueError):
@@ -60,8 +73,10 @@ def command_key(run: str, cmd: str | None = None) -> str:
 def _num(obj: dict, name: str, lo: float | None = None, hi: float | None = None,
          strict_lo: bool = False) -> float:
     v = obj[name]
-    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-        raise CommandError(f"{obj['cmd']}.{name}: must be a finite number, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, int | float) or \
+            (isinstance(v, int) and abs(v) > 2**1000) or not math.isfinite(v):
+        shown = f"{v!r}" if not isinstance(v, int) or abs(v) < 10**20 else "a huge integer"
+        raise CommandError(f"{obj['cmd']}.{name}: must be a finite number, got {shown}")
     v = float(v)
     if lo is not None and (v <= lo if strict_lo else v < lo):
         raise CommandError(f"{obj['cmd']}.{name} = {v}: must be {'>' if strict_lo else '≥'} {lo}")
@@ -77,15 +92,18 @@ def _bool(obj: dict, name: str) -> bool:
     return v
 
 
-def validate(obj: Any, *, n: int | None = None, N: int | None = None) -> dict[str, Any]:  # noqa: N803
+def validate(obj: Any, *, n: int | None = None, N: int | None = None,  # noqa: N803
+             limits: tuple[Any, Any] | None = None) -> dict[str, Any]:
     """A checked copy of one command's fields (``cmd`` plus the table's fields).
 
     Parameters
     ----------
     obj : dict
-        ``{"cmd": ..., fields...}`` (``v``, ``seq``, ``t`` are ignored here).
+        ``{"cmd": ..., fields...}`` (``v``, ``seq``, ``t``, ``src`` are ignored here).
     n, N : int, optional
         Joints per agent and number of slaves, to check ``target.q`` and ``slave.slave``.
+    limits : (lower, upper), optional
+        The arm's joint position limits (n values each, ±inf: none) for ``target.q``.
 
     Raises
     ------
@@ -102,7 +120,7 @@ def validate(obj: Any, *, n: int | None = None, N: int | None = None) -> dict[st
                "trigger": {"sigma", "c_m", "c_s"}, "protocol": {"protocol"},
                "slave": {"slave", "action"}, "pause": {"paused"},
                "record": {"recording"}, "estop": {"engaged"}}[cmd]
-    extra = set(obj) - allowed - {"cmd", "v", "seq", "t"}
+    extra = set(obj) - allowed - {"cmd", "v", "seq", "t", "src"}
     if extra:
         raise CommandError(f"{cmd}: unknown field(s) {', '.join(sorted(extra))}")
     out: dict[str, Any] = {"cmd": cmd}
@@ -115,10 +133,10 @@ def validate(obj: Any, *, n: int | None = None, N: int | None = None) -> dict[st
         q = obj["q"]
         if not isinstance(q, list) or not q or (n is not None and len(q) != n):
             raise CommandError(f"target.q: must be a list of {n or 'n'} numbers")
-        out["q"] = [_num({"cmd": "target", "q[]": v}, "q[]") for v in q]
-        out["stiffness"] = _num(obj, "stiffness", 0.0, strict_lo=True) \
+        out["q"] = [_target_q(v, j, limits) for j, v in enumerate(q)]
+        out["stiffness"] = _num(obj, "stiffness", 0.0, MAX_STIFFNESS, strict_lo=True) \
             if "stiffness" in obj else 20.0
-        out["damping"] = _num(obj, "damping", 0.0) if "damping" in obj else 2.0
+        out["damping"] = _num(obj, "damping", 0.0, MAX_DAMPING) if "damping" in obj else 2.0
         out["active"] = _bool(obj, "active") if "active" in obj else True
     elif cmd == "network":
         ch = obj.get("channel", "both")
@@ -157,6 +175,49 @@ def validate(obj: Any, *, n: int | None = None, N: int | None = None) -> dict[st
     return out
 
 
+def _target_q(v: Any, j: int, limits: tuple[Any, Any] | None) -> float:
+    """``target.q[j]``: finite, within joint j's position limits (or ±:data:`MAX_TARGET_Q`)."""
+    v = _num({"cmd": "target", f"q[{j}]": v}, f"q[{j}]")
+    lo, hi = -MAX_TARGET_Q, MAX_TARGET_Q
+    if limits is not None:
+        lj, hj = float(limits[0][j]), float(limits[1][j])
+        lo = lj if math.isfinite(lj) else lo
+        hi = hj if math.isfinite(hj) else hi
+    if not lo <= v <= hi:
+        raise CommandError(f"target.q[{j}] = {v:g}: outside the joint's range "
+                           f"[{lo:g}, {hi:g}]")
+    return v
+
+
+class CommandReplay:
+    """One anti-replay window (RFC 4303 §3.4.3) per console (the body's ``src``), shared by
+    every command key of a process; at most :data:`MAX_SOURCES` consoles."""
+
+    def __init__(self, size: int = 64) -> None:
+        self.size = int(size)
+        self.windows: dict[str, Any] = {}
+        self._lock = threading.Lock()
+
+    def check(self, src: str, seq: int, update: bool = True) -> bool | None:
+        """True if ``seq`` is new for ``src`` (remembered when ``update``), False if replayed;
+        None if ``src`` would be one console too many."""
+        from smms.live.messages import ReplayWindow
+
+        with self._lock:
+            win = self.windows.get(src)
+            if win is None:
+                if len(self.windows) >= MAX_SOURCES:
+                    return None
+                win = ReplayWindow(self.size)
+            if not update:
+                probe = ReplayWindow(self.size)
+                probe.highest, probe.bits = win.highest, win.bits
+                return probe.check_and_update(seq)
+            ok = win.check_and_update(seq)
+            self.windows[src] = win
+            return ok
+
+
 def encode_command(body: dict[str, Any], key: Any) -> bytes:
     """``json(body) ‖ HMAC-SHA256(key, json(body))`` (``key``: a SessionKey or raw bytes)."""
     from smms.live.messages import encode_signed_json
@@ -174,21 +235,31 @@ class CommandReceiver:
         Passed to :func:`validate`.
     max_age : float, optional
         Refuse commands whose ``t`` is older than this many seconds (same-clock machines).
+    cmd : str, optional
+        The command of the key this receiver listens on: a body with another ``cmd`` is
+        ``misrouted``.
+    replay : CommandReplay, optional
+        The replay windows, shared by the receivers of one process (default: its own).
+    limits : (lower, upper), optional
+        The arm's joint limits for ``target.q`` (:func:`validate`).
 
     Attributes
     ----------
     rejected : dict
-        Counts by reason: ``truncated``, ``forged``, ``malformed``, ``invalid``, ``replayed``,
-        ``stale``.
+        Counts by reason: ``truncated``, ``forged``, ``malformed``, ``misrouted``,
+        ``invalid``, ``replayed``, ``stale``.
     """
 
     def __init__(self, key: Any, *, n: int | None = None, N: int | None = None,  # noqa: N803
-                 max_age: float | None = None) -> None:
+                 max_age: float | None = None, cmd: str | None = None,
+                 replay: CommandReplay | None = None,
+                 limits: tuple[Any, Any] | None = None) -> None:
         self._key = key
         self.n, self.N, self.max_age = n, N, max_age
-        self.last_seq: int | None = None
-        self.rejected = {r: 0 for r in ("truncated", "forged", "malformed", "invalid",
-                                         "replayed", "stale")}
+        self.cmd, self.limits = cmd, limits
+        self.replay = replay if replay is not None else CommandReplay()
+        self.rejected = {r: 0 for r in ("truncated", "forged", "malformed", "misrouted",
+                                         "invalid", "replayed", "stale")}
         self.last_error = ""
         self._lock = threading.Lock()
 
@@ -207,22 +278,29 @@ class CommandReceiver:
         if isinstance(obj, str):
             return obj
         try:
-            seq = obj["seq"]
+            seq, src = obj["seq"], obj.get("src", "")
             t = float(obj["t"])
-            if obj.get("v") != PROTOCOL_VERSION or not isinstance(seq, int):
+            if obj.get("v") != PROTOCOL_VERSION or isinstance(seq, bool) or not (
+                    isinstance(seq, int) and 0 <= seq < 2**64) or not isinstance(src, str) \
+                    or len(src) > 64 or not math.isfinite(t):
                 return "malformed"
-        except (ValueError, KeyError, TypeError):
+        except (ValueError, KeyError, TypeError, OverflowError):
             return "malformed"
+        if self.cmd is not None and obj.get("cmd") != self.cmd:
+            return "misrouted"
         try:
-            out = validate(obj, n=self.n, N=self.N)
+            out = validate(obj, n=self.n, N=self.N, limits=self.limits)
         except CommandError as exc:
             self.last_error = str(exc)
             return "invalid"
-        if self.last_seq is not None and seq <= self.last_seq:
-            return "replayed"
+        except Exception as exc:  # noqa: BLE001 - a signed but odd body is refused, never raised
+            self.last_error = f"{type(exc).__name__}: {exc}"[:200]
+            return "invalid"
+        if not self.replay.check(src, seq, update=False):
+            return "replayed"  # (None: a console too many, refused the same way)
         if self.max_age is not None and t < time.time() - self.max_age:
             return "stale"
-        self.last_seq = seq
+        self.replay.check(src, seq)
         out.update(seq=seq, t=t)
         return out
 
@@ -240,6 +318,8 @@ class Commands:
         The run's session key (commands are authenticated like every message).
     n, N : int, optional
         For validation (joints, slaves).
+    limits : (lower, upper), optional
+        The arm's joint limits (``target.q``).
 
     Attributes
     ----------
@@ -248,15 +328,17 @@ class Commands:
     """
 
     def __init__(self, transport: Any, run: str, key: Any, *, n: int | None = None,
-                 N: int | None = None, ready: Any = None) -> None:  # noqa: N803
+                 N: int | None = None, ready: Any = None,  # noqa: N803
+                 limits: tuple[Any, Any] | None = None) -> None:
         self.transport = transport
         self.run = run
         #: ``ready()`` → None, or why no command can be taken yet (the run has not started:
         #: the nodes may not be subscribed, so a command would vanish); refused, not sent
         self.ready = ready
         self._key = key
-        self.n, self.N = n, N
+        self.n, self.N, self.limits = n, N, limits
         self._seq = time.time_ns() // 1000
+        self.src = secrets.token_hex(4)  # this console's replay window at the nodes
         self._lock = threading.Lock()
         self._pubs: dict[str, Any] = {}
         self.sent: list[dict[str, Any]] = []
@@ -271,13 +353,14 @@ class Commands:
         CommandError
             If :func:`validate` refuses it (nothing is published).
         """
-        body = validate(command, n=self.n, N=self.N)
+        body = validate(command, n=self.n, N=self.N, limits=self.limits)
         why = self.ready() if self.ready is not None else None
         if why:
             raise CommandError(f"{body['cmd']}: refused: {why}")
         with self._lock:
             self._seq += 1
-            body = {"v": PROTOCOL_VERSION, **body, "seq": self._seq, "t": time.time()}
+            body = {"v": PROTOCOL_VERSION, **body, "seq": self._seq, "src": self.src,
+                    "t": time.time()}
             k = command_key(self.run, body["cmd"])
             pub = self._pubs.get(k)
             if pub is None:

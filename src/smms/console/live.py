@@ -122,7 +122,9 @@ class LiveFeed(Feed):
             d.popleft()
 
     def _latency(self, link: str, msg: Any, now: float, first: bool) -> None:
-        k = (link, int(msg.sender), int(msg.seq))
+        # the netem re-signs what it forwards (its own sender id and seq): match the copy by
+        # what it carries, which a forward keeps
+        k = (link, int(msg.step), int(msg.slave), int(msg.instant), float(msg.t_send))
         if first:
             self._first[k] = now
             if len(self._first) > 10000:

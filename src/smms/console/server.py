@@ -16,6 +16,13 @@ path                        method  answer
 Every request must carry the access token (``?token=…`` or the ``X-Smms-Token`` header) and a
 ``Host`` of this server's loopback address (against DNS rebinding); anything else gets 403,
 pages, data and events alike. The server listens on 127.0.0.1 only.
+
+Bounds: at most :data:`MAX_CONNECTIONS` connections at once (one more is closed at once and
+counted), every socket operation times out after :data:`IO_TIMEOUT` s (an idle or slow
+connection is closed), a command body is at most :data:`MAX_BODY` bytes and
+:data:`MAX_JSON_DEPTH` levels deep (400 otherwise). A client that resets or times out is
+counted in :meth:`ConsoleServer.stats`, never printed; any other failure of a request is one
+line on stderr.
 """
 
 from __future__ import annotations
@@ -23,6 +30,8 @@ from __future__ import annotations
 import hmac
 import json
 import secrets
+import socket
+import sys
 import threading
 from http import HTTPStatus
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -35,6 +44,10 @@ from smms.console.feeds import Feed
 CONTENT_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
                  ".css": "text/css; charset=utf-8", ".png": "image/png",
                  ".txt": "text/plain; charset=utf-8"}
+MAX_CONNECTIONS = 32  # concurrent connections (the page needs 2-3: events, commands, assets)
+IO_TIMEOUT = 10.0  # s per socket operation (read or write) of a connection
+MAX_BODY = 65536  # bytes of a command body
+MAX_JSON_DEPTH = 16  # nesting of a command body (a command is 2 deep)
 CSP = ("default-src 'self'; img-src 'self' data:; style-src 'self'; script-src 'self'; "
        "connect-src 'self'; frame-ancestors 'none'")
 
@@ -44,6 +57,66 @@ def static_files() -> dict[str, bytes]:
     root = resources.files("smms.console") / "static"
     return {p.name: p.read_bytes() for p in root.iterdir()
             if p.is_file() and p.name.rsplit(".", 1)[-1] in ("html", "js", "css", "png", "txt")}
+
+
+def json_depth_ok(raw: bytes, limit: int = MAX_JSON_DEPTH) -> bool:
+    """True if the brackets of ``raw`` (outside strings) nest at most ``limit`` deep (checked
+    before ``json.loads``, whose recursion a deep body would exhaust)."""
+    depth, in_str, esc = 0, False, False
+    for b in raw:
+        if in_str:
+            if esc:
+                esc = False
+            elif b == 0x5C:  # backslash
+                esc = True
+            elif b == 0x22:
+                in_str = False
+        elif b == 0x22:
+            in_str = True
+        elif b in (0x5B, 0x7B):
+            depth += 1
+            if depth > limit:
+                return False
+        elif b in (0x5D, 0x7D):
+            depth -= 1
+    return True
+
+
+class _Server(ThreadingHTTPServer):
+    """A threading HTTP server with a bounded number of connections and quiet client
+    resets (module notes)."""
+
+    daemon_threads = True
+
+    def __init__(self, address, handler, max_connections: int = MAX_CONNECTIONS) -> None:
+        super().__init__(address, handler)
+        self._slots = threading.BoundedSemaphore(max_connections)
+        self.counts = {"refused_connections": 0, "client_resets": 0, "errors": 0}
+
+    def process_request(self, request, client_address) -> None:
+        if not self._slots.acquire(blocking=False):
+            self.counts["refused_connections"] += 1
+            self.shutdown_request(request)
+            return
+        try:
+            super().process_request(request, client_address)
+        except BaseException:
+            self._slots.release()
+            raise
+
+    def process_request_thread(self, request, client_address) -> None:
+        try:
+            super().process_request_thread(request, client_address)
+        finally:
+            self._slots.release()
+
+    def handle_error(self, request, client_address) -> None:
+        exc = sys.exc_info()[1]
+        if isinstance(exc, ConnectionError | TimeoutError | socket.timeout):
+            self.counts["client_resets"] += 1
+            return
+        self.counts["errors"] += 1
+        sys.stderr.write(f"smms console: a request failed: {type(exc).__name__}: {exc}\n")
 
 
 class ConsoleServer:
@@ -83,9 +156,17 @@ class ConsoleServer:
         self._thread: threading.Thread | None = None
         self._cache: dict[str, bytes] = {}
         handler = type("Handler", (_Handler,), {"console": self})
-        self.httpd = ThreadingHTTPServer((self.host, int(port)), handler)
-        self.httpd.daemon_threads = True
+        try:
+            self.httpd = _Server((self.host, int(port)), handler)
+        except OSError as exc:
+            raise ValueError(f"console port {port}: cannot listen on {self.host}:{port}: "
+                             f"{exc.strerror or exc} (give another port, or 0 for a free "
+                             "one)") from None
         self.port = int(self.httpd.server_address[1])
+
+    def stats(self) -> dict[str, int]:
+        """Connections refused over the bound, client resets/time-outs, failed requests."""
+        return dict(self.httpd.counts)
 
     @property
     def url(self) -> str:
@@ -143,6 +224,7 @@ class _Handler(BaseHTTPRequestHandler):
     server_version = "smms-console"
     sys_version = ""
     protocol_version = "HTTP/1.1"
+    timeout = IO_TIMEOUT  # socket timeout of every read and write (StreamRequestHandler)
 
     def log_message(self, format: str, *args: Any) -> None:  # noqa: A002 - stdlib signature
         pass  # quiet: the CLI prints the URL, requests are not logged
@@ -220,7 +302,8 @@ class _Handler(BaseHTTPRequestHandler):
             length = int(self.headers.get("Content-Length") or 0)
         except ValueError:
             length = -1
-        if not 0 < length <= 65536:
+        if not 0 < length <= MAX_BODY:
+            self.close_connection = True  # the unread body must not be taken as a request
             self._send(HTTPStatus.BAD_REQUEST, b"a JSON body of at most 64 KiB is needed")
             return
         body = self.rfile.read(length)
@@ -228,9 +311,13 @@ class _Handler(BaseHTTPRequestHandler):
         if c.commands is None:
             self._send(HTTPStatus.CONFLICT, b"this console has no command sink (a replay)")
             return
+        if not json_depth_ok(body):
+            self._send(HTTPStatus.BAD_REQUEST, f"a command is a flat JSON object (this body "
+                       f"nests deeper than {MAX_JSON_DEPTH} levels)".encode())
+            return
         try:
             sent = c.commands.send(json.loads(body))
-        except (ValueError, CommandError) as exc:  # JSONDecodeError is a ValueError
+        except (ValueError, CommandError, RecursionError) as exc:  # JSONDecodeError: ValueError
             self._send(HTTPStatus.BAD_REQUEST, str(exc).encode())
             return
         self._send(HTTPStatus.OK, json.dumps(sent).encode(), "application/json")

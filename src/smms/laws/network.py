@@ -112,6 +112,11 @@ def random_walk_knots(bound: float, rate: float, interval: float, duration: floa
 
 def load_trace(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a (time, delay) CSV; a header line is allowed. Raises ValueError naming the file."""
+    from smms.inputs import special_file
+
+    why = special_file(path)
+    if why is not None:
+        raise ValueError(f"network trace file {path}: {why}")
     try:
         data = np.loadtxt(path, delimiter=",", comments="#", ndmin=2,
                           skiprows=_header_rows(path))

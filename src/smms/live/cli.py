@@ -36,20 +36,10 @@ from smms.live.outcome import (  # noqa: E402 - after the exit codes it shares
 
 
 def _parse_slaves(text: str) -> tuple[int, ...]:
-    """``"1,2"`` or ``"1-3"`` → (1, 2, 3)."""
-    out: list[int] = []
-    try:
-        for part in text.split(","):
-            if "-" in part:
-                a, b = part.split("-", 1)
-                out += list(range(int(a), int(b) + 1))
-            elif part.strip():
-                out.append(int(part))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--slaves {text!r}: use 1,2,3 or 1-3") from None
-    if not out or min(out) < 1:
-        raise argparse.ArgumentTypeError(f"--slaves {text!r}: slaves are numbered from 1")
-    return tuple(sorted(set(out)))
+    """``"1,2"`` or ``"1-3"`` → (1, 2, 3) (:func:`smms.live.options.slaves`)."""
+    from smms.live.options import slaves
+
+    return slaves(text)
 
 
 def _positive(text: str) -> float:
@@ -121,6 +111,7 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def add_live_commands(subparsers) -> None:
     """Register ``live`` and ``node`` on the main parser's subparsers."""
+    from smms.live import options as opt
     lv = subparsers.add_parser(
         "live", help="run a scenario as networked processes over Zenoh on this machine")
     lv.add_argument("scenario", nargs="?", default=None, help="preset name or TOML path")
@@ -143,13 +134,16 @@ def add_live_commands(subparsers) -> None:
                          "/smms/<run>/master/operator (docs/ros2.md; the ros2 extra)")
     lv.add_argument("--duration", type=_positive, default=None, metavar="S",
                     help="run length in seconds (the scenario's duration key)")
-    lv.add_argument("--slaves-per-process", type=int, default=1, metavar="K",
+    lv.add_argument("--slaves-per-process", default=1, metavar="K",
+                    type=_int_in("--slaves-per-process", 1, 10**6, "slaves per process"),
                     help="group K slaves in one process (default 1)")
-    lv.add_argument("--run", default=None, metavar="NAME",
+    lv.add_argument("--run", default=None, metavar="NAME", type=opt.name("--run"),
                     help="run name in the key expressions (default live<pid>)")
     lv.add_argument("--max-miss", type=float, default=0.01, metavar="F",
                     help="a loop missing more than this fraction of its deadlines makes the "
                          "run degraded (default 0.01)")
+    lv.add_argument("--max-time", type=opt.seconds, default=None, metavar="DURATION",
+                    help="refuse a run estimated to take longer (e.g. 2h; default 24h)")
     lv.set_defaults(func=cmd_live)
 
     mg = subparsers.add_parser("merge", help="rebuild a live run's summary and result from "
@@ -171,9 +165,15 @@ def add_live_commands(subparsers) -> None:
                     help="estop: the explicit resume (every robot node leaves its safe hold)")
     nd.add_argument("scenario", nargs="?", default=None, help="preset name or TOML path")
     _common(nd)
-    nd.add_argument("--run", required=True, metavar="NAME", help="run name (same on every node)")
+    nd.add_argument("--run", required=True, metavar="NAME", type=opt.name("--run"),
+                    help="run name (same on every node)")
+    nd.add_argument("--max-time", type=opt.seconds, default=None, metavar="DURATION",
+                    help="refuse a run estimated to take longer (e.g. 2h; default 24h)")
     nd.add_argument("--key-file", default=None, metavar="FILE",
-                    help="session key file (hex, mode 0600); default $SMMS_KEY")
+                    help="session key file (hex, mode 0600; `smms key new FILE` writes one); "
+                         "default $SMMS_KEY")
+    nd.add_argument("--insecure-key", action="store_true",
+                    help="accept a key file that other users can read (with a warning)")
     nd.add_argument("--listen", action="append", default=None, metavar="ENDPOINT",
                     help="Zenoh endpoint to listen on (repeatable; default none for client "
                          "mode, tcp/127.0.0.1:7447 otherwise)")
@@ -184,17 +184,19 @@ def add_live_commands(subparsers) -> None:
     nd.add_argument("--ros2", action="store_true",
                     help="robot nodes: publish the joint states for a ros2-bridge node and "
                          "(master) take the operator force from it")
-    nd.add_argument("--slaves", type=_parse_slaves, default=(), metavar="LIST",
+    nd.add_argument("--slaves", type=opt.slaves, default=(), metavar="LIST",
                     help="slaves of a slave node: 1,2 or 1-3")
-    nd.add_argument("--slave-processes", type=int, default=None, metavar="P",
+    nd.add_argument("--slave-processes", default=None, metavar="P",
+                    type=_int_in("--slave-processes", 1, 10**6, "a process count"),
                     help="number of slave processes in the run (lockstep fanout; default N)")
-    nd.add_argument("--slaves-per-process", type=int, default=1, metavar="K",
+    nd.add_argument("--slaves-per-process", default=1, metavar="K",
+                    type=_int_in("--slaves-per-process", 1, 10**6, "slaves per process"),
                     help="coordinator: the slave grouping of the run (default 1)")
     nd.add_argument("--out", default=".", metavar="DIR",
                     help="directory for this node's .mcap, .json (default .)")
-    nd.add_argument("--t0", type=float, default=None, metavar="EPOCH",
+    nd.add_argument("--t0", type=opt.epoch, default=None, metavar="EPOCH",
                     help="join a running real-time run started at this wall-clock time")
-    nd.add_argument("--tag", default="", metavar="TAG",
+    nd.add_argument("--tag", default="", metavar="TAG", type=opt.name("--tag", empty=True),
                     help="suffix of the output files (a restarted incarnation)")
     nd.add_argument("--record-epoch", type=float, default=None, metavar="EPOCH",
                     help="ros2 bags in lockstep: the epoch of run time 0 (real time: the "
@@ -202,15 +204,24 @@ def add_live_commands(subparsers) -> None:
     nd.add_argument("--duration", type=_positive, default=None, metavar="S",
                     help="run length in seconds (the scenario's duration key; the same on "
                          "every node, which the HELLO fingerprint checks)")
-    nd.add_argument("--paused-s", type=float, default=0.0, metavar="S",
+    nd.add_argument("--paused-s", type=opt.finite("--paused-s", 0.0), default=0.0, metavar="S",
                     help="real time: seconds the run has been paused before this node "
                          "joins (a restarted incarnation)")
     nd.set_defaults(func=cmd_node)
+    from smms.live.keycli import add_key_command
+
+    add_key_command(subparsers)
 
 
-def _err(msg: str) -> int:
+def _err(msg: str, code: int = EXIT_ERROR) -> int:
     sys.stderr.write(f"smms: error: {msg}\n")
-    return EXIT_ERROR
+    return code
+
+
+def _bad(msg: str) -> int:
+    """Bad input (an option, a key file, a scenario key, an output path): exit 2, as
+    ``smms run``."""
+    return _err(msg, EXIT_USAGE)
 
 
 def cmd_node(args) -> int:
@@ -223,7 +234,7 @@ def cmd_node(args) -> int:
     if args.duration is not None:
         args.set = [*args.set, f"duration={args.duration!r}"]
     try:
-        key = load_key(args.key_file)
+        key = load_key(args.key_file, insecure=args.insecure_key)
         listen = tuple(args.listen) if args.listen is not None else \
             (() if args.mode == "client" else (loopback(7447),))
         tcfg = TransportConfig(listen=listen, connect=tuple(args.connect), mode=args.mode,
@@ -235,7 +246,7 @@ def cmd_node(args) -> int:
         if args.role == "estop":
             return _estop(args, key, tcfg)
         if args.role == "slave" and not args.slaves:
-            return _err("--slaves: a slave node needs its slave indices (e.g. --slaves 2)")
+            return _bad("--slaves: a slave node needs its slave indices (e.g. --slaves 2)")
         from smms.live.nodes import load_spec_scenario
 
         spec = NodeSpec(role=args.role, scenario=args.scenario or "paper-etc",
@@ -248,12 +259,19 @@ def cmd_node(args) -> int:
                         ros2_max_force=args.ros2_max_force, ros2_watchdog=args.ros2_watchdog,
                         record_format=args.record_format, record_epoch=args.record_epoch,
                         catch_up=args.catch_up, watchdog=args.watchdog)
+        from smms.live.options import check_against, check_node_out
+
+        sc = load_spec_scenario(spec)
+        check_against(sc, args)
+        check_node_out(spec.out)
         if not spec.slave_processes:
-            spec.slave_processes = load_spec_scenario(spec).N
+            spec.slave_processes = sc.N
         sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
                          f"{key.fingerprint()}\n")
         return run_node(spec, key, tcfg)
-    except (ValueError, ScenarioError, RuntimeError) as exc:
+    except (ValueError, ScenarioError) as exc:
+        return _bad(str(exc))
+    except RuntimeError as exc:
         return _err(str(exc))
 
 
@@ -398,7 +416,15 @@ def cmd_live(args) -> int:
         overrides.append(f"duration={args.duration!r}")
     out = Path(args.out) if args.out else None
     if out is not None and out.exists() and (not out.is_dir() or any(out.iterdir())):
-        return _err(f"--out {out}: exists and is not an empty directory")
+        return _bad(f"--out {out}: exists and is not an empty directory")
+    try:
+        from smms.live.options import check_against
+        from smms.scenario import load_scenario
+
+        check_against(load_scenario(args.scenario or "paper-etc", overrides), args)
+        check_live_paths(args, out)
+    except ValueError as exc:
+        return _bad(str(exc))
     ros2 = bool(getattr(args, "ros2", False))
     node_args = ["--ros2", "--ros2-max-force", repr(args.ros2_max_force), "--ros2-watchdog",
                  repr(args.ros2_watchdog)] if ros2 else []
@@ -426,7 +452,7 @@ def cmd_live(args) -> int:
                            max_miss=getattr(args, "max_miss", 0.01), catch_up=args.catch_up,
                            watchdog=args.watchdog)
         except (ValueError, ScenarioError) as exc:
-            return _err(str(exc))
+            return _bad(str(exc))
         if out is None:  # only now: a bad scenario leaves no temporary directory behind
             live.nodes_dir = Path(tempfile.mkdtemp(prefix="smms-live-"))
         return _drive(args, live, out, ros2=ros2, dom=dom)
@@ -535,6 +561,39 @@ def _drive(args, live, out: Path | None, *, ros2: bool = False, dom=None) -> int
     if st == "interrupted" and isinstance(stop, Terminated):
         return EXIT_TERMINATED
     return STATUS_EXIT.get(st, EXIT_ERROR)
+
+
+def check_live_paths(args, out: Path | None) -> None:
+    """Before any work: ``--out`` can be created (made now, empty), and the ``--ui-port`` and
+    ``--foxglove`` ports are free on 127.0.0.1 and not the same one.
+
+    Raises
+    ------
+    ValueError
+        Naming the option, the path or port, and why.
+    """
+    import socket
+
+    from smms.outputs import check_target, make_dirs
+
+    if out is not None:
+        make_dirs(check_target(out, "--out"), "--out")
+    ports = []
+    if getattr(args, "ui", False) and args.ui_port:
+        ports.append(("--ui-port", args.ui_port))
+    if getattr(args, "foxglove", None):
+        ports.append(("--foxglove", args.foxglove))
+    if len(ports) == 2 and ports[0][1] == ports[1][1]:
+        raise ValueError(f"--ui-port and --foxglove: both {ports[0][1]}; give two ports "
+                         "(or 0 for free ones)")
+    for flag, port in ports:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError as exc:
+                raise ValueError(f"{flag} {port}: cannot listen on 127.0.0.1:{port}: "
+                                 f"{(exc.strerror or str(exc)).lower()} (another program "
+                                 "uses it? give another port, or 0 for a free one)") from None
 
 
 def _close_bridge(bridge) -> None:

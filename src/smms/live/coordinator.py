@@ -38,6 +38,7 @@ from smms.live.messages import (
     Receiver,
     Sender,
     SessionKey,
+    sender_name,
 )
 
 
@@ -177,10 +178,11 @@ class LockstepCoordinator:
             sum(s.received for s in sts) == sum(s.sent for s in sts)
 
     def _pending(self, k: int) -> str:
-        late = sorted(i for i, s in self.nodes.items() if s.done_step < k)
+        late = [sender_name(i) for i in sorted(i for i, s in self.nodes.items()
+                                              if s.done_step < k)]
         sent = sum(s.sent for s in self.nodes.values())
         recv = sum(s.received for s in self.nodes.values())
-        return f"step {k}: waiting for nodes {late}, deliveries {recv}/{sent}"
+        return f"step {k}: waiting for nodes [{', '.join(late)}], deliveries {recv}/{sent}"
 
     def run(self, n_steps: int) -> LockstepStats:
         """Run steps 0..n_steps − 1, then send STOP; returns timing and counters."""
@@ -188,8 +190,9 @@ class LockstepCoordinator:
         resends = 0
         with self._cv:
             self._wait(lambda: all(s.hello for s in self.nodes.values()),
-                       lambda: "no HELLO from nodes "
-                       f"{sorted(i for i, s in self.nodes.items() if not s.hello)}")
+                       lambda: "no HELLO from nodes " + ", ".join(
+                           sender_name(i) for i in sorted(self.nodes)
+                           if not self.nodes[i].hello))
         time.sleep(self.settle)
         for k in range(int(n_steps)):
             while self.gate is not None and not self.gate.wait(0.1):
@@ -363,7 +366,8 @@ def announce_start(transport, keys, key: SessionKey, nodes: Sequence[int], *,
                 left = deadline - time.monotonic()
                 if left <= 0:
                     raise LockstepTimeout(f"real-time start: no HELLO within {timeout} s "
-                                          f"from nodes {sorted(want - seen)}")
+                                          "from nodes " + ", ".join(
+                                              sender_name(i) for i in sorted(want - seen)))
                 cv.wait(min(left, 0.2))
         time.sleep(settle)
         t0 = time.time() + lead

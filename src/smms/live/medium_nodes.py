@@ -171,13 +171,26 @@ class NetemNode(Node):
                       "backward": Link(sc.backward, self.faults, seed=sc.seed + 1, tol=tol)}
         k = self.keys
         self.routes = [Route(k.master_x, k.master_x_net, self.links["forward"],
-                             spec.slave_processes),
-                       Route(k.gw_pick, k.gw_pick_net, self.links["backward"], 1)]
+                             spec.slave_processes, self._resigner(k.master_x, k.master_x_net)),
+                       Route(k.gw_pick, k.gw_pick_net, self.links["backward"], 1,
+                             self._resigner(k.gw_pick, k.gw_pick_net))]
         self.rec = self.recorder("netem")
         self.fwd = None
         self.forwarders: dict[str, Any] = {}  # real time: direction → Forwarder
         self.network_changes: list[dict[str, Any]] = []
         self.lag: dict[str, dict[str, Any]] = {}  # release lag per direction (real time)
+
+    def _resigner(self, src: str, dst: str):
+        """The route's ``resign`` hook (:func:`smms.live.netem.resigner`) with the node's
+        receiver and sender; a refused packet is counted on ``src`` by reason (and
+        recorded as a drop)."""
+        from smms.live.netem import resigner
+
+        def on_reject(reason: str, data: bytes) -> None:
+            self.channels.rejected(src, reason)
+            if self.rec is not None:
+                self.rec.drop(self.now(), src, reason, len(data))
+        return resigner(self.receiver, self.sender, src, dst, on_reject)
 
     # ------------------------------------------------------------------ console commands
     def command_handlers(self) -> dict[str, Any]:
@@ -279,7 +292,7 @@ class NetemNode(Node):
         for d, r in zip(("forward", "backward"), self.routes, strict=True):
             self.forwarders[d] = Forwarder(
                 self.tr, r.src, r.dst, r.link, clock=self.wall, t0=self.t0,
-                on_forward=lambda t, data, r=r: self._on_forward(r, t, data))
+                on_forward=lambda t, data, r=r: self._on_forward(r, t, data), resign=r.resign)
         from smms.live.clock import fifo_process, revert
 
         # the robots' scheduling for the forwarders and Zenoh's threads (--rt-priority)

@@ -7,21 +7,30 @@ Layout (little-endian; byte offsets):
 offset  size   field       meaning
 ======  =====  ==========  ===============================================================
 0       4      magic       ``b"SMMS"``
-4       1      version     :data:`VERSION` (2)
+4       1      version     :data:`VERSION` (3)
 5       1      kind        :class:`Kind`
 6       2      n           dimension of x (u16); 0 for kinds without x
 8       4      sender      sender id (u32): master 0, slave i → i, service ids ≥ 0xFFFF0000
 12      8      seq         sequence number (u64), strictly increasing per sender
 20      8      t_send      send time (f64, seconds; run time or wall time, see ``max_age``)
 28      4      length      payload length in bytes (u32) = 8·n + the kind's field block
-32      len    payload     x as n float64, then the kind's typed fields (:data:`KIND_FIELDS`)
-32+len  32     mac         HMAC-SHA256 over bytes [0, 32+len) under the session key
+32      4      channel     :func:`channel_id` of the key expression it is published on (u32)
+36      1      hop         forwarders passed: 0 from the origin, 1 after the netem (u8)
+37      3      (zero)      padding (x starts 8-aligned)
+40      len    payload     x as n float64, then the kind's typed fields (:data:`KIND_FIELDS`)
+40+len  32     mac         HMAC-SHA256 over bytes [0, 40+len) under the session key
 ======  =====  ==========  ===============================================================
+
+The MAC covers the route: the channel id of the key expression and the hop are signed, so an
+authentic packet re-published on another key (or replayed past the netem) is ``misrouted``,
+and a forwarder (the netem) verifies what it receives and signs what it forwards as itself.
 
 Rejections (:class:`Reject`), in the order they are checked: ``truncated`` (shorter than its
 header, or than the length it declares), ``bad_magic``, ``bad_version``, ``malformed`` (unknown
 kind, longer than declared, payload length not the kind's, non-finite x), ``forged`` (the MAC
-does not verify; constant-time compare), ``stale`` (``t_send`` older than ``now − max_age``),
+does not verify; constant-time compare), ``misrouted`` (authentic, but signed for another
+key expression, or a kind/sender/hop that this key does not carry: :class:`Expect`),
+``stale`` (``t_send`` older than ``now − max_age``),
 ``replayed`` (the sequence number was seen, or is older than the per-sender window — the
 anti-replay bitmap of IPsec, RFC 4303 §3.4.3). The replay window is only updated by messages
 that pass every other check, so a forged packet can never advance it.
@@ -44,15 +53,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum, StrEnum
+from functools import lru_cache
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 MAGIC = b"SMMS"
-VERSION = 2  # 2: SLAVE carries flags (bit 0: the slave's communication trigger fired)
-HEADER = struct.Struct("<4sBBHIQdI")
-HEADER_SIZE = HEADER.size  # 32
+VERSION = 3  # 2: SLAVE carries flags; 3: the signed route (channel id, hop)
+HEADER = struct.Struct("<4sBBHIQdIIB3x")
+HEADER_SIZE = HEADER.size  # 40
 MAC_SIZE = 32
 MAX_N = 4096  # largest x accepted (a sanity bound on the declared dimension)
 KEY_ENV = "SMMS_KEY"
@@ -62,6 +72,16 @@ MIN_KEY_BYTES = 16
 SENDER_GATEWAY = 0xFFFF0000
 SENDER_NETEM = 0xFFFF0001
 SENDER_COORDINATOR = 0xFFFF0002
+
+
+def sender_name(sender: int) -> str:
+    """A sender id in words (``master``, ``slave2`` — a slave process by its first slave —,
+    ``gateway``, ``netem``, ``coordinator``, else ``0x…``), for messages naming nodes."""
+    names = {0: "master", SENDER_GATEWAY: "gateway", SENDER_NETEM: "netem",
+             SENDER_COORDINATOR: "coordinator"}
+    if sender in names:
+        return names[sender]
+    return f"slave{sender}" if 0 < sender < SENDER_GATEWAY else f"0x{sender:08x}"
 
 
 class Kind(IntEnum):
@@ -106,8 +126,31 @@ class Reject(StrEnum):
     BAD_VERSION = "bad_version"
     MALFORMED = "malformed"
     FORGED = "forged"
+    MISROUTED = "misrouted"
     STALE = "stale"
     REPLAYED = "replayed"
+
+
+@lru_cache(maxsize=4096)
+def channel_id(key_expr: str) -> int:
+    """The u32 channel id of a key expression (the first 4 bytes of its SHA-256), signed in
+    every packet's header so that a packet is authentic only on the key it was sent on."""
+    return int.from_bytes(hashlib.sha256(b"smms-channel:" + key_expr.encode()).digest()[:4],
+                          "little")
+
+
+@dataclass(frozen=True)
+class Expect:
+    """What one key expression may carry: its channel id and a predicate on the signed
+    ``(kind, sender, hop, slave)`` (None: anything authentic on that channel).
+
+    A packet that passes the MAC but fails either is ``misrouted``."""
+
+    channel: int
+    check: Callable[[int, int, int, int], bool] | None = None
+
+    def allows(self, kind: int, sender: int, hop: int, slave: int) -> bool:
+        return self.check is None or bool(self.check(kind, sender, hop, slave))
 
 
 @dataclass(frozen=True)
@@ -143,6 +186,8 @@ class Message:
     sent: int = 0
     received: int = 0
     flags: int = 0
+    channel: int = 0
+    hop: int = 0
 
 
 #: ``flags`` bit of a SLAVE report: the slave's communication trigger fired (Algorithm 2)
@@ -196,10 +241,13 @@ def generate_key() -> SessionKey:
     return SessionKey(secrets.token_bytes(32))
 
 
-def write_key(path: str | Path, key: SessionKey) -> Path:
-    """Write ``key`` as hex to ``path`` with mode 0600 (created or truncated)."""
+def write_key(path: str | Path, key: SessionKey, *, exclusive: bool = False) -> Path:
+    """Write ``key`` as hex to ``path`` with mode 0600 (created or truncated; ``exclusive``:
+    refuse an existing path, FileExistsError). Never follows a symlink at ``path``."""
     path = Path(path)
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | \
+        (os.O_EXCL if exclusive else os.O_TRUNC)
+    fd = os.open(path, flags, 0o600)
     with os.fdopen(fd, "w") as fh:
         fh.write(key.hex() + "\n")
     os.chmod(path, 0o600)
@@ -216,22 +264,23 @@ def _parse_hex(text: str, where: str) -> SessionKey:
     return SessionKey(raw)
 
 
-def load_key(path: str | Path | None = None, *, env: str = KEY_ENV) -> SessionKey:
+def load_key(path: str | Path | None = None, *, env: str = KEY_ENV,
+             insecure: bool = False) -> SessionKey:
     """The session key from ``path`` (hex text) if given, else from ``$SMMS_KEY`` (hex).
+
+    The file is checked first (:func:`smms.live.keyfile.read_key_text`: a regular file of at
+    most 512 bytes holding exactly one key, mode 0600 unless ``insecure``).
 
     Raises
     ------
     ValueError
-        Naming the file or the variable and the reason (missing, not hex, too short); the
-        message never contains the key.
+        Naming the file or the variable and the reason (missing, not a regular file, too
+        large, readable by others, not hex, too short); the message never contains the key.
     """
     if path is not None:
-        path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ValueError(f"key file {path}: cannot read: {exc.strerror}") from None
-        return _parse_hex(text, f"key file {path}")
+        from smms.live.keyfile import read_key_text
+
+        return _parse_hex(read_key_text(path, insecure=insecure), f"key file {path}")
     text = os.environ.get(env)
     if not text:
         raise ValueError(f"session key: give a key file or set ${env} (hex)")
@@ -239,8 +288,9 @@ def load_key(path: str | Path | None = None, *, env: str = KEY_ENV) -> SessionKe
 
 
 # --------------------------------------------------------------------------- codec
-def encode(msg: Message, key: SessionKey) -> bytes:
-    """The wire bytes of ``msg`` (header, payload, HMAC).
+def encode(msg: Message, key: SessionKey, channel: str | None = None) -> bytes:
+    """The wire bytes of ``msg`` (header, payload, HMAC), signed for the key expression
+    ``channel`` (default: ``msg.channel``, the id as is) and ``msg.hop``.
 
     Raises
     ------
@@ -264,16 +314,19 @@ def encode(msg: Message, key: SessionKey) -> bytes:
     except struct.error as exc:
         names = ", ".join(name for name, _ in KIND_FIELDS[kind])
         raise ValueError(f"message {kind.name} fields ({names}): out of range: {exc}") from None
+    if not 0 <= msg.hop < 256:
+        raise ValueError(f"message hop {msg.hop}: not a u8")
     payload = x.tobytes() + extra
+    chan = channel_id(channel) if channel is not None else int(msg.channel) & 0xFFFFFFFF
     head = HEADER.pack(MAGIC, VERSION, int(kind), x.shape[0], msg.sender, msg.seq,
-                       float(msg.t_send), len(payload))
+                       float(msg.t_send), len(payload), chan, int(msg.hop))
     body = head + payload
     return body + key.mac(body)
 
 
 def decode(data: bytes | bytearray | memoryview, key: SessionKey, *,
            now: float | None = None, max_age: float | None = None,
-           window: ReplayWindow | None = None) -> Message | Reject:
+           window: ReplayWindow | None = None, expect: Expect | None = None) -> Message | Reject:
     """Decode and check one packet; never raises on any input bytes.
 
     Parameters
@@ -286,6 +339,9 @@ def decode(data: bytes | bytearray | memoryview, key: SessionKey, *,
     window : ReplayWindow, optional
         The sender's anti-replay window; checked and updated only for an otherwise valid
         message.
+    expect : Expect, optional
+        The key the packet arrived on: its channel id and the kinds/senders it carries
+        (otherwise ``misrouted``); None skips the route check (codec tests only).
 
     Returns
     -------
@@ -297,7 +353,7 @@ def decode(data: bytes | bytearray | memoryview, key: SessionKey, *,
         return Reject.MALFORMED
     if len(buf) < HEADER_SIZE:
         return Reject.TRUNCATED
-    magic, version, kind, n, sender, seq, t_send, length = HEADER.unpack_from(buf, 0)
+    magic, version, kind, n, sender, seq, t_send, length, chan, hop = HEADER.unpack_from(buf, 0)
     if magic != MAGIC:
         return Reject.BAD_MAGIC
     if version != VERSION:
@@ -320,13 +376,16 @@ def decode(data: bytes | bytearray | memoryview, key: SessionKey, *,
     x = np.frombuffer(buf, dtype="<f8", count=n, offset=HEADER_SIZE).astype(float)
     if not (np.all(np.isfinite(x)) and math.isfinite(t_send)):
         return Reject.MALFORMED
+    values = fs.unpack_from(buf, HEADER_SIZE + 8 * n)
+    fields = {name: int(v) for (name, _), v in zip(KIND_FIELDS[kind], values, strict=True)}
+    if expect is not None and (chan != expect.channel or not expect.allows(
+            int(kind), sender, hop, fields.get("slave", -1))):
+        return Reject.MISROUTED
     if now is not None and max_age is not None and t_send < now - max_age:
         return Reject.STALE
     if window is not None and not window.check_and_update(seq):
         return Reject.REPLAYED
-    values = fs.unpack_from(buf, HEADER_SIZE + 8 * n)
-    fields = {name: int(v) for (name, _), v in zip(KIND_FIELDS[kind], values, strict=True)}
-    return Message(kind, sender, seq, t_send, x, **fields)
+    return Message(kind, sender, seq, t_send, x, **fields, channel=chan, hop=hop)
 
 
 # --------------------------------------------------------------------------- signed JSON
@@ -445,10 +504,18 @@ class Sender:
         return Message(Kind(kind), self.sender, self.next_seq(), t, x, **fields)
 
     def encode(self, kind: Kind, x: np.ndarray | None = None, *, t_send: float | None = None,
-               **fields: int) -> tuple[Message, bytes]:
-        """A stamped message and its wire bytes."""
+               channel: str | None = None, **fields: int) -> tuple[Message, bytes]:
+        """A stamped message and its wire bytes, signed for the key expression ``channel``."""
         msg = self.message(kind, x, t_send=t_send, **fields)
-        return msg, encode(msg, self.key)
+        return msg, encode(msg, self.key, channel)
+
+    def forward(self, msg: Message, channel: str) -> bytes:
+        """``msg`` re-signed as this sender (its seq, one more hop) for ``channel``: what a
+        forwarder (the netem) publishes after it verified ``msg``."""
+        out = Message(msg.kind, self.sender, self.next_seq(), msg.t_send, msg.x, step=msg.step,
+                      slave=msg.slave, instant=msg.instant, command=msg.command, sent=msg.sent,
+                      received=msg.received, flags=msg.flags, hop=min(msg.hop + 1, 255))
+        return encode(out, self.key, channel)
 
 
 class Receiver:
@@ -481,8 +548,10 @@ class Receiver:
         self.rejected: dict[str, int] = {r.value: 0 for r in Reject}
         self._lock = threading.Lock()
 
-    def accept(self, data: bytes | bytearray | memoryview) -> Message | Reject:
-        """Decode one packet; returns the message, or the reason it was dropped."""
+    def accept(self, data: bytes | bytearray | memoryview,
+               expect: Expect | None = None) -> Message | Reject:
+        """Decode one packet arriving on the key of ``expect``; returns the message, or the
+        reason it was dropped."""
         with self._lock:
             try:
                 sender = _peek_sender(data)
@@ -492,7 +561,7 @@ class Receiver:
                     if win is None:
                         win = ReplayWindow(self.window_size)
                 res = decode(data, self.key, now=self.clock() if self.max_age else None,
-                             max_age=self.max_age, window=win)
+                             max_age=self.max_age, window=win, expect=expect)
                 if isinstance(res, Message) and sender is not None:
                     self.windows[sender] = win  # only authenticated senders get a window
             except Exception:  # noqa: BLE001 - a receiver must survive any input
@@ -535,7 +604,7 @@ def peek(data: bytes | bytearray | memoryview) -> Header | None:
         buf = memoryview(data).cast("B")
         if len(buf) < HEADER_SIZE:
             return None
-        magic, version, kind, n, sender, seq, t_send, _ = HEADER.unpack_from(buf, 0)
+        magic, version, kind, n, sender, seq, t_send, *_ = HEADER.unpack_from(buf, 0)
     except (TypeError, struct.error):
         return None
     if magic != MAGIC or version != VERSION:

@@ -24,6 +24,11 @@ seeded generator, four uniforms per packet in a fixed order so a run is reproduc
 * ``corrupt`` — one uniformly chosen bit of the packet is flipped (the receiver's MAC check
   rejects it as ``forged``).
 
+The netem is a hop of the signed route (:mod:`smms.live.messages`): a :class:`Route` (and a
+:class:`Forwarder`) with a ``resign`` hook verifies each packet for its source key and forwards
+it re-signed as the netem for the destination key, so nothing reaches ``net/…`` that did not
+pass the emulated link; faults apply to the re-signed bytes.
+
 :class:`Link` is pure logic (no threads, no clock) and is what the tests drive;
 :class:`Forwarder` wraps it in a thread that forwards raw bytes between two Zenoh keys.
 """
@@ -249,17 +254,22 @@ class Forwarder:
         Run start on ``clock``'s scale (default: now).
     on_forward : callable, optional
         Called as ``on_forward(t, data)`` after each release (for recording).
+    resign : callable, optional
+        ``resign(data) -> bytes | str``: the packet verified and re-signed for ``dst``, or the
+        reason it is dropped (:class:`Route`).
     """
 
     def __init__(self, transport, src: str, dst: str, link: Link, *,
                  clock: Callable[[], float] = time.monotonic, t0: float | None = None,
-                 on_forward: Callable[[float, bytes], None] | None = None) -> None:
+                 on_forward: Callable[[float, bytes], None] | None = None,
+                 resign: Callable[[bytes], bytes | str] | None = None) -> None:
         self.transport = transport
         self.src, self.dst = src, dst
         self.link = link
         self.clock = clock
         self.t0 = clock() if t0 is None else t0
         self.on_forward = on_forward
+        self.resign = resign
         self._cv = threading.Condition()
         self._stop = False
         self._pub = transport.raw_publisher(dst)
@@ -272,6 +282,10 @@ class Forwarder:
         return self.clock() - self.t0
 
     def _on_packet(self, data: bytes) -> None:
+        if self.resign is not None:
+            data = self.resign(data)
+            if not isinstance(data, bytes):
+                return
         with self._cv:
             self.link.send(self.now(), data)
             self._cv.notify()
@@ -313,15 +327,42 @@ class Forwarder:
         self._pub.undeclare()
 
 
+def resigner(receiver, sender, src: str, dst: str,
+             on_reject: Callable[[str, bytes], None] | None = None
+             ) -> Callable[[bytes], bytes | str]:
+    """The ``resign`` hook of a netem route: a packet on ``src`` verified by ``receiver``
+    (:class:`smms.live.messages.Receiver`: MAC, route, staleness, replay) as what ``src``
+    carries, then re-signed by ``sender`` (the netem's :class:`~smms.live.messages.Sender`)
+    for ``dst``; a refused one is passed to ``on_reject(reason, data)`` and its reason
+    returned."""
+    from smms.live.messages import Message
+    from smms.live.transport import expect_for
+
+    expect = expect_for(src)
+
+    def resign(data: bytes) -> bytes | str:
+        res = receiver.accept(data, expect)
+        if isinstance(res, Message):
+            return sender.forward(res, dst)
+        if on_reject is not None:
+            on_reject(res.value, data)
+        return res.value
+    return resign
+
+
 @dataclass(frozen=True)
 class Route:
     """One link direction of a :class:`LockstepForwarder`: packets on ``src`` go through
-    ``link`` to ``dst``, which ``fanout`` nodes subscribe to (the lockstep delivery count)."""
+    ``link`` to ``dst``, which ``fanout`` nodes subscribe to (the lockstep delivery count).
+    ``resign(data)`` returns the packet verified and re-signed for ``dst``, or the reason
+    (a :class:`smms.live.messages.Reject` value) it is dropped; None forwards bytes as they
+    are."""
 
     src: str
     dst: str
     link: Link
     fanout: int = 1
+    resign: Callable[[bytes], bytes | str] | None = None
 
 
 class LockstepForwarder:
@@ -384,8 +425,14 @@ class LockstepForwarder:
             transport.subscribe_raw(r.src, lambda data, r=r: self._on_packet(r, data))
 
     def _on_packet(self, route: Route, data: bytes) -> None:
-        from smms.live.messages import peek
+        from smms.live.messages import Reject, peek
 
+        if route.resign is not None:
+            data = route.resign(data)
+            if not isinstance(data, bytes):  # dropped: counted for the balance unless it
+                if data != Reject.MISROUTED:  # cannot be one of the run's packets
+                    self.node.note_received(1)
+                return
         h = peek(data)
         with self._lock:
             t = h.t_send if h is not None and math.isfinite(h.t_send) else self._now

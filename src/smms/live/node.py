@@ -278,7 +278,7 @@ class Node:
     def send(self, key: str, kind: Kind, x=None, *, t_send: float, rec=(), **fields) -> tuple[
             Message, int]:
         """Encode, publish, count and record one message; returns it and its deliveries."""
-        msg, data = self.sender.encode(kind, x, t_send=t_send, **fields)
+        msg, data = self.sender.encode(kind, x, t_send=t_send, channel=key, **fields)
         self._pubs[key].put(data)
         self.channels.sent(key)
         for r in rec:
@@ -305,7 +305,9 @@ class Node:
             for r in recs:
                 if r is not None:
                     r.drop(self.now(), k, reason.value)
-            if self.lockstep_node is not None:
+            # a misrouted packet is never one of the run's deliveries (the netem signs what
+            # it forwards for the key it forwards to), so it stays out of the lockstep balance
+            if self.lockstep_node is not None and reason is not Reject.MISROUTED:
                 self.lockstep_node.note_received()
 
         self.tr.subscriber(key, self.receiver, callback=on_msg, on_reject=on_reject)
@@ -527,8 +529,10 @@ class Node:
 
         handlers = self.command_handlers()
         if handlers:
+            desc = getattr(self.sc.model, "desc", None)  # a serial chain: its joint limits
             self.ops = CommandInbox(self.key, handlers, n=self.sc.n, N=self.sc.N,
-                                    clock=self.now, name=self.spec.name)
+                                    clock=self.now, name=self.spec.name,
+                                    limits=None if desc is None else (desc.lower, desc.upper))
             self.ops.subscribe(self.tr, self.spec.run)
             self._step_cmds = tuple(c for c in handlers if c != "pause")
 

@@ -48,6 +48,7 @@ counters, reports), :mod:`smms.live.robot_nodes` (master, slave), :mod:`smms.liv
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 
 from smms.live.medium_nodes import GatewayNode, NetemNode
@@ -111,4 +112,10 @@ def run_node(spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> int
         node.stop()
         node.finish()
         return 0
-    return node.run()
+    code = node.run()
+    if node.status not in ("ok", "interrupted"):  # the reason on stderr too, not only in JSON
+        why = node.error or (f"no START or clock within --timeout {spec.timeout:g} s" if
+                             node.status == "error" else node.status)
+        sys.stderr.write(f"smms node {spec.name}: {node.status}: {why} (report "
+                         f"{spec.out / (spec.file_stem + '.json')})\n")
+    return code

@@ -57,16 +57,19 @@ class CommandInbox:
 
     def __init__(self, key: Any, handlers: dict[str, Handler], *, n: int | None = None,
                  N: int | None = None, clock: Callable[[], float] = time.time,  # noqa: N803
-                 name: str = "node") -> None:
-        from smms.console.commands import COMMANDS, CommandReceiver
+                 name: str = "node", limits: tuple[Any, Any] | None = None) -> None:
+        from smms.console.commands import COMMANDS, CommandReceiver, CommandReplay
 
         bad = sorted(set(handlers) - set(COMMANDS))
         if bad:
             raise ValueError(f"command inbox: unknown command(s) {bad} "
                              f"(allowed: {', '.join(COMMANDS)})")
         self.handlers = dict(handlers)
-        # one receiver per command key: replay protection within each key's own sequence
-        self.receivers = {c: CommandReceiver(key, n=n, N=N) for c in self.handlers}
+        # one receiver per command key (its counters), each bound to its command, and one
+        # replay window per console shared by all: a command replayed on any key is refused
+        self.replay = CommandReplay()
+        self.receivers = {c: CommandReceiver(key, n=n, N=N, cmd=c, replay=self.replay,
+                                             limits=limits) for c in self.handlers}
         self.clock = clock
         self.name = name
         self._lock = threading.Lock()
@@ -119,6 +122,9 @@ class CommandInbox:
             except ValueError as exc:  # a value the handler cannot take (names the field)
                 self.refuse(c["cmd"], "invalid", str(exc))
                 continue
+            except Exception as exc:  # noqa: BLE001 - a command never ends the run
+                self.refuse(c["cmd"], "error", f"{type(exc).__name__}: {exc}")
+                continue
             if why is None:
                 done += 1
                 self._count(self.applied, c["cmd"])
@@ -131,6 +137,7 @@ class CommandInbox:
 
     def refuse(self, cmd: str, reason: str, detail: str = "") -> None:
         """Count (and log) a refused command."""
+        detail = detail if len(detail) <= 200 else detail[:200] + "…"
         with self._lock:
             r = self.refused.setdefault(cmd, {})
             r[reason] = r.get(reason, 0) + 1

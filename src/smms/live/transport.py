@@ -18,6 +18,11 @@ key                            publisher → subscriber  content
 
 Without a netem node the ``net/…`` keys are simply published by the sender itself.
 
+Every packet is signed for the key it is published on (:func:`smms.live.messages.channel_id`)
+and a subscriber accepts on each key only what the table says it carries (:func:`expect_for`:
+the kind, the sender — the netem's id with hop 1 on ``net/…`` — and, on ``s/<i>/x``, slave i);
+anything else authentic is ``misrouted``.
+
 Sessions: peer mode, multicast scouting off, endpoints explicit. Measured on zenoh 1.10 here:
 with gossip scouting off, a peer talks only to the peers it has a direct link to (a star of
 peers around one listening peer delivered 0 of 10 messages between two leaves), so a run either
@@ -38,15 +43,59 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from smms.live.messages import Kind, Message, Receiver, Reject, Sender
+from smms.live.messages import (
+    SENDER_COORDINATOR,
+    SENDER_GATEWAY,
+    SENDER_NETEM,
+    Expect,
+    Kind,
+    Message,
+    Receiver,
+    Reject,
+    Sender,
+    channel_id,
+)
 
 DEFAULT_PORT = 7447
 #: the data keys (values x): best effort under the ``realtime`` data QoS (:func:`is_data_key`)
 _DATA_KEY_RE = re.compile(r"^smms/[A-Za-z0-9_\-]+/(m/x|net/m/x|s/[0-9]+/x|gw/pick|net/gw/pick"
                           r"|ros/state/[A-Za-z0-9_.\-]+)$")
 DATA_QOS = ("realtime", "reliable")
-_RUN_RE = re.compile(r"^[A-Za-z0-9_\-]+$")
+_RUN_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_\-]*$")  # no leading "-": not an option
 _ENDPOINT_RE = re.compile(r"^(tcp|udp|quic|tls|unixsock-stream)/.+$")
+
+
+def _route_check(rest: str):
+    """The (kind, sender, hop, slave) predicate of a key below ``smms/<run>/`` (module table)."""
+    direct = {"m/x": (Kind.MASTER, 0), "gw/pick": (Kind.PICK, SENDER_GATEWAY)}
+    if rest in direct:
+        k0, s0 = direct[rest]
+        return lambda k, s, h, _i: k == k0 and s == s0 and h == 0
+    if rest in ("net/m/x", "net/gw/pick"):
+        k0, s0 = direct[rest[4:]]
+        return lambda k, s, h, _i: k == k0 and ((s == s0 and h == 0) or
+                                                (s == SENDER_NETEM and h == 1))
+    parts = rest.split("/")
+    if len(parts) == 3 and parts[0] == "s" and parts[2] == "x" and parts[1].isdigit():
+        i = int(parts[1]) - 1  # the SLAVE field is 0-based; a slave process's id is ≥ 1
+        return lambda k, s, h, sl: k == Kind.SLAVE and sl == i and 1 <= s < SENDER_GATEWAY \
+            and h == 0
+    if rest == "ctl/step":
+        return lambda k, s, h, _i: k == Kind.CONTROL and s == SENDER_COORDINATOR and h == 0
+    if rest == "ctl/done":
+        return lambda k, s, h, _i: k == Kind.CONTROL and s != SENDER_COORDINATOR and h == 0
+    if parts[0] == "hb":
+        return lambda k, s, h, _i: k == Kind.HEARTBEAT and h == 0
+    return None
+
+
+def expect_for(key_expr: str) -> Expect:
+    """What the key ``key_expr`` (a concrete key, no wildcards) may carry: its channel id and,
+    for the run's keys (module table), the kind, sender and hop of each (the receivers'
+    route check; ``misrouted`` otherwise)."""
+    parts = key_expr.split("/", 2)
+    check = _route_check(parts[2]) if len(parts) == 3 and parts[0] == "smms" else None
+    return Expect(channel_id(key_expr), check)
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -83,7 +132,8 @@ class Keys:
 
     def __post_init__(self) -> None:
         if not _RUN_RE.match(self.run):
-            raise ValueError(f"run name {self.run!r}: use letters, digits, '_' and '-' only")
+            raise ValueError(f"run name {self.run!r}: use letters, digits, '_' and '-' only "
+                             "(starting with a letter or digit)")
 
     @property
     def root(self) -> str:
@@ -319,7 +369,7 @@ class MessagePublisher:
 
     def send(self, kind: Kind, x=None, *, t_send: float | None = None, **fields: int) -> Message:
         """Stamp, encode and put one message; returns it (with its seq and send time)."""
-        msg, data = self.sender.encode(kind, x, t_send=t_send, **fields)
+        msg, data = self.sender.encode(kind, x, t_send=t_send, channel=self.key, **fields)
         self.raw.put(data)
         self.sent += 1
         return msg
@@ -357,11 +407,17 @@ class MessageSubscriber:
         self._maxlen = int(maxlen)
         self._cv = threading.Condition()
         self._zsub = None
+        self._expect: dict[str, Expect] = {}
         self.last_rejection: Reject | None = None
 
     def _on_sample(self, sample) -> None:
-        res = self.receiver.accept(sample.payload.to_bytes())
         key = str(sample.key_expr)
+        exp = self._expect.get(key)
+        if exp is None:
+            if len(self._expect) > 4096:  # wildcard subscriptions: bound the cache
+                self._expect.clear()
+            exp = self._expect[key] = expect_for(key)
+        res = self.receiver.accept(sample.payload.to_bytes(), exp)
         if isinstance(res, Reject):
             self.last_rejection = res
             if self.on_reject is not None:

@@ -515,9 +515,13 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
                             f"shipped robot), the chain's end (got {tip!r} for model {model!r})")
     try:
         if model == "urdf":
-            if not isinstance(plant.get("urdf"), str):
+            if "urdf" not in plant:
                 raise ScenarioError("plant.urdf", "required for model = 'urdf': the path of "
                                     "a URDF file (relative to the scenario file)")
+            if not isinstance(plant["urdf"], str):
+                raise ScenarioError("plant.urdf", f"must be a path string, e.g. "
+                                    f"\"robots/arm.urdf\" (got {plant['urdf']!r}, a TOML "
+                                    f"{type(plant['urdf']).__name__})")
             from smms.robots.urdf import load_urdf
 
             path = Path(plant["urdf"])
@@ -531,6 +535,11 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
             from smms.robots.dh import from_dh
 
             dh = plant["dh"]
+            gd = dh.get("gravity_dir", (0.0, 0.0, -1.0))
+            if not (isinstance(gd, (list, tuple)) and len(gd) == 3 and all(
+                    isinstance(v, (int, float)) and not isinstance(v, bool) for v in gd)):
+                raise ScenarioError("plant.dh.gravity_dir", f"must be 3 numbers, a unit vector "
+                                    f"in the base frame such as [0, 0, -1] (got {gd!r})")
             desc = from_dh(dh.get("links"), convention=dh.get("convention", "standard"),
                            name=dh.get("name", "dh"),
                            gravity_dir=dh.get("gravity_dir", (0.0, 0.0, -1.0)))

@@ -225,6 +225,11 @@ def _parse_joint(elem: ET.Element, path: str, links: dict[str, ET.Element]) -> _
 def _read_tree(path: str | os.PathLike[str]) -> _Tree:
     """Parse the file into links, joints and the tree (root, parents before children)."""
     src = str(path)
+    from smms.inputs import special_file
+
+    why = special_file(path)  # a FIFO would block the parser forever
+    if why is not None:
+        raise RobotError(f"{src}: {why}")
     try:
         tree = ET.parse(path)
     except FileNotFoundError:

@@ -52,6 +52,7 @@ from smms.scenario.sections import (  # noqa: F401 - the schema tables are re-ex
     SCHEMES,
     ScenarioError,
     _check_keys,
+    _check_trigger_families,
     _choice,
     _fail,
     _int,
@@ -240,6 +241,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     gains_out, G = _parse_gains(sec["gains"], model_name, A, N, n, p, theta)
 
     trig_out, sigma, epsilon, nu, c = _parse_trigger(sec["trigger"], A, N)
+    _check_trigger_families(scheme, sec["trigger"])
 
     net_out, h_steps, Q, forward, backward = _parse_network(  # noqa: N806
         sec["network"], N, dt, duration, (ss_fwd, ss_bwd), base_dir)
@@ -383,6 +385,11 @@ def read_toml(path: str | Path, key: str = "scenario") -> dict:
         invalid TOML (line and column).
     """
     path = Path(path)
+    from smms.inputs import special_file
+
+    why = special_file(path)  # a FIFO would block, a device never end
+    if why is not None:
+        raise ScenarioError(key, f"{path} {why}")
     try:
         raw = path.read_bytes()
     except FileNotFoundError:

@@ -212,6 +212,11 @@ class Estimate:
         return ", ".join(f"{k} {_gb(b)}" for k, (b, _) in items if b >= 1024)
 
 
+#: a lower bound of one MuJoCo sub-step (``mj_step`` of a Panda measured 7.7 µs at load ≈ 8,
+#: docs/plants.md; smaller arms are faster): the time estimate of ``plant.substeps``
+MJ_STEP_S = 2e-6
+
+
 def _rate(n: int) -> float:
     return ROBOT_STEPS_PER_S * 2.0 / max(int(n), 2)
 
@@ -250,8 +255,10 @@ def estimate_run(sc) -> Estimate:
                         else "network.backward.interval"),
     }
     robot_steps = float(A) * steps
-    return Estimate(parts=parts, steps=steps, robot_steps=robot_steps,
-                    seconds=robot_steps / _rate(n),
+    seconds = robot_steps / _rate(n)
+    if data.get("plant", {}).get("engine") == "mujoco":  # every step runs `substeps` mj_steps
+        seconds += robot_steps * int(data["plant"].get("substeps", 1)) * MJ_STEP_S
+    return Estimate(parts=parts, steps=steps, robot_steps=robot_steps, seconds=seconds,
                     output_bytes=F8 * (L * log_row + 4 * events) + 4 * 1024**2)
 
 
@@ -293,6 +300,14 @@ def check_run(sc, budget: Budget | None = None, *, what: str = "the run",
         _refuse_memory(key, what + (f" (× {copies} at once)" if copies > 1 else ""), need,
                        budget, est.describe(), f"the largest part is {part}: change {key} "
                        "(or raise --max-memory)")
+    sub = int(sc.data.get("plant", {}).get("substeps", 1))
+    if est.seconds > budget.max_time and sc.data.get("plant", {}).get("engine") == "mujoco" \
+            and est.robot_steps * sub * MJ_STEP_S > 0.5 * est.seconds:
+        raise ResourceError("plant.substeps", f"{est.robot_steps:.3g} robot-steps × "
+                            f"plant.substeps = {sub} MuJoCo sub-steps take about "
+                            f"{_hours(est.seconds)} even at {MJ_STEP_S * 1e6:g} µs each, more "
+                            f"than --max-time {_hours(budget.max_time)}; lower plant.substeps "
+                            "or duration (or raise --max-time)", estimate=est.seconds)
     if est.seconds > budget.max_time:
         key = "plant.slave.count" if sc.N > 1000 else "dt"
         raise ResourceError(key, f"the run is {est.robot_steps:.3g} robot-steps "

@@ -472,8 +472,9 @@ def _parse_gains(gains: dict, model_name: str, A: int, N: int, n: int, p: int,  
     elif isinstance(th0, list):
         theta0 = np.tile(_list("gains.theta0", th0, p), (A, 1))
     else:
-        _fail("gains.theta0", f"must be 'zero', 'true' or a list of p = {p} numbers "
-              f"(got {th0!r})")
+        hint = (f" (got {str(th0).lower()}, a TOML boolean: write the string \"true\" or "
+                "\"zero\", with quotes)") if isinstance(th0, bool) else f" (got {th0!r})"
+        _fail("gains.theta0", f"must be 'zero', 'true' or a list of p = {p} numbers{hint}")
     gains_out = {"kappa": _compact_aj(kappa_joint), "lam": _compact_aj(lam_joint),
                  "Gamma": _compact(Gamma),
                  "alpha_m": alpha_m, "alpha_s": _compact(alpha_s), "beta_m": beta_m,
@@ -505,6 +506,24 @@ def _parse_trigger(trigger: dict, A: int, N: int):  # noqa: N803
         trig_out[k] = _num(f"trigger.{k}", tsec[k], positive=True)
 
     return trig_out, sigma, epsilon, nu, np.concatenate([[c_m], c_s])
+
+
+#: which trigger family each scheme uses (docs/semantics.md): etc the control trigger
+#: (Algorithm 1), etcom the communication triggers (Algorithm 2), periodic neither
+_FAMILY_OF_SCHEME = {"etc": ("kind",), "etcom": ("comm_kind",), "periodic": ()}
+
+
+def _check_trigger_families(scheme: str, trigger: dict) -> None:
+    """Refuse a trigger family (``trigger.kind`` / ``trigger.comm_kind`` other than the
+    paper's) that the scheme does not use: it would change nothing, yet be reported."""
+    used = _FAMILY_OF_SCHEME.get(scheme)
+    if used is None:
+        return
+    for k, alg in (("kind", "the control trigger (Algorithm 1, scheme = 'etc')"),
+                   ("comm_kind", "the communication triggers (Algorithm 2, scheme = 'etcom')")):
+        if k not in used and trigger.get(k, "paper") != "paper":
+            _fail(f"trigger.{k}", f"{trigger[k]!r} selects {alg}, which scheme = {scheme!r} "
+                  "does not use; remove it (or change scheme)")
 
 
 def _parse_network(network: dict, N: int, dt: float, duration: float,  # noqa: N803
@@ -690,9 +709,15 @@ def _agent_joint(key: str, v: Any, A: int, n: int) -> np.ndarray:
     """A gain per agent and joint, (A, n), from a scalar, a list of A values (one per agent,
     master first), a list of n values (one per joint, every agent), or A rows of n values.
 
-    When A = n a flat list is read per agent (the older contract); write A rows of n values for
-    per-joint gains then.
+    When A = n a flat list of different values could be either and is refused: the message
+    shows both explicit forms (A rows of n values).
     """
+    if isinstance(v, (list, tuple)) and len(v) == A == n and A > 1 and \
+            not all(isinstance(x, (list, tuple)) for x in v) and len(set(map(repr, v))) > 1:
+        row = ", ".join(map(repr, v))
+        per_agent = "[" + ", ".join(f"[{', '.join([repr(x)] * n)}]" for x in v) + "]"
+        _fail(key, f"[{row}] is ambiguous with N + 1 = n = {A}: write per agent {key} = "
+              f"{per_agent} or per joint {key} = [{', '.join([f'[{row}]'] * A)}]")
     if isinstance(v, (list, tuple)) and v and all(isinstance(x, (list, tuple)) for x in v):
         if len(v) != A:
             _fail(key, f"must have one row per agent (N + 1 = {A} rows of {n}; got {len(v)})")
@@ -707,7 +732,7 @@ def _agent_joint(key: str, v: Any, A: int, n: int) -> np.ndarray:
 
 def _compact_aj(v: np.ndarray) -> Any:
     """Write an (A, n) gain back as compactly as it reads (:func:`_agent_joint`)."""
-    if np.all(v == v[:, :1]):
+    if np.all(v == v[:, :1]) and (v.shape[0] != v.shape[1] or np.all(v == v.flat[0])):
         return _compact(v[:, 0])
     if np.all(v == v[:1]) and v.shape[0] != v.shape[1]:
         return v[0].tolist()

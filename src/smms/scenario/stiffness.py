@@ -68,6 +68,33 @@ def largest_stable_dt(mu: np.ndarray) -> float:
     return lo
 
 
+MAX_MASS_MATRIX = 1e12  # kg·m² (or kg): a larger M(q0) entry is refused (the run overflows)
+
+
+def _check_mass_matrix(sc, k: int, M: np.ndarray) -> None:
+    """Refuse an arm whose M(q0) is not finite and positive definite, or beyond
+    :data:`MAX_MASS_MATRIX`, naming the arm's key and the joint (a zero-mass, zero-inertia
+    link leaves the joints that move only it without inertia: M is singular)."""
+    from smms.scenario import ScenarioError
+
+    key = "plant.master" if k == 0 else f"plant.slaves[{k - 1}]"
+    desc = getattr(sc.model, "desc", None)
+    names = list(desc.joint_names) if desc is not None else \
+        [f"joint {j + 1}" for j in range(M.shape[0])]
+    big = float(np.max(np.abs(M))) if np.all(np.isfinite(M)) else math.inf
+    if big > MAX_MASS_MATRIX:
+        raise ScenarioError(key, f"the mass matrix M(q0) reaches {big:.3g} (beyond "
+                            f"{MAX_MASS_MATRIX:g} kg·m²): a link mass or inertia is out of range "
+                            "(plant.dh links, the URDF's <inertial>, payload_mass)")
+    w, v = np.linalg.eigh(0.5 * (M + M.T))
+    if not w[0] > 1e-12 * max(big, 1.0):
+        j = int(np.argmax(np.abs(v[:, 0])))
+        raise ScenarioError(key, f"the mass matrix M(q0) is singular along joint "
+                            f"'{names[j]}' (smallest eigenvalue {w[0]:.3g}): the links it moves "
+                            "have no mass and no inertia; give them mass/inertia, or lock the "
+                            "joint (plant.lock)")
+
+
 def check_step_size(sc) -> dict:
     """Refuse a ``dt`` that RK4 cannot integrate; returns the fastest mode found.
 
@@ -98,6 +125,7 @@ def check_step_size(sc) -> dict:
         if k >= A:
             continue
         M = np.asarray(model.mass(sc.theta[k:k + 1], sc.q0[k:k + 1]))[0]
+        _check_mass_matrix(sc, k, M)
         Acl = closed_loop_matrix(M, sc.kappa_joint[k], sc.lam_joint[k], float(sc.alpha[k]),
                                  float(sc.beta[k]), slope[k])
         mu, vec = np.linalg.eig(Acl)
