@@ -107,7 +107,7 @@ def check_against(sc, args) -> None:
         absent at every instant), ``--slave-processes`` above N, or the run's duration
         estimated beyond ``--max-time`` (naming ``duration``).
     """
-    from smms.guards import DEFAULT_MAX_TIME, Budget, ResourceError, check_run
+    from smms.scenario.guards import DEFAULT_MAX_TIME, Budget, ResourceError, check_run
 
     sl = tuple(getattr(args, "slaves", ()) or ())
     if sl and max(sl) > sc.N:
@@ -133,8 +133,8 @@ def check_against(sc, args) -> None:
 
 
 def seconds(text: str) -> float:
-    """``--max-time``: a duration (``90``, ``2h``; :func:`smms.guards.parse_seconds`)."""
-    from smms.guards import parse_seconds
+    """``--max-time``: a duration (``90``, ``2h``; :func:`smms.scenario.guards.parse_seconds`)."""
+    from smms.scenario.guards import parse_seconds
 
     try:
         return parse_seconds(text)
@@ -159,12 +159,12 @@ def check_node_out(out) -> None:
 
 
 def check_plant(sc) -> None:
-    """What ``smms run`` checks of the arms before any work (:func:`smms.stiffness
+    """What ``smms run`` checks of the arms before any work (:func:`smms.scenario.stiffness
     .check_step_size`: M(q0) finite, positive definite, in range; RK4 stable at dt), and for
     ``plant.engine = "mujoco"`` the links' masses, which MuJoCo needs > 0 (its own error is
     two raw lines from inside a node). Raises a ScenarioError naming the key and link."""
     from smms.scenario import ScenarioError
-    from smms.stiffness import check_step_size
+    from smms.scenario.stiffness import check_step_size
 
     plant = sc.data.get("plant", {})
     desc = getattr(sc.model, "desc", None)
