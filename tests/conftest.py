@@ -24,12 +24,13 @@ settings.load_profile("smms")
 
 #: the kernel families, each warmed (loaded, or compiled into Numba's cache) by one snippet
 WARM_FAMILIES = {
-    "planar2 engine, batch kernel": (
-        "from smms.batch import _warm_kernel\n"
+    "planar2 engine": (
         "from smms.scenario import load_scenario\n"
         "from smms.simulate import warm_up\n"
         "for scheme in ('etc', 'etcom'):\n"
-        "    warm_up(load_scenario('paper-etc', {'duration': 0.002, 'scheme': scheme}))\n"
+        "    warm_up(load_scenario('paper-etc', {'duration': 0.002, 'scheme': scheme}))\n"),
+    "batch kernel": (
+        "from smms.batch import _warm_kernel\n"
         "_warm_kernel()\n"),
     "chain engine": (
         "from smms.scenario import load_scenario\n"
@@ -44,7 +45,7 @@ WARM_FAMILIES = {
 
 
 def _warm_kernels(parallel: bool) -> None:
-    """Load or compile every kernel family: the planar2 engine (both loops) and the batch
+    """Load or compile every kernel family: the planar2 engine (both loops), the batch
     kernel, the chain engine, the live nodes' per-agent kernels. ``parallel``: one process
     per family at once (Numba writes its cache files atomically), else in this process."""
     if not parallel:

@@ -100,7 +100,11 @@ def test_outsider_reroutes_replays_and_crossposts_during_a_realtime_run(tmp_path
         live.close()
     res = live.result()
     s = res.summary
-    assert s["status"] == "ok"
+    # the outsider's traffic is refused and counted: the health list may honestly report the
+    # rejected share (or a loaded machine's deadline misses), never a lost or failed node
+    assert s["status"] in ("ok", "degraded"), s.get("health")
+    assert {h["kind"] for h in s.get("health", [])} <= {"rejected", "stale",
+                                                         "deadline_misses"}, s["health"]
     assert s["final_sync_error"] < s["sync_error_initial"]
     lv = s["live"]
     k, ch = live.keys, lv["channels"]

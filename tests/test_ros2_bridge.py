@@ -205,7 +205,11 @@ def test_live_run_seen_and_driven_by_an_independent_ros2_peer(tmp_path, monkeypa
         if listener.poll() is None:
             listener.kill()
     assert listener.returncode == 0, err
-    assert res.summary["status"] == "ok"
+    # the nodes run without SCHED_FIFO here (see above): deadline misses beyond --max-miss
+    # make the run honestly 'degraded'; nothing may be lost or failed
+    assert res.summary["status"] in ("ok", "degraded"), res.summary.get("health")
+    assert {h["kind"] for h in res.summary.get("health", [])} <= {"deadline_misses",
+                                                                   "stale"}, res.summary
     t0 = live.t0
     recs = [json.loads(line) for line in samples.read_text().splitlines()]
     topics = recs[-1]["topics"]
@@ -269,4 +273,4 @@ def test_ros2_bridge_node_command(tmp_path):
     assert '"operator_forwarded": 0' in p.stderr
     p = subprocess.run(base, env={**env, "ROS_DOMAIN_ID": "999"}, capture_output=True,
                        text=True, timeout=60)
-    assert p.returncode == 1 and "$ROS_DOMAIN_ID 999: must be in 0..232" in p.stderr
+    assert p.returncode == 2 and "$ROS_DOMAIN_ID 999: must be in 0..232" in p.stderr  # bad input
