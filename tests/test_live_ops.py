@@ -211,7 +211,11 @@ def test_realtime_delay_change_and_pause(tmp_path):
           if topic.endswith("/tx")]
     gaps = [(b[0] - a[0], b[1] - a[1]) for a, b in zip(tx, tx[1:], strict=False)]
     big = max(gaps)
-    assert big[0] >= 0.9 and big[1] == sc.h_steps, big
+    # the pause advanced no step: the gap is one h (two, when the stalled master skipped a
+    # send instant it came to late: it counts that step as skipped)
+    assert big[0] >= 0.9 and big[1] in (sc.h_steps, 2 * sc.h_steps), big
+    if big[1] != sc.h_steps:
+        assert reps["master"]["loop"]["skipped"] > 0, reps["master"]["loop"]
     assert not any(g[0] > 0.5 for g in gaps if g is not big)
     # the gateway counts no absence for the pause alone (without Gateway.shift_clock every
     # slave would be absent at the resume; a stalled process on a loaded machine may be one)

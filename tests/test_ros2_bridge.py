@@ -205,11 +205,13 @@ def test_live_run_seen_and_driven_by_an_independent_ros2_peer(tmp_path, monkeypa
         if listener.poll() is None:
             listener.kill()
     assert listener.returncode == 0, err
-    # the nodes run without SCHED_FIFO here (see above): deadline misses beyond --max-miss
-    # make the run honestly 'degraded'; nothing may be lost or failed
+    # the nodes run without SCHED_FIFO here (see above): deadline misses beyond --max-miss,
+    # or a slave process stalled past the gateway's absent_after, make the run honestly
+    # 'degraded'; nothing may be lost or failed, and every node ends its run
     assert res.summary["status"] in ("ok", "degraded"), res.summary.get("health")
-    assert {h["kind"] for h in res.summary.get("health", [])} <= {"deadline_misses",
-                                                                   "stale"}, res.summary
+    assert {h["kind"] for h in res.summary.get("health", [])} <= {
+        "deadline_misses", "stale", "slave_absent"}, res.summary
+    assert res.summary["steps"] == live.sc.n_steps, res.summary
     t0 = live.t0
     recs = [json.loads(line) for line in samples.read_text().splitlines()]
     topics = recs[-1]["topics"]
