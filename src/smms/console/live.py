@@ -151,10 +151,17 @@ class LiveFeed(Feed):
             self._latency("forward", msg, now, False)
 
     def _on_slave(self, msg: Any, _key: str) -> None:
+        from smms.live.messages import Kind, batch_rows
+
         now = self.clock()
         with self._lock:
             i = int(msg.slave) + 1  # SLAVE carries the 0-based slave index
-            if i in self.x_s and msg.x.size == self.sc.n:
+            if msg.kind == Kind.SLAVES:  # a slave group's batch: its rows, slave i on
+                rows = batch_rows(msg, self.sc.n)
+                for a, x in enumerate(rows[0] if rows is not None else ()):
+                    if i + a in self.x_s:
+                        self.x_s[i + a] = x.copy()
+            elif i in self.x_s and msg.x.size == self.sc.n:
                 self.x_s[i] = msg.x.copy()
             self.t = max(self.t, float(msg.t_send))
             self.counts["reports"] += 1

@@ -32,9 +32,32 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
-from smms.laws.network import PROTOCOLS, rr_pick, tod_pick, xorshift_uniform
+from smms.laws.network import PROTOCOLS, rr_pick, xorshift_uniform
 from smms.laws.triggers import heartbeat_due
+
+
+@njit(cache=True)
+def tod_pick_present(xhat, latest, Q, present):  # noqa: N803
+    """TOD (Definition 1) among the present slaves, O(N) over the arrays with no copy:
+    ``argmax_i η_iᵀ Q_i η_i`` over i with ``present[i]``, η_i = x̂_i − x_i, ties → lowest index
+    (what :func:`smms.laws.network.tod_pick` gives on the present rows, term by term); −1 if
+    none is present."""
+    best = -1.0
+    pick = -1
+    for i in range(xhat.shape[0]):
+        if not present[i]:
+            continue
+        v = 0.0
+        for j in range(xhat.shape[1]):
+            e = xhat[i, j] - latest[i, j]
+            v += e * e
+        v *= Q[i]
+        if v > best or pick < 0:
+            best = v
+            pick = i
+    return pick
 
 
 @dataclass(frozen=True)
@@ -136,6 +159,21 @@ class Gateway:
             self._present[i] = True
             self.events.append((float(t), i, "rejoin"))
 
+    def update_rows(self, i0: int, xs: np.ndarray, t: float, mask: np.ndarray) -> None:
+        """Slaves ``i0 … i0 + K − 1`` (0-based; a slave group's batch, ``xs`` (K, n)) reported
+        at ``t``, the rows where ``mask`` holds (the others carried an older step)."""
+        K = xs.shape[0]  # noqa: N806
+        if not (0 <= i0 and i0 + K <= self.N) or xs.shape[1:] != (self.n,):
+            raise ValueError(f"gateway: batch of slaves {i0}..{i0 + K - 1} with shape "
+                             f"{xs.shape} does not fit N = {self.N}, n = {self.n}")
+        rows = slice(i0, i0 + K)
+        self.latest[rows][mask] = xs[mask]
+        self.last_seen[rows][mask] = t
+        back = mask & ~self._present[rows]
+        for a in np.flatnonzero(back):
+            self.events.append((float(t), int(i0 + a), "rejoin"))
+        self._present[rows] |= mask
+
     def present(self, t: float) -> np.ndarray:
         """(N,) bool: slaves that reported within ``absent_after`` of ``t``; records
         transitions to absent in :attr:`events`."""
@@ -172,8 +210,7 @@ class Gateway:
 
     def _pick(self, idx: np.ndarray) -> int:
         if self.protocol == "tod":
-            eta = np.ascontiguousarray(self.xhat[idx] - self.latest[idx])
-            return int(idx[tod_pick(eta, np.ascontiguousarray(self.Q[idx]))])
+            return int(tod_pick_present(self.xhat, self.latest, self.Q, self._present))
         if self.protocol == "rr":
             i = int(rr_pick(self.k, self.N))
             present = np.zeros(self.N, dtype=bool)

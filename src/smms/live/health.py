@@ -12,7 +12,8 @@ kind                severity   when
 ==================  =========  ==============================================================
 ``node_lost``       failed /   a node's process ended before the run did (master, gateway,
                     degraded   netem, or any node in lockstep or before the start: failed;
-                               a slave in real time: degraded, the run goes on)
+                               a slave in real time: degraded, the run goes on); a slave
+                               process's entry lists every slave it ran (``slaves``)
 ``node_error``      failed     a node reported an error
 ``no_report``       failed /   a node of the run left no report at all
                     degraded
@@ -116,11 +117,12 @@ def derive_health(sc, reports: dict[str, dict[str, Any]], *, max_miss: float = 0
             if inc.get("running"):
                 core = name in CORE or lockstep
                 if ("node_lost", name) not in seen and ("node_lost", stem) not in seen:
+                    sl = list(inc.get("slaves") or r.get("slaves") or [])
                     add(entry("node_lost", stem, inc.get("checkpoint_t"),
                               "no final report: the process ended during the run; its "
                               f"records end at its last checkpoint (t = "
                               f"{inc.get('checkpoint_t') or 0:.3f} s)",
-                              "failed" if core else "degraded"))
+                              "failed" if core else "degraded", **({"slaves": sl} if sl else {})))
             if inc.get("status") == "error":
                 add(entry("node_error", stem, None, str(inc.get("error")), "failed"))
         loop = r.get("loop") or {}

@@ -58,8 +58,11 @@ def journal_lines(rep: dict[str, Any], at: dict[tuple[str, str], int],
             new = lst[i:]  # a slice is atomic; items are never changed after append
             at[(name, sub)] = i + len(new)
             if new:
-                lines.append(json.dumps(json_safe({"f": name, "k": sub, "v": new}),
-                                        allow_nan=False))
+                item = {"f": name, "k": sub, "v": new}
+                try:  # plain finite values (the usual case): the C encoder alone, no walk
+                    lines.append(json.dumps(item, allow_nan=False))
+                except (TypeError, ValueError):  # numpy scalars, NaN/inf: made JSON-safe
+                    lines.append(json.dumps(json_safe(item), allow_nan=False))
         if isinstance(v, dict):
             rep[name] = {k: [] for k in v}
         elif isinstance(v, list):

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from smms.live.messages import FLAG_FIRED, Kind, Message, SessionKey
+from smms.live.messages import FLAG_FIRED, Kind, Message, SessionKey, batch_rows
 from smms.live.node import LINGER, Node, NodeSpec
 from smms.live.transport import TransportConfig
 
@@ -44,7 +44,8 @@ class GatewayNode(Node):
         for i in range(sc.N):  # load the compiled picks before the clock starts
             warm.update(i, np.zeros(sc.n), 0.0)
         warm.instant(0.0)
-        self.pending: dict[int, Message] = {}
+        self.newest = np.full(sc.N, -1, dtype=np.int64)  # step of each slave's newest report
+        self.malformed_batches = 0  # authentic SLAVES batches that did not fit the run
         self.fired = False
         self.lock = threading.Lock()
         self.instants: list[tuple[float, int, list[int]]] = []  # (t, step, picked slaves)
@@ -56,17 +57,39 @@ class GatewayNode(Node):
         self.subscribe(self.keys.slaves_x, self._on_report, recs=(self.rec,))
 
     def _on_report(self, msg: Message, _key: str) -> None:
+        """A slave's report (SLAVE) or a slave group's batch (SLAVES, one per group and step:
+        taken row by row, each slave's newest report kept, as K single reports would be)."""
+        if msg.kind == Kind.SLAVES:
+            self._on_batch(msg)
+            return
         i = int(msg.slave)
         if msg.kind != Kind.SLAVE or not 0 <= i < self.sc.N or msg.x.shape != (self.sc.n,):
             return
         with self.lock:
-            old = self.pending.get(i)
-            if old is not None and msg.step < old.step:  # keep the newest report
+            if msg.step < self.newest[i]:  # keep the newest report
                 return
-            self.pending[i] = msg
+            self.newest[i] = msg.step
             if msg.flags & FLAG_FIRED:
                 self.fired = True
             self.gw.update(i, msg.x, self.now())
+            self._events_to_rec()
+
+    def _on_batch(self, msg: Message) -> None:
+        rows = batch_rows(msg, self.sc.n)
+        i0 = int(msg.slave)
+        if rows is None or not (0 <= i0 and i0 + int(msg.count) <= self.sc.N):
+            self.malformed_batches += 1
+            return
+        xs, fired = rows
+        sl = slice(i0, i0 + xs.shape[0])
+        with self.lock:
+            newer = msg.step >= self.newest[sl]
+            if not newer.any():
+                return
+            self.newest[sl][newer] = msg.step
+            if (fired & newer).any():
+                self.fired = True
+            self.gw.update_rows(i0, xs, self.now(), newer)
             self._events_to_rec()
 
     def _events_to_rec(self) -> None:
@@ -146,6 +169,7 @@ class GatewayNode(Node):
     def report(self, checkpoint: bool = False) -> dict[str, Any]:
         rep = super().report(checkpoint)
         rep.update({"instants": self.instants, "picks": self.gw.picks.tolist(),
+                    "malformed_batches": self.malformed_batches,
                     "xhat_log": self.xhat_log,
                     "skipped": self.gw.skipped, "events": self.gw.events,
                     "Q": self.Q.tolist(), "certificate": self.certificate,

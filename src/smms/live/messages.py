@@ -92,6 +92,7 @@ class Kind(IntEnum):
     PICK = 3  # the gateway's forwarded value x̂_{i*} (protocol pick), gateway → master
     HEARTBEAT = 4  # liveness ping of a node
     CONTROL = 5  # control/admin: lockstep clock, start/stop
+    SLAVES = 6  # a slave group's values x_si, i = slave+1 … slave+count, one batch per step
 
 
 class Command(IntEnum):
@@ -114,6 +115,7 @@ KIND_FIELDS: dict[Kind, tuple[tuple[str, str], ...]] = {
     Kind.PICK: (("step", "q"), ("slave", "i"), ("instant", "q")),
     Kind.HEARTBEAT: (("step", "q"),),
     Kind.CONTROL: (("step", "q"), ("command", "B"), ("sent", "Q"), ("received", "Q")),
+    Kind.SLAVES: (("step", "q"), ("slave", "i"), ("count", "I")),
 }
 _FIELD_STRUCTS = {k: struct.Struct("<" + "".join(c for _, c in f)) for k, f in KIND_FIELDS.items()}
 
@@ -168,8 +170,9 @@ class Message:
         Send time in seconds.
     x : ndarray
         The value, float64 of length ``n`` (empty for heartbeat and control).
-    step, slave, instant, command, sent, received, flags : int
-        Typed fields (``flags`` of a SLAVE report: bit 0 = ι′_si ≥ 0 at ``step``); only
+    step, slave, instant, command, sent, received, flags, count : int
+        Typed fields (``flags`` of a SLAVE report: bit 0 = ι′_si ≥ 0 at ``step``; ``slave``
+        and ``count`` of a SLAVES batch: its first 0-based slave and how many); only
         those of :data:`KIND_FIELDS` [kind] travel on the wire, the others
         decode to their defaults.
     """
@@ -186,12 +189,32 @@ class Message:
     sent: int = 0
     received: int = 0
     flags: int = 0
+    count: int = 0
     channel: int = 0
     hop: int = 0
 
 
 #: ``flags`` bit of a SLAVE report: the slave's communication trigger fired (Algorithm 2)
 FLAG_FIRED = 1
+
+
+def batch_x(xs: np.ndarray, fired: np.ndarray) -> np.ndarray:
+    """The x of a :attr:`Kind.SLAVES` batch: the (K, n) values row by row, then K flags
+    (1.0: that slave's ι′_si ≥ 0 at the batch's step, else 0.0)."""
+    return np.concatenate([np.ascontiguousarray(xs, dtype=float).reshape(-1),
+                           np.asarray(fired, dtype=float).reshape(-1)])
+
+
+def batch_rows(msg: Message, n: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """A :attr:`Kind.SLAVES` batch as ((count, n) values, (count,) bool fired), or None if
+    its x does not hold ``count`` rows of ``n`` values and ``count`` flags of 0 or 1."""
+    c = int(msg.count)
+    if c < 1 or msg.x.shape != (c * (n + 1),):
+        return None
+    flags = msg.x[c * n:]
+    if not np.all((flags == 0.0) | (flags == 1.0)):
+        return None
+    return msg.x[:c * n].reshape(c, n), flags == 1.0
 
 
 class SessionKey:

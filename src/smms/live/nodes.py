@@ -67,10 +67,12 @@ from smms.live.node import (
     read_reports,
 )
 from smms.live.robot_nodes import STATE_FIELDS, MasterNode, SlaveNode
+from smms.live.slave_group import SlaveGroupNode
 from smms.live.transport import TransportConfig
 
 __all__ = ["LINGER", "NODE_CLASSES", "ROLES", "STATE_FIELDS", "Diverged", "GatewayNode",
-           "MasterNode", "NetemNode", "Node", "NodeReport", "NodeSpec", "SlaveNode",
+           "MasterNode", "NetemNode", "Node", "NodeReport", "NodeSpec", "SlaveGroupNode",
+           "SlaveNode",
            "load_spec_scenario", "lockstep_steps", "node_id", "node_name", "read_reports",
            "run_node"]
 
@@ -105,7 +107,10 @@ def run_node(spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> int
         signal.signal(signal.SIGTERM, handler)
     if os.getppid() != ppid:  # the parent died before the death signal was armed
         return 0
-    node = NODE_CLASSES[spec.role](spec, key, transport)
+    cls = NODE_CLASSES[spec.role]
+    if spec.role == "slave" and len(spec.slaves) > 1:  # a group: batched (smms.live.slave_group)
+        cls = SlaveGroupNode
+    node = cls(spec, key, transport)
     box.append(node)
     if signalled.is_set():  # stopped while starting: report it and end
         node.status = "interrupted"

@@ -51,6 +51,11 @@ def _exit_text(code: int) -> str:
     return f"exit code {code}"
 
 
+def _span(slaves: Sequence[int]) -> str:
+    """1-based slaves in words: ``3`` or ``1–50``."""
+    return f"{slaves[0]}" if len(slaves) == 1 else f"{slaves[0]}–{slaves[-1]}"
+
+
 def slave_groups(N: int, per_process: int) -> list[tuple[int, ...]]:  # noqa: N803
     """1-based slaves grouped ``per_process`` to a process."""
     if int(per_process) < 1:
@@ -58,13 +63,20 @@ def slave_groups(N: int, per_process: int) -> list[tuple[int, ...]]:  # noqa: N8
     return [tuple(range(i, min(i + per_process, N + 1))) for i in range(1, N + 1, per_process)]
 
 
-def warm_kernels(sc) -> None:
+def warm_kernels(sc, groups: Sequence[Sequence[int]] = ()) -> None:
     """Compile (or load) the per-agent kernels once in this process, so the node processes
-    never race to write Numba's cache (:meth:`smms.sim.agents.AgentKernels.warm`)."""
+    never race to write Numba's cache (:meth:`smms.sim.agents.AgentKernels.warm`), and the
+    slave groups' kernels when a group has more than one slave
+    (:func:`smms.live.slave_group.warm_group`)."""
     from smms.sim.agents import AgentKernels
 
     Q = None if isinstance(sc.Q, str) else np.asarray(sc.Q, dtype=float)  # noqa: N806
     AgentKernels(sc, Q=Q).warm(range(sc.N + 1))
+    big = [g for g in groups if len(g) > 1]
+    if big:
+        from smms.live.slave_group import warm_group
+
+        warm_group(sc, big[0])
 
 
 def pausable_coordinator(resumed: threading.Event, *args, **kwargs):
@@ -138,6 +150,9 @@ class LiveRun:
         self.lockstep = bool(lockstep)
         self.nodes_dir = Path(nodes_dir)
         self.groups = slave_groups(self.sc.N, slaves_per_process)
+        from smms.live.slave_group import check_group
+
+        check_group(self.sc, slaves_per_process)
         self.absent_after = float(absent_after)
         self.run_name = run or f"live{os.getpid()}"
         self.keys = Keys(self.run_name)
@@ -248,7 +263,7 @@ class LiveRun:
         """Warm the kernels, open the coordinator's session and start every node."""
         self.nodes_dir.mkdir(parents=True, exist_ok=True)
         t = time.perf_counter()
-        warm_kernels(self.sc)
+        warm_kernels(self.sc, self.groups)
         self.startup_s = time.perf_counter() - t
         self.tr = Transport(self.transport_config("coordinator"))
         if not self.lockstep:
@@ -409,10 +424,14 @@ class LiveRun:
             line = self._log_line(name) if p.returncode > 0 else ""  # its error, if any
             phase = "before the start" if self.t0 is None and not self.lockstep else \
                 "during the run"
+            slaves = list(self.specs[name][1])  # a slave process: every slave it ran is lost
             self.health.append(entry("node_lost", name, self.run_time(),
                                      f"process ended {phase} ({why})" +
-                                     (f"; its log ends: {line}" if line else ""),
-                                     "failed" if fatal else "degraded"))
+                                     (f"; its log ends: {line}" if line else "") +
+                                     (f"; slaves lost with it: {_span(slaves)}"
+                                      if slaves else ""),
+                                     "failed" if fatal else "degraded",
+                                     **({"slaves": slaves} if slaves else {})))
             sys.stderr.write(f"smms live: node {name} lost {phase} ({why})"
                              + ("; the run stops safely, keeping every file" if fatal else
                                 "; the run goes on without it") + "\n")

@@ -8,7 +8,9 @@ key                            publisher → subscriber  content
 =============================  =====================  ======================================
 ``smms/<run>/m/x``             master → netem          x̄_m (Kind.MASTER)
 ``smms/<run>/net/m/x``         netem → slaves          x̄_m after the forward link
-``smms/<run>/s/<i>/x``         slave i → gateway       x_si (Kind.SLAVE), i = 1..N
+``smms/<run>/s/<i>/x``         slave i → gateway       x_si (Kind.SLAVE), i = 1..N; or a
+                                                       slave group's batch (Kind.SLAVES)
+                                                       on its first slave i's key
 ``smms/<run>/gw/pick``         gateway → netem         x̂_{i*} (Kind.PICK)
 ``smms/<run>/net/gw/pick``     netem → master          the pick after the backward link
 ``smms/<run>/hb/<node>``       any node                Kind.HEARTBEAT
@@ -78,8 +80,8 @@ def _route_check(rest: str):
     parts = rest.split("/")
     if len(parts) == 3 and parts[0] == "s" and parts[2] == "x" and parts[1].isdigit():
         i = int(parts[1]) - 1  # the SLAVE field is 0-based; a slave process's id is ≥ 1
-        return lambda k, s, h, sl: k == Kind.SLAVE and sl == i and 1 <= s < SENDER_GATEWAY \
-            and h == 0
+        return lambda k, s, h, sl: k in (Kind.SLAVE, Kind.SLAVES) and sl == i and \
+            1 <= s < SENDER_GATEWAY and h == 0
     if rest == "ctl/step":
         return lambda k, s, h, _i: k == Kind.CONTROL and s == SENDER_COORDINATOR and h == 0
     if rest == "ctl/done":
