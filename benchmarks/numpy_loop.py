@@ -252,6 +252,19 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
     beta = np.concatenate([[beta_m], _per_slave(gains["beta_s"], N, "beta_s")])
 
     trig = cfg.get("trigger", {})
+    # trigger.hold = "model": only Y θ̂(t_k) is held between controller events, −κ r is applied
+    # at every RK4 stage (docs/semantics.md); "torque" (the paper) holds the whole τ(t_k)
+    hold = trig.get("hold", "torque")
+    if hold not in ("torque", "model"):
+        raise ValueError(f"trigger.hold: unknown {hold!r}")
+    hold_model = hold == "model" and scheme != "etcom"
+    # controller.kind = "pd": the P+d baseline (scheme periodic): τ = −κ (q̇ + λ (q − q_d))
+    # + G(q) with the gravity of a fixed θ̂ (Γ = 0), evaluated at every RK4 stage; the agents
+    # transmit q instead of x
+    ctrl = cfg.get("controller", {})
+    pd = ctrl.get("kind", "paper") == "pd"
+    if pd and scheme != "periodic":
+        raise ValueError("controller.kind = 'pd' needs scheme = 'periodic'")
     net = cfg.get("network", {})
     protocol = net.get("protocol", "tod")
     if protocol not in ("tod", "rr", "random", "all"):
@@ -281,6 +294,12 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
     S[:, _X] = S[:, _Q]
     if "theta0" in gains:
         S[:, _TH] = np.broadcast_to(np.asarray(gains["theta0"], dtype=float), (A, 5))
+    if pd:  # the P+d's fixed gravity estimate (controller.gravity)
+        grav = ctrl.get("gravity", "true")
+        if grav == "true":
+            S[:, _TH] = theta_true
+        elif grav == "none":
+            S[:, _TH] = 0.0
 
     total_steps = round(duration / dt)
     steps = total_steps if max_steps is None else min(int(max_steps), total_steps)
@@ -309,10 +328,17 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
         """Time derivative of the packed state of agents ``sl``; tau held, or None =
         continuous."""
         u1, u2, r1, r2, (a1, a2, y12, y22, y23, gc1, gc12, c2, s2) = yth_r(X)
-        if tau is None:
+        if pd:  # gravity of θ̂: Y(q, 0, 0, 0) θ̂ = −gc1 θ̂4 − gc12 θ̂5, −gc12 θ̂5
+            g1 = -gc1 * X[:, 11] - gc12 * X[:, 12]
+            g2 = -gc12 * X[:, 12]
+            tau1 = -kappa * (X[:, 2] + lam * (X[:, 0] - tgt[:, 0])) - g1
+            tau2 = -kappa * (X[:, 3] + lam * (X[:, 1] - tgt[:, 1])) - g2
+        elif tau is None:
             tau1, tau2 = -kappa * r1 - u1, -kappa * r2 - u2
         else:
             tau1, tau2 = tau[:, 0], tau[:, 1]
+            if hold_model:  # the held value is −Y θ̂(t_k); the damping −κ r is not held
+                tau1, tau2 = tau1 - kappa * r1, tau2 - kappa * r2
         dq1, dq2 = X[:, 2], X[:, 3]
         p1, p2, p3, p4, p5 = t1[sl], t2[sl], t3[sl], t4[sl], t5[sl]
         hs = p2 * s2
@@ -332,11 +358,12 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
             - kappa * (X[:, 4:6] - X[:, 0:2])
             - beta[sl, None] * (X[:, 4:6] - tgt)
         )
-        D[:, 8] = Gamma * a1 * r1
-        D[:, 9] = Gamma * (y12 * r1 + y22 * r2)
-        D[:, 10] = Gamma * (a2 * r1 + y23 * r2)
-        D[:, 11] = -Gamma * gc1 * r1
-        D[:, 12] = -Gamma * gc12 * (r1 + r2)
+        gam = 0.0 if pd else Gamma  # the P+d does not adapt
+        D[:, 8] = gam * a1 * r1
+        D[:, 9] = gam * (y12 * r1 + y22 * r2)
+        D[:, 10] = gam * (a2 * r1 + y23 * r2)
+        D[:, 11] = -gam * gc1 * r1
+        D[:, 12] = -gam * gc12 * (r1 + r2)
         return D
 
     def sync_err(X):
@@ -359,15 +386,17 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
     k_slave = 0  # slave-side instant counter
     last_slave_step = 0
 
+    sent = _Q if pd else _X  # what the agents transmit
+
     def master_send(step):
         nonlocal n_fwd, xbar_m
-        xbar_m = S[0, _X].copy()
+        xbar_m = S[0, sent].copy()
         fwd.send(step, xbar_m)
         n_fwd += 1
 
     def slave_instant(step):
         nonlocal n_bwd, k_slave, last_slave_step, xbar_s
-        xs = S[1:, _X]
+        xs = S[1:, sent]
         if protocol == "all":
             xhat[:] = xs
             tod_picks[:] += 1
@@ -404,7 +433,8 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
     master_send(0)
     slave_instant(0)
     u1, u2, r1, r2, _ = yth_r(S)
-    tau = np.stack([-kappa * r1 - u1, -kappa * r2 - u2], axis=1)
+    kh = 0.0 if hold_model else kappa  # the κ of the held part of τ
+    tau = np.stack([-kh * r1 - u1, -kh * r2 - u2], axis=1)
     ref_u = np.stack([u1, u2], axis=1)
     ref_r = np.stack([r1, r2], axis=1)
     updates = np.ones(A, dtype=np.int64)
@@ -463,13 +493,13 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
                 ru, rr = ref_u[sl], ref_r[sl]
                 rho = np.hypot(u1 - ru[:, 0], u2 - ru[:, 1])
                 eps = np.hypot(r1 - rr[:, 0], r2 - rr[:, 1])
-                iota = rho + kappa * eps - 0.5 * sigma * np.hypot(r1, r2)
+                iota = rho + kh * eps - 0.5 * sigma * np.hypot(r1, r2)
                 iota -= dec
                 upd = iota >= 0.0
                 if upd.any():
                     ta = tau[sl]
-                    ta[upd, 0] = -kappa * r1[upd] - u1[upd]
-                    ta[upd, 1] = -kappa * r2[upd] - u2[upd]
+                    ta[upd, 0] = -kh * r1[upd] - u1[upd]
+                    ta[upd, 1] = -kh * r2[upd] - u2[upd]
                     ru[upd, 0], ru[upd, 1] = u1[upd], u2[upd]
                     rr[upd, 0], rr[upd, 1] = r1[upd], r2[upd]
                     updates[sl] += upd
@@ -477,8 +507,8 @@ def simulate_numpy(cfg: dict, max_steps: int | None = None, per_agent: bool = Fa
             for sl in groups:
                 u1, u2, r1, r2, _ = yth_r(S[sl])
                 ta = tau[sl]
-                ta[:, 0] = -kappa * r1 - u1
-                ta[:, 1] = -kappa * r2 - u2
+                ta[:, 0] = -kh * r1 - u1
+                ta[:, 1] = -kh * r2 - u2
 
         if n1 % L == 0:
             sync_log[n1 // L] = sync_err(S)

@@ -1,4 +1,4 @@
-"""E10 — events versus performance: the trigger families (paper, dynamic, mixed, regularized).
+"""E10 — events versus accuracy: the trigger families and the hold of Algorithm 1.
 
 Shows, for both schemes and on planar2 and the 7-DOF Panda, controller updates and
 transmissions per second (transient and at rest) against sync-error RMS and settling time, as

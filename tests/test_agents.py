@@ -29,6 +29,12 @@ from smms.simulate import simulate
     ("paper-etcom", {"trigger.comm_kind": "mixed"}),
     ("ur5-etc", {"trigger.kind": "dynamic"}),
     ("panda-etcom", {"trigger.comm_kind": "regularized", "trigger.tau_min_c": 0.05}),
+    # trigger.hold = "model" (only Y θ̂(t_k) held), both engines
+    ("paper-etc", {"trigger.hold": "model"}),
+    ("ur5-etc", {"trigger.hold": "model"}),
+    # controller.kind = "pd" (the P+d baseline), both engines
+    ("paper-periodic", {"controller.kind": "pd"}),
+    ("ur5-etc", {"scheme": "periodic", "controller.kind": "pd"}),
 ])
 def test_run_local_equals_simulate(preset, over):
     """Every agent through AgentKernels: identical events and bit-identical final states."""

@@ -142,11 +142,15 @@ def test_planar2_generic_equals_closed_form():
                            atol=1e-9, rtol=1e-12)
 
 
-def test_planar2_closed_loop_through_generic_engine():
+@pytest.mark.parametrize("over", [{}, {"trigger.hold": "model"},
+                                  {"scheme": "periodic", "controller.kind": "pd"}],
+                         ids=["hold-torque", "hold-model", "pd"])
+def test_planar2_closed_loop_through_generic_engine(over):
     """The same closed loop (θ̂ = θ, Γ = 0, so the parametrizations cannot differ) on the
-    closed-form engine and on the generic engine (planar2 as a DH table) agrees to 1e-10."""
+    closed-form engine and on the generic engine (planar2 as a DH table) agrees to 1e-10,
+    for both ``trigger.hold`` values and the P+d baseline (``controller.kind = "pd"``)."""
     sc = load_scenario("paper-etc", {"duration": 2.0, "gains.theta0": "true",
-                                     "gains.Gamma": 0.0, "formation.radius": 0.0})
+                                     "gains.Gamma": 0.0, "formation.radius": 0.0, **over})
     raw = sc.data
     arms = [raw["plant"]["master"], *raw["plant"]["slaves"]]
     # one chain for every agent: the DH path needs common kinematics (l1), so use the master's

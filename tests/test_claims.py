@@ -79,3 +79,30 @@ def test_bounded_signals_with_finite_energy_operator_force(scheme):
     assert np.nanmax(np.abs(res.tau)) < 200.0
     # once the operator lets go, the error decays again
     assert s["final_sync_error"] < 0.01 * res.sync_error_at(8.0)
+
+
+def test_model_hold_quiet_at_rest(runs):
+    """Issue 20's done-criterion: ``trigger.hold = "model"`` (only Y θ̂(t_k) held, −κ r every
+    step) gives ≥ 10× fewer controller updates at rest than the paper's held torque, at the
+    same final error (docs/semantics.md measured 310.1 vs 7.15 per second and agent, 4.39e-5
+    vs 4.41e-5 rad). At rest = after the run's settling time (2 % of the initial error) plus
+    5 s, to the end of the 30 s run; the run is certified by Theorem 1 with a note."""
+    from smms.analysis.metrics import window_rate
+    from smms.result import settling_time
+
+    paper = runs["paper-etc"]
+    model = simulate(load_scenario("paper-etc", {"trigger.hold": "model"}))
+    out = {}
+    for name, r in (("torque", paper), ("model", model)):
+        s = r.summary
+        assert s["status"] == "ok"
+        ts = settling_time(r.t, r.sync_max)
+        assert ts is not None and ts < 20.0
+        out[name] = (window_rate(r, "control", ts + 5.0, s["t_end"]), s["final_sync_error"])
+    assert out["model"][0] > 0.0  # the trigger still fires (ι_z's ε e^{−νt} term decays)
+    assert out["torque"][0] >= 10.0 * out["model"][0]
+    assert out["model"][1] == pytest.approx(out["torque"][1], rel=0.05)
+    from smms.certify.certificates import certified_status
+
+    cert = certified_status(load_scenario("paper-etc", {"trigger.hold": "model"}))
+    assert cert["certified"] and "ε_z ≡ 0" in cert["note"]

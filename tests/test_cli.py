@@ -124,6 +124,21 @@ def test_certify_names_an_uncovered_trigger_family():
     assert "not covered by Theorem 1" in cp.stdout
 
 
+def test_certify_reports_the_hold_and_the_pd_baseline():
+    """trigger.hold = "model": the same Theorem 1 certificate, with a note (ε_z ≡ 0);
+    controller.kind = "pd": the virtual-system design of the gains, with a note that the P+d
+    itself is not what Theorem 1 covers."""
+    for over, needle in (("trigger.hold=model", "ε_z ≡ 0"), ("controller.kind=pd", "P+d")):
+        args = ["certify", "paper-periodic" if "pd" in over else "paper-etc", "--set", over,
+                "--json"]
+        cp = subprocess.run([sys.executable, "-m", "smms.cli", *args], capture_output=True,
+                            text=True, timeout=300)
+        assert cp.returncode == 0, cp.stderr
+        d = json.loads(cp.stdout)
+        assert d["feasible"] and needle in d["note"], d
+    assert d["controller"] == "pd"
+
+
 def test_run_mcap_writes_the_live_layout(tmp_path):
     """`smms run --mcap FILE`: the offline run in the live MCAP layout; state rows every
     log_dt, one forward message per transmission."""

@@ -80,6 +80,13 @@ CASES = [
     {"scheme": "etcom", "network.heartbeat": False, "network.Q": [2.0, 0.5]},
     {"scheme": "periodic", "network.forward": {"kind": "none"},
      "network.backward": {"kind": "none"}},
+    # trigger.hold = "model": only Y θ̂(t_k) held, −κ r every stage (both loops, independently)
+    {"scheme": "etc", "trigger.hold": "model"},
+    {"scheme": "periodic", "trigger.hold": "model", "network.protocol": "rr"},
+    # controller.kind = "pd": the P+d baseline (transmits q, gravity from θ), TOD and RR
+    {"scheme": "periodic", "controller.kind": "pd", "plant.gravity": 9.81},
+    {"scheme": "periodic", "controller.kind": "pd", "network.protocol": "rr",
+     "plant.gravity": 9.81, "network.hold_init": "initial"},
 ]
 
 

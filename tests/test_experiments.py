@@ -1,8 +1,8 @@
 """Tests of the experiments and the report (``smms reproduce``), in the test-only tiny mode.
 
-The report is built once per module (all of E1–E13, seconds-long runs). Table cells are checked
-against fresh simulations of the exact scenario files the report recorded, through the API and
-through ``smms run --json``.
+The report is built once per module (all of E1–E13 and E15, seconds-long runs). Table cells
+are checked against fresh simulations of the exact scenario files the report recorded, through
+the API and through ``smms run --json``.
 """
 
 from __future__ import annotations
@@ -183,22 +183,36 @@ def test_e10_window_rates_equal_fresh_simulation(report: Path):
     run = next(r for r in runs if r.startswith("E10.etc.dynamic."))
     row = _row(tab, run)
     res = simulate(load_scenario(out / "E10" / "scenarios" / f"{run}.toml"), progress=False)
-    (a0, a1), (b0, b1) = e10.windows(e10.duration(Config("tiny"), "paper-etc"))
+    T = e10.duration(Config("tiny"), "paper-etc")
+    (a0, a1), _ = e10.windows(T)
+    m = run_metrics(res)
+    rest = e10.rest_window(m["settling_time"], T)  # after the run's own settling time
+    assert rest is not None and rest[0] == row["at rest from"]
     assert row["ctrl/s transient"] == window_rate(res, "control", a0, a1)
-    assert row["ctrl/s at rest"] == window_rate(res, "control", b0, b1)
-    assert row["bwd/s at rest"] == window_rate(res, "backward", b0, b1)
-    assert row["sync err RMS"] == run_metrics(res)["sync_error_rms"]
+    assert row["ctrl/s at rest"] == window_rate(res, "control", *rest)
+    assert row["bwd/s at rest"] == window_rate(res, "backward", *rest)
+    assert row["sync err RMS"] == m["sync_error_rms"]
+    assert row["final sync err"] == m["final_sync_error"]
     # the paper reference has a cut of exactly 1; regularized honours its guarantee
+    model = None
     for r in tab["rows"]:
         d = dict(zip(tab["columns"], r, strict=True))
         if d["front"] == "paper (σ)" and d["value"] == 0.8:
-            assert d["rest cut [×]"] == 1.0
+            assert d["rest cut [×]"] == 1.0 and d["same accuracy"]
+        if d["front"] == "hold = model (σ)" and d["value"] == 0.8:
+            model = d
         if d["guaranteed min IET"] is not None:
             cols = ("min IET fwd", "min IET bwd") if d["preset"].endswith("etcom") else (
                 "min IET ctrl",)
             for col in cols:
                 if d[col] is not None:
                     assert d[col] >= d["guaranteed min IET"] - 1e-9, (d["run"], col)
+    # hold = model: ≥ 10× fewer updates at rest at the same accuracy (issue 20)
+    assert model is not None and model["same accuracy"] and model["rest cut [×]"] >= 10
+    fast = _table(out, "E10", "E10_fast_mode")
+    ref = [dict(zip(fast["columns"], r, strict=True)) for r in fast["rows"]
+           if r[1] == "paper (σ)" and r[2] == 0.8]
+    assert len(ref) == 4 and all(400 < d["a [1/s]"] < 1200 for d in ref)
 
 
 def test_e11_cells_equal_fresh_simulation(report: Path):
@@ -285,3 +299,35 @@ def test_window_rate_and_network_metrics():
     assert sorted(iv) == [1, 2, 3]
     for d in iv.values():
         assert np.allclose(d, 3 * s["h"], atol=1e-9)
+
+
+def test_e12_simulated_boundary_brackets(report: Path):
+    """E12's simulated boundary: the recorded largest synchronizing h synchronizes and the
+    smallest failing h fails, on a fresh simulation of the same scenario."""
+    from smms.experiments import e12
+
+    out = report.parent
+    tab = _table(out, "E12", "E12_sim")
+    row = _row(tab, "E12.sim.etc.N2")
+    assert row["largest synced h"] is not None and row["smallest failing h"] is not None
+    assert row["largest synced h"] < row["smallest failing h"]
+    assert row["synced / certified"] > 1  # the certificate is sufficient, not necessary
+    sc = load_scenario(e12.SIM_PRESET, {"plant.slave.count": 2, "scheme": "etc",
+                                         "duration": e12.SIM_T})
+    dt = sc.dt
+    assert e12._synced(sc.data, round(row["largest synced h"] / dt))[0]
+    assert not e12._synced(sc.data, round(row["smallest failing h"] / dt))[0]
+
+
+def test_e15_equal_bandwidth_and_cells(report: Path):
+    """E15: every controller sends the same number of messages; the P+d sends q; a P+d cell
+    equals a fresh simulation of its recorded scenario."""
+    out = report.parent
+    tab = _table(out, "E15", "E15_runs")
+    rows = [dict(zip(tab["columns"], r, strict=True)) for r in tab["rows"]]
+    free = [r for r in rows if r["case"] == "free, TOD"]
+    assert len(free) == 4 and len({(r["fwd tx"], r["bwd tx"]) for r in free}) == 1
+    pd = next(r for r in free if r["run"] == "E15.free.pd")
+    assert pd["sent per message"].startswith("q")
+    res = simulate(load_scenario(out / "E15" / "scenarios" / "E15.free.pd.toml"), progress=False)
+    assert pd["final sync err"] == run_metrics(res)["final_sync_error"]

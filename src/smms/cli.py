@@ -226,8 +226,10 @@ def _human_cert(d: dict) -> str:
 
 def cmd_certify(args) -> int:
     from smms.certify.certificates import (
+        PD_NOTE,
         certify_scenario,
         design_from_scenario,
+        hold_note,
         search_scenario,
         theorem_for,
     )
@@ -263,6 +265,12 @@ def cmd_certify(args) -> int:
         if sc.scheme != "periodic" and kind != "paper":
             d["note"] = (f"the scenario's trigger family '{kind}' is not covered by Theorem "
                          f"{theorem}: this certifies its gains with the paper's trigger")
+        d["hold"] = tr["hold"]
+        d["controller"] = sc.data["controller"]["kind"]
+        extra = hold_note(sc) or (PD_NOTE + "; this certifies the virtual-system design of "
+                                  "the same gains" if d["controller"] == "pd" else None)
+        if extra is not None:
+            d["note"] = "; ".join(v for v in (d.get("note"), extra) if v)
         if args.json:
             _print_json(d, stdout)
     if not args.json:

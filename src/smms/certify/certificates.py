@@ -237,9 +237,42 @@ _FAMILY_NOTE = {
 }
 
 
+#: what ``smms certify`` and a run's summary say for ``trigger.hold = "model"``
+HOLD_MODEL_NOTE = (
+    "trigger.hold = 'model': only Y θ̂(t_k) is held and −κ r is applied continuously, so "
+    "ε_z ≡ 0 in the closed loop (closed-loop_v_c) and in the trigger ι_z (eq:event_iota1); "
+    "Theorem 1's proof holds unchanged with ε_z = 0 (its bound r_zᵀ(ρ_z + κ_z ε_z) ≤ "
+    "|r_z|(|ρ_z| + κ_z|ε_z|) becomes r_zᵀρ_z ≤ |r_z||ρ_z|, and the Zeno bound uses "
+    "σ_z = ρ_z): the same LMIs and κ_z > σ_z certify it (docs/certificates.md)")
+
+
+def hold_note(sc: Scenario) -> str | None:
+    """:data:`HOLD_MODEL_NOTE` when the scenario holds only the model term, else None."""
+    tr = sc.data.get("trigger", {})
+    return HOLD_MODEL_NOTE if tr.get("hold", "torque") == "model" else None
+
+
 def certified_status(sc: Scenario) -> dict[str, Any]:
-    """``{"certified": bool, "theorem", "status", "margin", "reason"}`` for a run's summary."""
+    """``{"certified": bool, "theorem", "status", "margin", "reason"}`` for a run's summary
+    (plus ``note`` with ``trigger.hold = "model"``: :data:`HOLD_MODEL_NOTE`)."""
+    out = _certified_status(sc)
+    note = hold_note(sc)
+    if note is not None:
+        out["note"] = note
+    return out
+
+
+#: what a run's summary says for ``controller.kind = "pd"``
+PD_NOTE = ("controller.kind = 'pd' is the P+d baseline (the paper's reference li2019bilateral), "
+           "not the controller Theorems 1–2 are about; its own stability conditions (delay-"
+           "dependent damping bounds) are not checked here")
+
+
+def _certified_status(sc: Scenario) -> dict[str, Any]:
     theorem = theorem_for(sc.scheme)
+    if sc.data.get("controller", {}).get("kind", "paper") == "pd":
+        return {"certified": None, "theorem": theorem, "status": "not covered",
+                "margin": None, "reason": PD_NOTE}
     tr = sc.data["trigger"]
     key, kind = (("trigger.comm_kind", tr["comm_kind"]) if sc.scheme == "etcom"
                  else ("trigger.kind", tr["kind"]))

@@ -24,10 +24,11 @@ E6     delays: certificate region vs simulated synchronization           e6_dela
 E7     number of slaves: certified h and error vs N, TOD vs RR           e7_many_slaves.py
 E8     adaptive vs exact parameters                                      e8_adaptive.py
 E9     7-DOF Panda team, payload-heterogeneous slaves, both schemes      e9_panda_team.py
-E10    events vs performance: trigger families, Pareto fronts            e10_trigger_families.py
+E10    events vs accuracy: trigger families, the hold, the fast mode     e10_trigger_families.py
 E11    where TOD helps: heterogeneous slaves, crowded channels           e11_where_tod_helps.py
 E12    certificates at any N: certified max h vs N (2 … 10⁵), growth law e12_certificates_any_n.py
 E13    the controllers on MuJoCo arms against the smms model              e13_mujoco_plants.py
+E15    the paper against the P+d baseline at equal bandwidth             e15_paper_vs_pd.py
 =====  ===============================================================  ======================
 """
 
@@ -44,13 +45,13 @@ from pathlib import Path
 from types import ModuleType
 
 from smms.analysis.report import Report, Section, Table
-from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13
+from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13, e15
 from smms.experiments._core import MODES, Config, Context, _json, run_jobs, write_outputs
 
 __all__ = ["EXPERIMENTS", "MODES", "Config", "example_main", "reproduce"]
 
 EXPERIMENTS: dict[str, ModuleType] = {
-    m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13)}
+    m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13, e15)}
 
 
 def _select(only: list[str] | None) -> list[str]:

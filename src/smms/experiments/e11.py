@@ -7,16 +7,24 @@ protocol's picks and, in ``e11-many``, the initial spread), on:
 ==============  ==========================================================================
 case            preset (overrides)
 ==============  ==========================================================================
+homogeneous     the control case: ``e11-disturbed`` with the disturbance off and three
+                identical slaves (slave 1's arm; only the initial positions differ)
 disturbed       ``e11-disturbed``: persistent 0.5 Hz disturbance (1.5, 1.0 N m) on slave 2
 contact         ``e11-contact``: operator on the master 0–20 s, stiff wall on slave 1
 payload         ``e11-payload``: slave 3 carries a 2 kg payload on link 2, operator 0–20 s
-(case).h0.2     the same three at h = 0.2 s (each slave's turn under RR: every 0.6 s)
+(case).h0.2     the same four at h = 0.2 s (each slave's turn under RR: every 0.6 s)
 N10, h=0.1      ``e11-many``: N = 10 slaves, q0 spread 0.5 rad (seeded), h = 0.1 s
 N10, h=0.25     the same at h = 0.25 s
 N20, h=0.25     N = 20 at h = 0.25 s
 ==============  ==========================================================================
 
-Per run: the arms' sync error (RMS of the max over slaves, and the worst slave's RMS) and the
+Seeds: seed 0 is the preset as shipped; every seed ≥ 1 also draws (from its own stream) the
+slaves' initial positions (q0 + U(±0.3) rad per joint, the three-slave cases), the disturbance's
+phase (U[0, 2π)) and the payload (slave 3's link-2 mass × U[0.75, 1.25], the payload case) —
+with three slaves the delay seed alone moves the numbers by ±0.2 %.
+
+Per run: the arms' sync error (RMS of the max over slaves, and the worst slave's RMS: the
+primary metric — it is what a teleoperator sees) and the
 network-induced error |x̂_i − x_si| (what TOD minimizes at each instant and what the proofs
 bound): RMS over time of the max over slaves, max, and mean over slaves, all over t ≥ 1 s (the
 first second is the zero initial hold being filled, Definition 1). TOD − RR is compared per
@@ -38,9 +46,12 @@ ID = "E11"
 TITLE = "E11 — Where TOD helps: heterogeneous slaves and crowded channels"
 PROTOCOLS = (("tod", "TOD"), ("rr", "Round-Robin"), ("random", "random"))
 CASES = (
+    ("homogeneous", "e11-disturbed", {"disturbance.amplitude": 0.0, "homogeneous": True}),
     ("disturbed", "e11-disturbed", {}),
     ("contact", "e11-contact", {}),
     ("payload", "e11-payload", {}),
+    ("homogeneous.h0.2", "e11-disturbed", {"disturbance.amplitude": 0.0, "homogeneous": True,
+                                           "network.h": 0.2}),
     ("disturbed.h0.2", "e11-disturbed", {"network.h": 0.2}),
     ("contact.h0.2", "e11-contact", {"network.h": 0.2}),
     ("payload.h0.2", "e11-payload", {"network.h": 0.2}),
@@ -63,20 +74,58 @@ def seeds(cfg: Config) -> int:
 
 
 def cases(cfg: Config) -> tuple:
-    return cfg.pick(CASES, CASES, (CASES[3], CASES[7]))
+    by = {c[0]: c for c in CASES}
+    return cfg.pick(CASES, CASES, (by["homogeneous.h0.2"], by["disturbed.h0.2"],
+                                   by["N10.h0.25"]))
+
+
+def _overrides(preset: str, ov: dict, seed: int) -> dict:
+    """The case's overrides for one seed: ``homogeneous`` makes every slave slave 1's arm;
+    seeds ≥ 1 draw initial positions, disturbance phase and payload (module docstring)."""
+    out = {k: v for k, v in ov.items() if k != "homogeneous"}
+    base = scenario(preset).data
+    slaves = base["plant"].get("slaves")
+    rng = np.random.default_rng([11, seed])
+    if slaves is not None:
+        arms = [dict(a) for a in slaves]
+        if ov.get("homogeneous"):
+            arms = [{**arms[0], "q0": a["q0"]} for a in arms]
+        if seed >= 1:
+            for a in arms:
+                a["q0"] = [float(v) + float(rng.uniform(-0.3, 0.3)) for v in a["q0"]]
+            if preset == "e11-payload":
+                arms[2]["m2"] = float(arms[2]["m2"]) * float(rng.uniform(0.75, 1.25))
+        out["plant.slaves"] = arms
+    if seed >= 1:
+        out["disturbance.phase"] = float(rng.uniform(0.0, 2 * np.pi))
+    return out
 
 
 def key(case: str, proto: str, seed: int) -> str:
     return f"E11.{case}.{proto}.s{seed}"
 
 
+def schedule_cases(cfg: Config) -> list[str]:
+    """The cases of the TOD schedule figure: a disturbed and a contact case (h = 0.2 s where
+    the level has it: each slave's RR turn every 0.6 s, so the picks are readable)."""
+    names = [c for c, _, _ in cases(cfg)]
+    out = []
+    for stem in ("disturbed", "contact"):
+        pick = next((c for c in names if c == f"{stem}.h0.2"), None) or next(
+            (c for c in names if c.startswith(stem)), None)
+        if pick is not None:
+            out.append(pick)
+    return out
+
+
 def plan(cfg: Config) -> list[Job]:
-    """Every case × protocol × seed; seed 0 of the last case keeps its result (time series)."""
+    """Every case × protocol × seed; seed 0 of the last case and of the schedule figure's
+    cases keeps its result (time series)."""
     T = duration(cfg)
-    sc_case = cases(cfg)[-1][0]
+    kept = {cases(cfg)[-1][0], *schedule_cases(cfg)}
     return [sim_job(key(c, pr, sd), scenario(preset, {
-        "duration": T, "network.protocol": pr, "seed": sd, **ov}),
-        keep=(sd == 0 and c == sc_case))
+        "duration": T, "network.protocol": pr, "seed": sd, **_overrides(preset, ov, sd)}),
+        keep=(sd == 0 and c in kept))
         for c, preset, ov in cases(cfg) for pr, _ in PROTOCOLS for sd in range(seeds(cfg))]
 
 
@@ -128,7 +177,7 @@ def analyze(cfg: Config, ctx: Context) -> Section:
         ["case", *[lab for _, lab in METRICS]], paired))
     _highlights(ctx, S)
     sec.html(_note(ctx, S))
-    for fig, name, cap in (_fig_spread(ctx), _fig_series(ctx)):
+    for fig, name, cap in (_fig_spread(ctx), _fig_series(ctx), _fig_schedule(ctx)):
         sec.blocks.append(ctx.figure(fig, name, cap))
     sec.blocks.append(table("E11_runs", "E11: every run", [
         "run", "case", "protocol", "seed", *[lab for _, lab in METRICS], "worst slave",
@@ -137,10 +186,10 @@ def analyze(cfg: Config, ctx: Context) -> Section:
 
 
 def _highlights(ctx: Context, S: int) -> None:
-    worst = max(((c, _paired(ctx, c, "net_err_max_late", S)) for c, _, _ in cases(ctx.cfg)),
+    worst = max(((c, _paired(ctx, c, "worst_slave_sync_rms", S)) for c, _, _ in cases(ctx.cfg)),
                 key=lambda x: -np.inf if x[1][0] is None else x[1][0])
     if worst[1][0] is not None:
-        ctx.highlight("case where TOD loses most: peak network error, TOD vs RR (paired)",
+        ctx.highlight("case where TOD loses most: worst-slave arm error, TOD vs RR (paired)",
                       f"{worst[0]}: {worst[1][0]:+.1f} % (TOD lower in {worst[1][2]}/{S} "
                       "seeds)", f"E11.{worst[0]}.*")
     for c, _, _ in cases(ctx.cfg)[-1:]:
@@ -251,3 +300,39 @@ def _fig_series(ctx: Context):
     fig.tight_layout()
     return fig, "series", (f"Network-induced and arm synchronization error over time ({c}, "
                            "seed 0).")
+
+
+def _fig_schedule(ctx: Context):
+    """The TOD schedule, seen: per case (columns), |η_i(t)| of every slave with the picks
+    marked under TOD and under RR, the event raster of both, and the arms' errors beneath."""
+    from smms.analysis.metrics import per_slave_sync_error
+    from smms.analysis.schedule import plot_schedule
+
+    p = plt()
+    cs = schedule_cases(ctx.cfg)
+    T = min(duration(ctx.cfg), 10.0)
+    fig, axes = p.subplots(5, len(cs), figsize=(6.2 * len(cs), 11.5), squeeze=False,
+                           sharex="col")
+    for j, c in enumerate(cs):
+        for r, (pr, label) in enumerate((("tod", "TOD"), ("rr", "Round-Robin"))):
+            res = ctx.run(key(c, pr, 0)).result
+            plot_schedule(axes[2 * r, j], axes[2 * r + 1, j], res, f"{c}, {label}: |η_i(t)|, "
+                          "dots: the value each pick removed", t_max=T)
+            ps = per_slave_sync_error(res)
+            keep = res.t <= T
+            for i in range(ps.shape[1]):
+                axes[4, j].semilogy(res.t[keep], np.maximum(ps[keep, i], 1e-9), lw=0.8,
+                                    ls="-" if pr == "tod" else "--",
+                                    color=f"C{i}", label=f"slave {i + 1}, {label}")
+        axes[4, j].set_ylabel("|q_m − q̌_si| [rad]", fontsize=7)
+        axes[4, j].set_xlabel("time [s]")
+        axes[4, j].grid(alpha=0.3, which="both")
+        axes[4, j].legend(fontsize=5, ncol=2)
+    fig.suptitle("E11: the slave-to-master schedule, TOD against Round-Robin (seed 0)")
+    fig.tight_layout()
+    return fig, "schedule", (
+        "The TOD schedule, seen: for a disturbed and a contact case, every slave's "
+        "network-induced error |η_i(t)| = |x̂_i − x_si| with the value each pick removed "
+        "(dots), under TOD (row 1) and Round-Robin (row 3); the picked slave at every instant "
+        "(rows 2, 4: the event raster); the arms' errors per slave (bottom; solid TOD, dashed "
+        "RR). Reconstructed from the log (smms.analysis.schedule).")

@@ -7,6 +7,16 @@ Round-Robin, several seeds (the seed changes the random backward delay), and the
 Lemma 1 with Theorem 1/2 for the same gains: its LMIs do not depend on n (every block is a
 scalar multiple of Iₙ, so the n-joint problem is the scalar one ⊗ Iₙ), so the certificate of the
 2-link presets' gains is the certificate of the 7-DOF team.
+
+Seeds (issue 20): seed 0 is the preset as shipped; every seed ≥ 1 also draws, from its own
+stream, each slave's initial joint positions (q0 + U(±0.15) rad per joint) and payload
+(U[0, 1.5] kg at the preset's 5 cm offset), so the spread over seeds is a spread over teams, not
+only over delay realisations (6e-6 rad before). Per run: the error while the operator moves
+(max over the operator window 0–10 s: the master is dragged and the slaves follow through the
+delayed, sampled network, so this is the teleoperation tracking error, not a convergence
+error), per-slave final errors, and the same with torque limits (``limits.tau_max``, a scalar
+per arm: 87 N m, Franka's limit of joints 1–4; joints 5–7 allow 12 N m, which a per-arm scalar
+cannot state).
 """
 
 from __future__ import annotations
@@ -45,14 +55,56 @@ def key(s: str, pr: str, sd: int) -> str:
     return f"E9.{s}.{pr}.s{sd}"
 
 
+TAU_MAX = 87.0  # N m: Franka's torque limit of joints 1–4 (limits.tau_max, per arm)
+
+
+def team(preset: str, seed: int) -> dict:
+    """Overrides of one seed's team: seed 0 the preset; seeds ≥ 1 draw q0 and payloads."""
+    if seed == 0:
+        return {}
+    rng = np.random.default_rng([9, seed])
+    slaves = [dict(a) for a in scenario(preset).data["plant"]["slaves"]]
+    for a in slaves:
+        a["q0"] = [float(v) + float(rng.uniform(-0.15, 0.15)) for v in a["q0"]]
+        a["payload_mass"] = float(rng.uniform(0.0, 1.5))
+        a["payload_com"] = [0.0, 0.0, 0.05]
+    return {"plant.slaves": slaves}
+
+
 def plan(cfg: Config) -> list[Job]:
-    """Both schemes × TOD/RR × seeds (seed 0 kept for figures), and the two certificates."""
+    """Both schemes × TOD/RR × seeds (seed 0 kept for figures), the TOD runs with torque
+    limits (seed 0), and the two certificates."""
     T = duration(cfg)
     jobs = [sim_job(key(s, pr, sd), scenario(p, {"duration": T, "network.protocol": pr,
-                                                 "seed": sd}), keep=sd == 0)
+                                                 "seed": sd, **team(p, sd)}), keep=True)
             for s, p in SCHEMES for pr, _ in PROTOCOLS for sd in range(seeds(cfg))]
+    jobs += [sim_job(key(s, "tod", 0) + ".limited", scenario(p, {
+        "duration": T, "limits.tau_max": TAU_MAX}), keep=True) for s, p in SCHEMES]
     jobs += [cert_job(f"E9.cert.{s}", scenario(p, {"duration": T})) for s, p in SCHEMES]
     return jobs
+
+
+def _operator_errors(r) -> tuple[float | None, float | None, float | None]:
+    """The arm sync error while the operator moves the master (its [t_on, t_off]): the max
+    over the window, the RMS over its second half (after the initial transient has had half
+    the window), and the value at t_off."""
+    from smms.analysis.metrics import window_max, window_rms
+
+    res = r.result
+    op = res.scenario.data["operator"]
+    if op.get("kind") != "spring":
+        return None, None, None
+    t0, t1 = float(op["t_on"]), min(float(op["t_off"]), float(res.t[-1]))
+    at = res.sync_max[int(np.searchsorted(res.t, t1 - 1e-9))]
+    return (window_max(res.t, res.sync_max, t0, t1),
+            window_rms(res.t, res.sync_max, 0.5 * (t0 + t1), t1), float(at))
+
+
+def _per_slave_final(r) -> list[float]:
+    from smms.analysis.metrics import per_slave_sync_error
+
+    ps = per_slave_sync_error(r.result)
+    return [float(v) for v in ps[-1]] if ps.size else []
 
 
 def analyze(cfg: Config, ctx: Context) -> Section:
@@ -79,6 +131,25 @@ def analyze(cfg: Config, ctx: Context) -> Section:
         "E9_summary", "E9: 7-DOF team, mean ± std over seeds (errors in rad, times in s)",
         ["scheme", "protocol", "seeds", "sync err RMS", "final sync err", "settling time",
          "virtual sync err RMS", "ctrl updates", "fwd tx", "bwd tx", "certificate"], rows))
+    runs = []
+    for s, _ in SCHEMES:
+        for pr, label in (*PROTOCOLS, ("tod.limited", f"TOD, |τ| ≤ {TAU_MAX:g} N m")):
+            for sd in range(1 if pr == "tod.limited" else S):
+                k = (key(s, "tod", sd) + ".limited") if pr == "tod.limited" else key(s, pr, sd)
+                r = ctx.run(k)
+                m = r.metrics
+                fin = _per_slave_final(r)
+                runs.append([k, s, label, sd, m["status"], *_operator_errors(r),
+                             m["final_sync_error"], *(fin + [None] * (3 - len(fin)))[:3],
+                             m["settling_time"], m["worst_slave"]])
+    sec.blocks.append(table(
+        "E9_runs", "E9: every run (seed ≥ 1: drawn initial positions and payloads; errors in "
+        "rad): the error while the operator moves (0–10 s: max, RMS over 5–10 s, value at "
+        "10 s), final error per slave",
+        ["run", "scheme", "protocol", "seed", "status", "max err operator on",
+         "RMS err operator 2nd half", "err at operator off", "final sync err", "final err s1",
+         "final err s2", "final err s3", "settling time", "worst slave"], runs))
+    sec.html(_note(runs))
     for s, _ in SCHEMES:
         m = ctx.run(key(s, "tod", 0)).metrics
         ctx.highlight(f"Panda team, {s}, TOD: final sync error [rad]",
@@ -87,6 +158,30 @@ def analyze(cfg: Config, ctx: Context) -> Section:
                       key(s, "tod", 0))
     sec.blocks.append(ctx.figure(*_fig(ctx)))
     return sec
+
+
+def _note(runs: list[list]) -> str:
+    """Findings in the table's numbers."""
+    ok = [r for r in runs if r[4] == "ok" and r[5] is not None]
+    if not ok:
+        return ""
+    lim = [r for r in runs if "≤" in r[2]]
+    same = all(any(r2[0] == r[0].removesuffix(".limited") and r2[8] == r[8] for r2 in runs)
+               for r in lim)
+
+    def rng(i: int) -> str:
+        v = [r[i] for r in ok if r[i] is not None]
+        return f"{min(v):.3g}–{max(v):.3g}" if v else "—"
+
+    return ("<p class='note'>While the operator drags the master (0–10 s) the arms' error is "
+            f"{rng(5)} rad at its max, {rng(6)} rad RMS over 5–10 s and {rng(7)} rad at 10 s: "
+            "the operator starts at t = 0, when the team has not synchronized from its "
+            "initial offsets, and the team's settling time (" + rng(12) + " s) is longer than "
+            "the window, so this is mostly the initial convergence plus the lag of the slow "
+            "virtual-system consensus behind a moving master, not a steady tracking error. "
+            f"Final errors {rng(8)} rad (per slave {rng(9)}, {rng(10)}, {rng(11)}). "
+            + ("The torque limit |τ| ≤ 87 N m never binds here (identical final errors)."
+               if lim and same else "") + "</p>")
 
 
 def _fig(ctx: Context):

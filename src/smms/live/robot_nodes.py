@@ -322,7 +322,7 @@ class MasterNode(_RobotNode):
             self.rec.event(self.steps_done * self.dt, "operator_target", agent=0)
 
     def _send(self, step: int) -> int:
-        self.xbar_m = self.kern.x(0)
+        self.xbar_m = self.kern.sent_value(0)  # x_m (q_m under controller.kind = "pd")
         t = step * self.dt if self.spec.lockstep else self.now()
         _, f = self.send(self.keys.master_x, Kind.MASTER, self.xbar_m, t_send=t, step=step,
                          rec=(self.rec,))
@@ -405,7 +405,7 @@ class SlaveNode(_RobotNode):
             self.picks_seen.append(msg)
 
     def _report_x(self, k: int, step: int, fired: bool) -> int:
-        x = self.kern.x(k)
+        x = self.kern.sent_value(k)  # x_k (q_k under controller.kind = "pd")
         self.hist[k][step] = x
         if len(self.hist[k]) > 4096:
             for s in sorted(self.hist[k])[:2048]:

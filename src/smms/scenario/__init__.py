@@ -15,7 +15,10 @@ Keys (SI units; ``N`` slaves, ``n`` joints, ``p`` parameters)::
     [gains]        kappa lam (scalar, N+1 per agent, n per joint, or (N+1)×n) Gamma
                    (scalar or N+1, master first) alpha_m beta_m
                    alpha_s beta_s (scalar or N) theta0 ("zero" | "true" | p values)
-    [trigger]      sigma epsilon nu (scalar or N+1) c_m c_s (scalar or N) epsilon_c nu_c
+    [trigger]      sigma epsilon nu (scalar or N+1) c_m c_s (scalar or N) epsilon_c nu_c;
+                   hold = torque | model (what Algorithm 1 holds between events)
+    [controller]   kind = paper | pd (the P+d baseline, scheme periodic); gravity = true |
+                   theta0 | none (the P+d's gravity compensation)
     [network]      protocol h Q heartbeat hold_init; [network.forward], [network.backward]
     [operator]     kind = none | spring | pulse
     [environment]  [[environment.walls]] slave joint position side stiffness damping
@@ -59,6 +62,7 @@ from smms.scenario.sections import (  # noqa: F401 - the schema tables are re-ex
     _multiple,
     _num,
     _parse_arms,
+    _parse_controller,
     _parse_disturbance,
     _parse_formation,
     _parse_gains,
@@ -240,8 +244,9 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
 
     gains_out, G = _parse_gains(sec["gains"], model_name, A, N, n, p, theta)
 
-    trig_out, sigma, epsilon, nu, c = _parse_trigger(sec["trigger"], A, N)
+    trig_out, sigma, epsilon, nu, c = _parse_trigger(sec["trigger"], A, N, scheme)
     _check_trigger_families(scheme, sec["trigger"])
+    ctrl_out = _parse_controller(sec["controller"], scheme, trig_out["hold"], G, theta)
 
     net_out, h_steps, Q, forward, backward = _parse_network(  # noqa: N806
         sec["network"], N, dt, duration, (ss_fwd, ss_bwd), base_dir)
@@ -257,7 +262,7 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
 
     d.update(plant=plant_out, formation=form_out, gains=gains_out, trigger=trig_out,
              network=net_out, operator=op_out, environment=env_out, disturbance=dist_out,
-             limits=lim_out, log=log_out)
+             limits=lim_out, log=log_out, controller=ctrl_out)
     return Scenario(
         data=d, source=source, N=N, n=n, p=p, scheme=scheme, n_steps=n_steps, h_steps=h_steps,
         log_every=log_every, theta=theta, q0=q0, dq0=dq0, offsets=offsets,

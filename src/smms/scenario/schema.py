@@ -84,6 +84,8 @@ _INFO: dict[str, tuple[dict, str]] = {
                                         "sin(2π frequency t + phase)."),
     "limits": ({"type": "object"}, "Torque saturation and the divergence cap."),
     "log": ({"type": "object"}, "What is logged and how much."),
+    "controller": ({"type": "object"}, "The controller: the paper's adaptive one or the P+d "
+                                       "baseline."),
     # plant
     "plant.model": (_STR, "Robot model: planar2 (closed form), urdf, dh or a shipped robot."),
     "plant.gravity": (_NUM, "Gravitational acceleration [m/s²]."),
@@ -176,6 +178,14 @@ _INFO: dict[str, tuple[dict, str]] = {
     "trigger.tau_min_c": (_NONNEG, "regularized communication trigger: minimum interval [s]."),
     "trigger.lambda_eta_c": (_POS, "dynamic communication trigger: decay λ_η [1/s]."),
     "trigger.theta_eta_c": (_POS, "dynamic communication trigger: weight θ_η."),
+    "trigger.hold": ({"enum": ["torque", "model"]},
+                     "What Algorithm 1 holds between controller events: torque (the whole "
+                     "τ(t_k), the paper) or model (only Y θ̂(t_k); −κ r every step)."),
+    "controller.kind": ({"enum": ["paper", "pd"]},
+                        "paper (adaptive, the paper's) or pd (the P+d baseline: P on the "
+                        "received positions, damping κ, gravity compensated; scheme periodic)."),
+    "controller.gravity": ({"enum": ["true", "theta0", "none"]},
+                           "P+d gravity compensation from the plant's θ, gains.theta0, or none."),
     "network.faults": ({"type": "object"}, "Packet faults of the live runtime's network "
                        "emulator (smms live; the simulator's channels are lossless)."),
     "network.faults.loss": ({"type": "number", "minimum": 0, "maximum": 1},

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from smms.errors import ScenarioError
+from smms.laws.control import CONTROLLER_KINDS, HOLDS
 from smms.laws.network import DELAY_KINDS, PROTOCOLS, DelayModel, load_trace, random_walk_knots
 from smms.laws.triggers import TRIGGER_KINDS
 from smms.robots import get_model
@@ -41,7 +42,9 @@ _SECTIONS = {
                 # trigger families (smms.laws.triggers.family_event; docs/semantics.md)
                 "kind": "paper", "comm_kind": "paper", "floor": 0.05, "tau_min": 0.002,
                 "lambda_eta": 1.0, "theta_eta": 1.0, "floor_c": 1e-3, "tau_min_c": 0.005,
-                "lambda_eta_c": 1.0, "theta_eta_c": 1.0},
+                "lambda_eta_c": 1.0, "theta_eta_c": 1.0,
+                # what Algorithm 1 holds between events (smms.laws.control.HOLDS)
+                "hold": "torque"},
     "network": {"protocol": "tod", "h": 0.02, "Q": 1.0, "heartbeat": True, "hold_init": "zero",
                 "forward": None, "backward": None, "faults": None},
     "operator": {"kind": "none", "stiffness": 20.0, "damping": 2.0, "amplitude": None,
@@ -51,6 +54,10 @@ _SECTIONS = {
     "disturbance": {"amplitude": 0.0, "frequency": 1.0, "decay": 0.5, "phase": 0.0,
                     "agents": "all"},
     "limits": {"tau_max": None, "divergence": 1e6},
+    # the controller (smms.laws.control.CONTROLLER_KINDS): the paper's adaptive one or the P+d
+    # baseline; gravity: the P+d's gravity compensation ("true": the plant's θ, "theta0":
+    # gains.theta0, "none")
+    "controller": {"kind": "paper", "gravity": "true"},
     "log": {"agents": None, "max_events": 1_000_000, "max_rows": 100_000},
 }
 _DELAY_KEYS = {"kind", "bound", "rate", "value", "period", "phase", "interval", "start", "file"}
@@ -486,7 +493,46 @@ def _parse_gains(gains: dict, model_name: str, A: int, N: int, n: int, p: int,  
     return gains_out, arrays
 
 
-def _parse_trigger(trigger: dict, A: int, N: int):  # noqa: N803
+def _parse_hold(hold: Any, scheme: str) -> str:
+    """``trigger.hold``: ``"torque"`` (the paper: Algorithm 1 holds τ(t_k)) or ``"model"``
+    (only Yθ̂(t_k) is held, −κ r runs every step); meaningful for the held controllers of
+    ``etc`` and ``periodic`` only (``etcom``'s controller is continuous)."""
+    hold = _choice("trigger.hold", hold, HOLDS)
+    if hold == "model" and scheme == "etcom":
+        _fail("trigger.hold", "'model' needs scheme = 'etc' or 'periodic': Algorithm 2's "
+              "controller (scheme etcom) is continuous, nothing is held")
+    return hold
+
+
+def _parse_controller(csec: dict, scheme: str, hold: str, G: dict[str, np.ndarray],
+                      theta: np.ndarray) -> dict:
+    """``[controller]``: the resolved table; for ``kind = "pd"`` (the P+d baseline,
+    :func:`smms.laws.control.pd_law_s`) the gain arrays ``G`` get Γ = 0 (no adaptation) and the
+    fixed θ̂ of the gravity compensation (``gravity``: the plant's θ, ``gains.theta0``, or
+    zero)."""
+    c = {**_SECTIONS["controller"], **csec}
+    kind = _choice("controller.kind", c["kind"], CONTROLLER_KINDS)
+    gravity = _choice("controller.gravity", c["gravity"], ("true", "theta0", "none"))
+    if kind == "pd":
+        if scheme != "periodic":
+            _fail("controller.kind", f"'pd' (the P+d baseline: a continuous controller, no "
+                  f"control trigger) needs scheme = 'periodic' (both channels every h), not "
+                  f"{scheme!r}")
+        if hold != "torque":
+            _fail("trigger.hold", "'model' is a hold of the paper's controller; the P+d "
+                  "baseline (controller.kind = 'pd') holds nothing")
+        G["Gamma"] = np.zeros_like(G["Gamma"])
+        if gravity == "true":
+            G["theta0"] = np.array(theta, dtype=float)
+        elif gravity == "none":
+            G["theta0"] = np.zeros_like(G["theta0"])
+    elif gravity != _SECTIONS["controller"]["gravity"]:
+        _fail("controller.gravity", "used by kind = 'pd' only (the paper's controller "
+              "estimates gravity: θ̂ adapts)")
+    return {"kind": kind, "gravity": gravity}
+
+
+def _parse_trigger(trigger: dict, A: int, N: int, scheme: str = "etc"):  # noqa: N803
     """``[trigger]``: (resolved table, σ, ε, ν (A,), c = (c_m, c_s…) (A,))."""
     tsec = {**_SECTIONS["trigger"], **trigger}
     sigma = _vec("trigger.sigma", tsec["sigma"], A, positive=True)
@@ -504,6 +550,7 @@ def _parse_trigger(trigger: dict, A: int, N: int):  # noqa: N803
         trig_out[k] = _num(f"trigger.{k}", tsec[k], nonneg=True)
     for k in ("lambda_eta", "theta_eta", "lambda_eta_c", "theta_eta_c"):
         trig_out[k] = _num(f"trigger.{k}", tsec[k], positive=True)
+    trig_out["hold"] = _parse_hold(tsec["hold"], scheme)
 
     return trig_out, sigma, epsilon, nu, np.concatenate([[c_m], c_s])
 

@@ -27,6 +27,7 @@ import math
 import numpy as np
 from numba import njit
 
+from smms.laws.control import CTL_HELD_MODEL, CTL_PD, controller_mode
 from smms.laws.triggers import TK_DYNAMIC, comm_trigger, control_trigger, family_event
 from smms.plants.physics import sense
 from smms.scenario import Scenario
@@ -37,38 +38,39 @@ from smms.sim.lanes import _lane, index
 
 
 @njit(cache=True)
-def _step_planar2(ag, agents, lg, e0, e1, e2, opk, tgt, dt, g, continuous):
+def _step_planar2(ag, agents, lg, e0, e1, e2, opk, tgt, dt, g, continuous, ctl):
     """RK4 step of the listed agents of planar2's blocked array (the simulator's lane code,
-    with the plant's friction when on)."""
+    with the plant's friction when on; ``ctl``: the controller mode,
+    :func:`smms.laws.control.controller_mode`)."""
     L = 1 << lg
     top = 0
     for a in range(agents.shape[0]):
         top = max(top, agents[a] + 1)
     friction = La.friction_on(ag, lg, top)
+    variant = ctl == CTL_HELD_MODEL or ctl == CTL_PD
     for a in range(agents.shape[0]):
         _lane(ag, index(lg, agents[a], 0), L, e0, e1, e2, opk, tgt, dt, g, continuous,
-              friction)
+              friction, ctl, variant)
 
 
 @njit(cache=True)
-def _measured_input(ch, cst, agp, op, ags, k, stage, continuous, w):
+def _measured_input(ch, cst, agp, op, ags, k, target, stage, ctl, w):
     """The plant input of agent k for the coming period (a measured plant, no walls)."""
-    CE.measured_input(ch, cst, agp, op, k, ags.S, ags.tau[k], stage, continuous, w)
+    CE.measured_input(ch, cst, agp, op, k, ags.S, ags.tau[k], target, stage, ctl, w)
 
 
 @njit(cache=True)
-def _controller_step(ch, cst, agp, ags, k, target, q1, dq1, continuous, w, scr):
+def _controller_step(ch, cst, agp, ags, k, target, q1, dq1, ctl, w, scr):
     """x, ẋ, θ̂ of agent k over one period, driven by the measured (q, q̇) at both ends."""
-    CE.controller_step(ch, cst, agp, k, ags.S, ags.tau[k], target, q1, dq1, continuous, w, scr)
+    CE.controller_step(ch, cst, agp, k, ags.S, ags.tau[k], target, q1, dq1, ctl, w, scr)
 
 
 @njit(cache=True)
-def _step_chain(ch, cst, agp, op, ags, agents, targets, stage, continuous, w, scr):
+def _step_chain(ch, cst, agp, op, ags, agents, targets, stage, ctl, w, scr):
     """RK4 step of the listed agents of a serial-chain run (the simulator's agent_step)."""
     for a in range(agents.shape[0]):
         k = agents[a]
-        CE.agent_step(ch, cst, agp, op, k, ags.S, ags.tau[k], targets[k], stage, continuous, w,
-                   scr)
+        CE.agent_step(ch, cst, agp, op, k, ags.S, ags.tau[k], targets[k], stage, ctl, w, scr)
 
 
 class AgentKernels:
@@ -94,8 +96,15 @@ class AgentKernels:
         self.dt = sc.dt
         self.continuous = sc.scheme == "etcom"
         self._n_step = 0  # the step the agents reach next (the sensor model's counter)
+        # the controller mode the kernels run (smms.laws.control.CTL_*: held τ, continuous, held
+        # model term with trigger.hold = "model")
+        self.ctl = controller_mode(sc.scheme, sc.data["trigger"]["hold"],
+                                   sc.data["controller"]["kind"])
         self._recv_mean = np.zeros(self.n)
         self._recv_master = np.zeros(self.n)
+        if sc.data["network"]["hold_init"] == "initial":  # what is held before any arrival
+            self._recv_mean[:] = sc.q0[1:].mean(axis=0)
+            self._recv_master[:] = sc.q0[0]
         if self.closed_form:
             self.lg = int(self.st.icfg[E.I_LANESLOG2])
         else:
@@ -147,10 +156,19 @@ class AgentKernels:
         return self.state(k)[:self.n]
 
     def tau(self, k: int) -> np.ndarray:
-        """The held torque τ(t_k) of agent k."""
+        """The held torque τ(t_k) of agent k; with ``trigger.hold = "model"`` the torque at the
+        last step end, −Yθ̂(t_k) − κ r (what the simulator logs)."""
         if self.closed_form:
-            return np.array([self._row(k, La.R_TAU + j) for j in range(self.n)])
-        return self.st.ags.tau[k].copy()
+            tau = np.array([self._row(k, La.R_TAU + j) for j in range(self.n)])
+            if self.ctl == CTL_HELD_MODEL:
+                kap = self._row(k, La.R_GAIN + La.G_KAPPA)
+                tau -= kap * np.array([self._row(k, La.R_CUR + La.C_R + j)
+                                       for j in range(self.n)])
+            return tau
+        tau = self.st.ags.tau[k].copy()
+        if self.ctl == CTL_HELD_MODEL:
+            tau -= self.st.agp.kappa[k] * self.st.ags.r_end[k]
+        return tau
 
     def set_trigger(self, agents, *, sigma: float | None = None, c: float | None = None) -> None:
         """Change trigger constants of the listed agents at run time (the console's sliders).
@@ -183,17 +201,34 @@ class AgentKernels:
         return float(self.st.agp.sigma[k])
 
     # ------------------------------------------------------------------ step
+    def _target(self, k: int) -> np.ndarray:
+        """Agent k's target from what it holds: the mean of the slaves' values (master), the
+        master's value plus γ_k (slave k)."""
+        if k == 0:
+            return self._recv_mean.copy()
+        return self._recv_master + self.sc.offsets[k]
+
+    def sent_value(self, k: int) -> np.ndarray:
+        """What agent k transmits: its virtual-system position x_k (the paper), or its
+        position q_k under ``controller.kind = "pd"`` (the P+d baseline)."""
+        return self.q(k) if self.ctl == CTL_PD else self.x(k)
+
     def initialize(self, agents) -> None:
         """t = 0: every listed agent computes its first torque (t_0 = 0)."""
         for k in agents:
+            k = int(k)
             if self.closed_form:
-                E._controller_update(self.st.ag, self.lg, int(k), self.st.fcfg[E.F_G])
+                E._controller_update(self.st.ag, self.lg, k, self.st.fcfg[E.F_G], self.ctl)
+                if self.ctl == CTL_PD:
+                    tg = self._target(k)
+                    E.pd_initial_torque(self.st.ag, self.lg, k, tg[0], tg[1],
+                                        self.st.fcfg[E.F_G])
             else:
                 m = self.st.model
-                self._sense(int(k), 0)
-                CE.step_end_outputs(m.chain, self.st.cst, self.st.agp, int(k), self.st.ags,
-                                    self.st.work)
-                CE.take_update(self.st.ags, int(k))
+                self._sense(k, 0)
+                CE.step_end_outputs(m.chain, self.st.cst, self.st.agp, k, self.st.ags,
+                                    self._target(k), self.st.work)
+                CE.take_update(self.st.ags, k)
 
     def _sense(self, k: int, n_step: int) -> None:
         """With a sensor model (``plant.sensor``): the q agent k's controller reads at step
@@ -287,7 +322,7 @@ class AgentKernels:
             tgt = (self._recv_mean[0], self._recv_mean[1], self._recv_master[0],
                    self._recv_master[1])
             _step_planar2(st.ag, agents, self.lg, stage[0], stage[1], stage[2], opk, tgt,
-                          self.dt, st.fcfg[E.F_G], self.continuous)
+                          self.dt, st.fcfg[E.F_G], self.continuous, self.ctl)
             return
         if st.cst.forces:
             CE.stage_inputs(st.cst, st.op, t, st.scr.stage)
@@ -301,7 +336,7 @@ class AgentKernels:
         m = st.model
         if self.engine == "model":
             _step_chain(m.chain, st.cst, st.agp, st.op, st.ags, agents, self._targets,
-                        st.scr.stage, self.continuous, st.work, st.scr)
+                        st.scr.stage, self.ctl, st.work, st.scr)
             return
         for k in agents:
             self._step_measured(int(k))
@@ -315,13 +350,13 @@ class AgentKernels:
         q, dq = robot.read()
         st.ags.S[k, :self.n] = q
         st.ags.S[k, self.n:2 * self.n] = dq
-        _measured_input(ch, st.cst, st.agp, st.op, st.ags, k, st.scr.stage, self.continuous,
-                        st.work)
+        _measured_input(ch, st.cst, st.agp, st.op, st.ags, k, self._targets[k], st.scr.stage,
+                        self.ctl, st.work)
         robot.write(st.work.y)
         robot.advance(self.dt)
         q1, dq1 = robot.read()
         _controller_step(ch, st.cst, st.agp, st.ags, k, self._targets[k], q1, dq1,
-                         self.continuous, st.work, st.scr)
+                         self.ctl, st.work, st.scr)
 
     def warm(self, agents) -> None:
         """Call every kernel a node uses once, on this (throwaway) instance: loading or
@@ -360,7 +395,8 @@ class AgentKernels:
                 if self.continuous and not logging:
                     CE.state_abs_sum(st.ags, k)
                 else:
-                    CE.step_end_outputs(m.chain, st.cst, st.agp, k, st.ags, st.work)
+                    CE.step_end_outputs(m.chain, st.cst, st.agp, k, st.ags, self._targets[k],
+                                        st.work)
             s = self.state(k)
             if not np.all(np.abs(s) < divlim):
                 return f"agent {k}: state column {int(np.argmax(~(np.abs(s) < divlim)))}"
@@ -464,13 +500,13 @@ class _LocalNetwork:
             (lambda eta, k: rr_pick(k, N))
 
     def master_send(self, step: int) -> None:
-        self.xbar_m = self.kern.x(0)
+        self.xbar_m = self.kern.sent_value(0)
         self.fwd.append((step, self.xbar_m.copy()))
         self.sent["forward"] += 1
         self.t_fwd = step * self.sc.dt
 
     def slave_instant(self, step: int) -> None:
-        xs = np.array([self.kern.x(i + 1) for i in range(self.sc.N)])
+        xs = np.array([self.kern.sent_value(i + 1) for i in range(self.sc.N)])
         i = self._pick(self.xhat - xs, self.k)
         self.xhat[i] = xs[i]
         self.xbar_s = xs

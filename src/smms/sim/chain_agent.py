@@ -16,6 +16,7 @@ import math
 
 from numba import njit
 
+from smms.laws.control import CTL_CONTINUOUS, CTL_HELD_MODEL, CTL_PD
 from smms.laws.observers import observer_accel
 from smms.laws.triggers import control_trigger_part
 from smms.numerics import NO_REFCOUNT
@@ -52,10 +53,13 @@ def _controller_args(q, dq, x, dx, lam, w):
 
 
 @njit(**NO_REFCOUNT, inline="always")
-def _controller_torque(ch, cst, agp, k, s, held_tau, continuous, with_plant, w):
-    """The controller at state ``s``: τ into ``w.u`` (held τ(t_k), eq. (tol_c), or if
-    ``continuous`` the continuous −κ r − Yθ̂, eq. (tol_event)), with the forward pass the
-    adaptation law reads; ``with_plant`` also prepares the plant's pass."""
+def _controller_torque(ch, cst, agp, k, s, held_tau, target, ctl, with_plant, w):
+    """The controller at state ``s``: τ into ``w.u`` by the controller mode ``ctl``
+    (:mod:`smms.laws.control`): the held τ(t_k) (eq. (tol_c)), the continuous −κ r − Yθ̂ (eq.
+    (tol_event)), the held model term: −κ r − Yθ̂(t_k) (``trigger.hold = "model"``), or the P+d
+    baseline towards the received ``target`` (``controller.kind = "pd"``,
+    :func:`smms.laws.control.pd_law_s`: −κ (q̇ + λ (q − q_d)) − Y(q, 0, 0, 0) θ̂); with the forward
+    pass the adaptation law reads; ``with_plant`` also prepares the plant's pass."""
     n = held_tau.shape[0]
     p = agp.theta.shape[1]
     q = s[0:n]
@@ -64,22 +68,34 @@ def _controller_torque(ch, cst, agp, k, s, held_tau, continuous, with_plant, w):
     dx = s[3 * n:4 * n]
     kap = agp.kappa[k]
     _controller_args(q, dq, x, dx, agp.lam[k], w)
+    if ctl == CTL_PD:  # Y(q, q̇, 0, 0) θ̂ = −Ĝ(q): no reference terms (Γ = 0: no adaptation)
+        for i in range(n):
+            w.a[i] = 0.0
+            w.b[i] = 0.0
     kinematics(ch, q, w)
     forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, with_plant)
-    if continuous:
+    if ctl == CTL_PD:
+        backward_pass(ch, w, s[4 * n:4 * n + p], w.ar, w.vr, w.fc, w.a, w.u)  # −Ĝ(q)
+        lam = agp.lam[k]
+        for i in range(n):
+            w.u[i] = -kap[i] * (dq[i] + lam[i] * (q[i] - target[i])) - w.u[i]
+    elif ctl == CTL_CONTINUOUS:
         backward_pass(ch, w, s[4 * n:4 * n + p], w.ar, w.vr, w.fc, w.a, w.u)  # Y θ̂
         for i in range(n):
             w.u[i] = -kap[i] * w.rr[i] - w.u[i]
+    elif ctl == CTL_HELD_MODEL:  # held −Yθ̂(t_k), −κ r now
+        for i in range(n):
+            w.u[i] = held_tau[i] - kap[i] * w.rr[i]
     else:
         for i in range(n):
             w.u[i] = held_tau[i]
 
 
 @njit(**NO_REFCOUNT, inline="always")
-def _controller_rates(ch, cst, agp, k, s, held_tau, continuous, with_plant, w, out):
+def _controller_rates(ch, cst, agp, k, s, held_tau, target, ctl, with_plant, w, out):
     """:func:`_controller_torque`, then the adaptation law θ̂̇ = Γ Yᵀ r into ``out[4n:]``
     ((tol_c))."""
-    _controller_torque(ch, cst, agp, k, s, held_tau, continuous, with_plant, w)
+    _controller_torque(ch, cst, agp, k, s, held_tau, target, ctl, with_plant, w)
     n = held_tau.shape[0]
     p = agp.theta.shape[1]
     th_rate = out[4 * n:4 * n + p]
@@ -137,11 +153,12 @@ def _observer_rates(agp, k, s, target, n, out):
 
 
 @njit(**NO_REFCOUNT)
-def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w, out):
+def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, ctl, w, out):
     """dS/dt of agent k at state ``s`` (4n + p) into ``out``: plant (eqs. (1)-(2), τ + f + d),
     virtual system ((virtual_m_c) / (virtual_si_c)), adaptation θ̂̇ = Γ Yᵀ r ((tol_c)).
 
-    ``held_tau`` is τ(t_k) (eq. (tol_c)), used unless ``continuous`` (eq. (tol_event));
+    ``held_tau`` is the held value (τ(t_k), eq. (tol_c), or −Yθ̂(t_k)), ``ctl`` the controller
+    mode (:func:`_controller_torque`);
     ``target`` the agent's virtual-system target; ``stage[j]`` the time-only inputs of this
     RK4 stage (disturbance envelope, operator on, F (n), reference (n)).
     """
@@ -151,12 +168,12 @@ def agent_rhs(ch, cst, agp, op, k, s, held_tau, target, stage, j, continuous, w,
     pl = agp.plant
     if pl.sensing:  # the controller reads the measured q (held over the step), the plant moves
         sm = _sensed_row(pl, k, s, n)
-        _controller_rates(ch, cst, agp, k, sm, held_tau, continuous, False, w, out)
+        _controller_rates(ch, cst, agp, k, sm, held_tau, target, ctl, False, w, out)
         kinematics(ch, q, w)  # the plant's pass at the true q
         forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, True)
     else:
         sm = s
-        _controller_rates(ch, cst, agp, k, s, held_tau, continuous, True, w, out)
+        _controller_rates(ch, cst, agp, k, s, held_tau, target, ctl, True, w, out)
     _applied_torque(agp, op, k, q, dq, stage, j, True, w)
     # the plant: C q̇ + G (b = q̇, true θ), then M q̈ = u − C q̇ − G
     th = agp.theta[k]
@@ -183,19 +200,19 @@ def _sensed_row(pl, k, s, n):
 
 
 @njit(**NO_REFCOUNT)
-def measured_input(ch, cst, agp, op, k, S, held_tau, stage, continuous, w):  # noqa: N803
+def measured_input(ch, cst, agp, op, k, S, held_tau, target, stage, ctl, w):  # noqa: N803
     """The plant input to hold over the coming period when the plant is measured, not
     integrated (:mod:`smms.plants.interface`): τ at the row's (measured) state — τ(t_k), or
     the continuous law at t — saturated, plus disturbance and the master's operator force at
     the period's start; no walls (the external plant has its own). Returned in ``w.y``."""
     row = S[k]
     n = held_tau.shape[0]
-    _controller_torque(ch, cst, agp, k, row, held_tau, continuous, False, w)
+    _controller_torque(ch, cst, agp, k, row, held_tau, target, ctl, False, w)
     _applied_torque(agp, op, k, row[0:n], row[n:2 * n], stage, 0, False, w)
 
 
 @njit(**NO_REFCOUNT)
-def controller_step(ch, cst, agp, k, S, held_tau, target, q1, dq1, continuous, w, scr):  # noqa: N803
+def controller_step(ch, cst, agp, k, S, held_tau, target, q1, dq1, ctl, w, scr):  # noqa: N803
     """One RK4 step of agent k's controller states (x, ẋ, θ̂) driven by a measured plant.
 
     The row holds the measured (q, q̇) at t; ``q1``, ``dq1`` are the measurements at t + dt.
@@ -222,7 +239,7 @@ def controller_step(ch, cst, agp, k, S, held_tau, target, q1, dq1, continuous, w
             for c in range(2 * n, m):
                 scr.s[c] = row[c] + h * prev[c]
         out = ks[st]
-        _controller_rates(ch, cst, agp, k, scr.s, held_tau, continuous, False, w, out)
+        _controller_rates(ch, cst, agp, k, scr.s, held_tau, target, ctl, False, w, out)
         _observer_rates(agp, k, scr.s, target, n, out)
     sixth = dt / 6.0
     for c in range(2 * n, m):
@@ -233,38 +250,41 @@ def controller_step(ch, cst, agp, k, S, held_tau, target, q1, dq1, continuous, w
 
 
 @njit(**NO_REFCOUNT)
-def agent_step(ch, cst, agp, op, k, S, held_tau, target, stage, continuous, w, scr):  # noqa: N803
+def agent_step(ch, cst, agp, op, k, S, held_tau, target, stage, ctl, w, scr):  # noqa: N803
     """One classic RK4 step of agent k's row ``S[k]`` (in place), inputs held over the step."""
     row = S[k]
     m = row.shape[0]
     dt = cst.dt
     half = 0.5 * dt
-    agent_rhs(ch, cst, agp, op, k, row, held_tau, target, stage, 0, continuous, w, scr.k1)
+    agent_rhs(ch, cst, agp, op, k, row, held_tau, target, stage, 0, ctl, w, scr.k1)
     for c in range(m):
         scr.s[c] = row[c] + half * scr.k1[c]
-    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, continuous, w, scr.k2)
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, ctl, w, scr.k2)
     for c in range(m):
         scr.s[c] = row[c] + half * scr.k2[c]
-    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, continuous, w, scr.k3)
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 1, ctl, w, scr.k3)
     for c in range(m):
         scr.s[c] = row[c] + dt * scr.k3[c]
-    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 2, continuous, w, scr.k4)
+    agent_rhs(ch, cst, agp, op, k, scr.s, held_tau, target, stage, 2, ctl, w, scr.k4)
     sixth = dt / 6.0
     for c in range(m):
         row[c] = row[c] + sixth * (scr.k1[c] + 2.0 * scr.k2[c] + 2.0 * scr.k3[c] + scr.k4[c])
 
 
 @njit(**NO_REFCOUNT)
-def step_end_outputs(ch, cst, agp, k, ags, w):
+def step_end_outputs(ch, cst, agp, k, ags, target, w):
     """Agent k's step-end quantities: r, Yθ̂, the τ an update would apply (eq. (tol_c)), the
     state part of ι_z with the per-joint generalization ‖K ε_z‖ of κ|ε_z| (eq.
-    (eq:event_iota1)), and Σ|S| (divergence screen)."""
+    (eq:event_iota1)), and Σ|S| (divergence screen). With ``trigger.hold = "model"``
+    (``cst.ctl``) an update would hold −Yθ̂ and ε_z ≡ 0 (−κ r is never held); with
+    ``controller.kind = "pd"`` the τ is the P+d law towards ``target`` (logged only)."""
     n = ags.tau.shape[1]
     p = agp.theta.shape[1]
     q, dq, x, dx, th_hat = state_slices(ags.S, k, n)
     if agp.plant.sensing:  # the controller reads the measured q
         q = agp.plant.qm[k]
     kap = agp.kappa[k]
+    model_hold = cst.ctl == CTL_HELD_MODEL
     _controller_args(q, dq, x, dx, agp.lam[k], w)
     kinematics(ch, q, w)
     forward_pass(ch, w, dq, w.a, w.b, w.rr, cst.g0c, cst.g0p, False)
@@ -277,11 +297,14 @@ def step_end_outputs(ch, cst, agp, k, ags, w):
         y = w.u[i]
         ags.r_end[k, i] = r
         ags.y_end[k, i] = y
-        ags.tau_end[k, i] = -kap[i] * r - y
         d = y - ags.yk[k, i]
         rho2 += d * d
-        e = kap[i] * (r - ags.rk[k, i])
-        keps2 += e * e
+        if model_hold:
+            ags.tau_end[k, i] = -y
+        else:
+            ags.tau_end[k, i] = -kap[i] * r - y
+            e = kap[i] * (r - ags.rk[k, i])
+            keps2 += e * e
         r2 += r * r
     ags.iota[k] = control_trigger_part(math.sqrt(rho2), math.sqrt(keps2), math.sqrt(r2), 1.0,
                                        agp.sigma[k])
@@ -290,6 +313,12 @@ def step_end_outputs(ch, cst, agp, k, ags, w):
     for c in range(4 * n + p):
         acc += abs(row[c])
     ags.absum[k] = acc
+    if cst.ctl == CTL_PD:
+        if agp.plant.sensing:  # the P+d law reads the measured q too
+            row = _sensed_row(agp.plant, k, row, n)
+        _controller_torque(ch, cst, agp, k, row, ags.tau[k], target, CTL_PD, False, w)
+        for i in range(n):
+            ags.tau_end[k, i] = w.u[i]
 
 
 @njit(cache=True, inline="always")

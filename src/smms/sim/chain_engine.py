@@ -35,6 +35,7 @@ from collections import namedtuple
 
 from numba import njit
 
+from smms.laws.control import CTL_HELD, CTL_HELD_MODEL, CTL_PD
 from smms.laws.triggers import (
     TK_DYNAMIC,
     comm_trigger,
@@ -89,12 +90,13 @@ __all__ = ["initialize", "run_chunk", "agent_step", "step_end_outputs"]
 #: protocol, h in steps, log decimation, heartbeat, operator kind and timing, delay kinds of the
 #: forward/backward channels, saturation, external forces on, uniform ν, Algorithm 2 constants
 #: (ε′, ν′, p_m, p_s, β_m), divergence limit, disturbance frequency/decay/phase, and the
-#: trigger families (kinds and parameters of :func:`smms.laws.triggers.family_event`).
+#: trigger families (kinds and parameters of :func:`smms.laws.triggers.family_event`), and
+#: the controller mode ``ctl`` (:func:`smms.laws.control.controller_mode`).
 Consts = namedtuple("Consts", [
     "dt", "g0c", "g0p", "scheme", "protocol", "h_steps", "log_every", "heartbeat", "op_kind",
     "op_freq", "op_ton", "op_toff", "dkf", "dkb", "saturate", "forces", "nu_uniform", "eps_c",
     "nu_c", "p_m", "p_s", "beta_m", "divlim", "d_freq", "d_decay", "d_phase", "tkind", "ckind",
-    "tpar", "cpar"])
+    "tpar", "cpar", "ctl"])
 #: Per-agent constants (leading axis A): θ (A, p), κ and λ per joint (A, n), Γ, α, β, σ, ε, ν,
 #: c, τ_max (A,), formation offsets γ (A, n), walls (A, n, 4: position, side, K, B), disturbance
 #: amplitudes (A, n), and the plant's unmodelled physics (:data:`smms.plants.physics.Plant`).
@@ -117,22 +119,23 @@ Scratch = namedtuple("Scratch", ["k1", "k2", "k3", "k4", "s", "stage", "target"]
 
 # --------------------------------------------------------------------------- network
 @njit(**NO_REFCOUNT)
-def send_master(ags, net, bk, t, step):
-    """Copy x_m into ``net.xbar_m`` and broadcast it (:func:`smms.sim.books.master_send`)."""
+def send_master(ags, net, bk, t, step, xc):
+    """Copy x_m into ``net.xbar_m`` and broadcast it (:func:`smms.sim.books.master_send`);
+    ``xc`` is the block of the state row sent: 2 (x, the paper) or 0 (q, the P+d baseline)."""
     n = ags.tau.shape[1]
     for j in range(n):
-        net.xbar_m[j] = ags.S[0, 2 * n + j]
+        net.xbar_m[j] = ags.S[0, xc * n + j]
     return master_send(net, bk, t, step)
 
 
 @njit(**NO_REFCOUNT)
-def sample_slaves(ags, net, bk, protocol, t, step):
-    """Copy every x_si into ``net.xbar_s``; the instant itself is
-    :func:`smms.sim.books.slave_instant`."""
+def sample_slaves(ags, net, bk, protocol, t, step, xc):
+    """Copy every x_si (``xc`` as in :func:`send_master`) into ``net.xbar_s``; the instant
+    itself is :func:`smms.sim.books.slave_instant`."""
     n = ags.tau.shape[1]
     for i in range(net.xhat.shape[0]):
         for j in range(n):
-            net.xbar_s[i, j] = ags.S[i + 1, 2 * n + j]
+            net.xbar_s[i, j] = ags.S[i + 1, xc * n + j]
     return slave_instant(net, bk, protocol, t, step)
 
 
@@ -150,9 +153,10 @@ def agent_target(agp, net, k, out):
 
 # --------------------------------------------------------------------------- bookkeeping
 @njit(**NO_REFCOUNT)
-def log_row(row, t, agp, ags, net, bk, saturate):
-    """One decimated log row: full states of the logged agents (applied torque, after
-    saturation), sync errors |q_m − (q_si − γ_i)| of every slave."""
+def log_row(row, t, agp, ags, net, bk, saturate, ctl):
+    """One decimated log row: full states of the logged agents (applied torque at the step
+    end, after saturation; with ``trigger.hold = "model"`` the held −Yθ̂(t_k) minus κ r),
+    sync errors |q_m − (q_si − γ_i)| of every slave."""
     n = ags.tau.shape[1]
     p = agp.theta.shape[1]
     A = ags.S.shape[0]
@@ -165,6 +169,8 @@ def log_row(row, t, agp, ags, net, bk, saturate):
             bk.log_x[row, a, j] = ags.S[k, 2 * n + j]
             bk.log_dx[row, a, j] = ags.S[k, 3 * n + j]
             u = ags.tau[k, j]
+            if ctl == CTL_HELD_MODEL:
+                u -= agp.kappa[k, j] * ags.r_end[k, j]
             agp.plant.log_cmd[row, a, j] = u  # the controller's τ; log_tau: the applied sat(τ)
             if saturate:
                 lim = agp.plant.effort[k, j]
@@ -189,10 +195,11 @@ def log_row(row, t, agp, ags, net, bk, saturate):
     # the network-induced error |x̂_i − x_si| (what TOD weighs, eq. (greatest_error))
     nmx = 0.0
     nsum = 0.0
+    xc = 0 if ctl == CTL_PD else 2
     for i in range(1, A):
         e2 = 0.0
         for j in range(n):
-            e = net.xhat[i - 1, j] - ags.S[i, 2 * n + j]
+            e = net.xhat[i - 1, j] - ags.S[i, xc * n + j]
             e2 += e * e
         d = math.sqrt(e2)
         nsum += d
@@ -234,15 +241,20 @@ def _comm_iota(cst, agp, ags, k, ref, p_rate, t):
 
 
 @njit(**NO_REFCOUNT)
-def plant_step_end(pl, ags, step, t, continuous, logging):
+def plant_step_end(pl, agp, ags, step, t, continuous, logging, ctl):
     """The plant's step end (:mod:`smms.plants.physics`): every agent's measured q for the
     controller, and its limit books — against the held τ(t_k) applied over the step, or
-    (continuous controller) the step-end τ at logged steps, the only ones that compute it."""
+    (any other controller mode ``ctl``) the step-end τ, at logged steps only when the
+    controller is continuous (``continuous``: only those compute it). With ``trigger.hold =
+    "model"`` that τ is the held −Yθ̂(t_k) minus κ r at the last step end."""
     for k in range(ags.S.shape[0]):
         if pl.sensing:
             sense(pl, ags.S, k, step)
         if pl.check:
-            count_violations(pl, ags.S, ags.tau if not continuous else ags.tau_end, k, t,
+            if ctl == CTL_HELD_MODEL:  # tau_end is recomputed by this step's step_end_outputs
+                for j in range(ags.tau.shape[1]):
+                    ags.tau_end[k, j] = ags.tau[k, j] - agp.kappa[k, j] * ags.r_end[k, j]
+            count_violations(pl, ags.S, ags.tau if ctl == CTL_HELD else ags.tau_end, k, t,
                              not continuous or logging)
 
 
@@ -267,6 +279,8 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
     A = ags.S.shape[0]
     scheme = cst.scheme
     continuous = scheme == SCHEME_ETCOM
+    pd = cst.ctl == CTL_PD
+    xc = 0 if pd else 2  # what the agents transmit: q (P+d) or x
     nu0 = agp.nu[0]
     n = bk.ist[S_STEP]
     while n < n_end:
@@ -277,16 +291,18 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
         for k in range(A):
             agent_target(agp, net, k, scr.target)
             agent_step(ch, cst, agp, op, k, ags.S, ags.tau[k], scr.target, scr.stage,
-                       continuous, w, scr)
+                       cst.ctl, w, scr)
         n += 1
         t = n * cst.dt
         bk.ist[S_STEP] = n
         logging = n % cst.log_every == 0
         if agp.plant.sensing or agp.plant.check:
-            plant_step_end(agp.plant, ags, n, t, continuous, logging)
+            plant_step_end(agp.plant, agp, ags, n, t, continuous, logging, cst.ctl)
         for k in range(A):
             if scheme != SCHEME_ETCOM or logging:
-                step_end_outputs(ch, cst, agp, k, ags, w)
+                if pd:
+                    agent_target(agp, net, k, scr.target)
+                step_end_outputs(ch, cst, agp, k, ags, scr.target, w)
             else:
                 state_abs_sum(ags, k)
         if not check_state(ags, bk, cst.divlim, n):
@@ -296,7 +312,7 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
             send, bk.trig[0, TR_ETA_COMM] = family_event(
                 cst.ckind, _comm_iota(cst, agp, ags, 0, net.xbar_m, cst.p_m, t), t,
                 bk.st_f[0, ST_LAST], bk.trig[0, TR_ETA_COMM], cst.cpar, cst.dt)
-            if send and not send_master(ags, net, bk, t, n):
+            if send and not send_master(ags, net, bk, t, n, xc):
                 bk.ist[S_STATUS] = STATUS_OVERFLOW
                 break
             fire = cst.heartbeat != 0 and heartbeat_due(n, bk.ist[S_LASTSLAVE], cst.h_steps)
@@ -309,12 +325,12 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
                         fire = True
                         if cst.ckind != TK_DYNAMIC:
                             break
-            if fire and not sample_slaves(ags, net, bk, cst.protocol, t, n):
+            if fire and not sample_slaves(ags, net, bk, cst.protocol, t, n, xc):
                 bk.ist[S_STATUS] = STATUS_OVERFLOW
                 break
         elif periodic_due(n, cst.h_steps):
-            if not (send_master(ags, net, bk, t, n)
-                    and sample_slaves(ags, net, bk, cst.protocol, t, n)):
+            if not (send_master(ags, net, bk, t, n, xc)
+                    and sample_slaves(ags, net, bk, cst.protocol, t, n, xc)):
                 bk.ist[S_STATUS] = STATUS_OVERFLOW
                 break
         if scheme == SCHEME_ETC:
@@ -345,30 +361,33 @@ def run_chunk(n_end, ch, cst, agp, op, ags, net, bk, w, scr):
                         ags.tau[k, j] = ags.tau_end[k, j]
             row = bk.ist[S_LOGROW]
             if row < bk.log_t.shape[0]:
-                log_row(row, t, agp, ags, net, bk, cst.saturate != 0)
+                log_row(row, t, agp, ags, net, bk, cst.saturate != 0, cst.ctl)
                 bk.ist[S_LOGROW] = row + 1
     return bk.ist[S_STATUS]
 
 
 @njit(cache=True)
-def initialize(ch, cst, agp, ags, net, bk, w):
+def initialize(ch, cst, agp, ags, net, bk, w, target):
     """The t = 0 events: both channels transmit (s_0 = 0), every controller computes τ(0)
-    (t_0 = 0), and the first log row is written. ``net.xhat`` holds the initial hold already."""
+    (t_0 = 0), and the first log row is written. ``net.xhat`` holds the initial hold already;
+    ``target`` (n,) is scratch."""
     A = ags.S.shape[0]
     if agp.plant.sensing:
         for k in range(A):
             sense(agp.plant, ags.S, k, 0)
+    xc = 0 if cst.ctl == CTL_PD else 2
     for k in range(A):
-        step_end_outputs(ch, cst, agp, k, ags, w)
+        agent_target(agp, net, k, target)
+        step_end_outputs(ch, cst, agp, k, ags, target, w)
         take_update(ags, k)
         stat_add(bk.st_ctrl, k, 0.0)
         if cst.scheme == SCHEME_ETC:
             log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, bk.ist, 0.0, k,
                        EV_CONTROL, -1)
-    if not (send_master(ags, net, bk, 0.0, 0)
-            and sample_slaves(ags, net, bk, cst.protocol, 0.0, 0)):
+    if not (send_master(ags, net, bk, 0.0, 0, xc)
+            and sample_slaves(ags, net, bk, cst.protocol, 0.0, 0, xc)):
         bk.ist[S_STATUS] = STATUS_OVERFLOW
-    log_row(0, 0.0, agp, ags, net, bk, cst.saturate != 0)
+    log_row(0, 0.0, agp, ags, net, bk, cst.saturate != 0, cst.ctl)
     bk.ist[S_LOGROW] = 1
     return bk.ist[S_STATUS]
 

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smms.laws.control import controller_mode
 from smms.laws.network import PROTOCOLS
 from smms.plants.physics import plant_tuple, violation_report
 from smms.robots.chain import ChainModel, make_work
@@ -92,7 +93,8 @@ class ChainState:
 
     def init_args(self) -> tuple:
         m = self.model
-        return (m.chain, self.cst, self.agp, self.ags, self.net, self.bk, self.work)
+        return (m.chain, self.cst, self.agp, self.ags, self.net, self.bk, self.work,
+                self.scr.target)
 
 
 def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
@@ -130,7 +132,8 @@ def build_chain_state(sc: Scenario, Q: np.ndarray | None = None) -> ChainState:
         nu_c=float(data["trigger"]["nu_c"]), p_m=sc.forward.rate, p_s=sc.backward.rate,
         beta_m=float(sc.beta[0]), divlim=float(data["limits"]["divergence"]),
         d_freq=float(dist["frequency"]), d_decay=float(dist["decay"]),
-        d_phase=float(dist["phase"]), tkind=tkind, ckind=ckind, tpar=tpar, cpar=cpar)
+        d_phase=float(dist["phase"]), tkind=tkind, ckind=ckind, tpar=tpar, cpar=cpar,
+        ctl=controller_mode(sc.scheme, data["trigger"]["hold"], data["controller"]["kind"]))
     def f(a, dtype):  # copies: run-time changes (AgentKernels.set_trigger) never reach sc
         return np.array(a, dtype=dtype, order="C")
 

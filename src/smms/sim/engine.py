@@ -27,6 +27,7 @@ import math
 
 from numba import njit
 
+from smms.laws.control import CTL_HELD_MODEL, CTL_PD, pd_law_s
 from smms.laws.triggers import (
     NTP,
     TK_DYNAMIC,
@@ -37,6 +38,7 @@ from smms.laws.triggers import (
     periodic_due,
 )
 from smms.numerics import NO_REFCOUNT
+from smms.robots.planar2 import trig_s
 from smms.sim.books import (  # noqa: F401 - the shared books, re-exported for E.<name>
     EV_BACKWARD,
     EV_CONTROL,
@@ -129,7 +131,9 @@ NFCFG = F_CPAR + NTP
 (I_SCHEME, I_PROTOCOL, I_HSTEPS, I_LOGEVERY, I_HEARTBEAT, I_OPKIND, I_DKF, I_DKB,
  I_SATURATE, I_NAGENTS, I_FORCES, I_NU_UNIFORM, I_LANESLOG2, I_NBLOCKS, I_CHUNKS, I_TKIND,
  I_CKIND) = range(17)
-NICFG = 17
+NICFG = 18
+# the controller mode (smms.laws.control.CTL_*: held τ, continuous, held model term, P+d)
+I_CTL = 17
 QUANTITIES = ("q", "q", "dq", "dq", "x", "x", "dx", "dx",
               "theta_hat", "theta_hat", "theta_hat", "theta_hat", "theta_hat")
 # operator columns
@@ -187,17 +191,37 @@ def _state(ag, lg, k):
 
 
 @njit(cache=True)
-def _controller_update(ag, lg, k, g):
+def _controller_update(ag, lg, k, g, ctl):
     """Recompute agent k's torque from its current state (an event of eq. (event1)); store the
-    values at t_k that ρ_z and ε_z are measured from."""
+    values at t_k that ρ_z and ε_z are measured from. With ``ctl = CTL_HELD_MODEL`` the held
+    value is the model term −Yθ̂(t_k) only (``trigger.hold = "model"``)."""
     r0, r1, y0, y1, t0, t1 = control_terms(_state(ag, lg, k), _get(ag, lg, k, R_GAIN + G_LAM),
                                            _get(ag, lg, k, R_GAIN + G_KAPPA), g)
+    if ctl == CTL_HELD_MODEL:
+        t0 = -y0
+        t1 = -y1
+        ag[index(lg, k, R_CUR + C_R)] = r0  # the logged τ(0) = −κ r(0) − Yθ̂(0)
+        ag[index(lg, k, R_CUR + C_R + 1)] = r1
     ag[index(lg, k, R_TAU)] = t0
     ag[index(lg, k, R_TAU + 1)] = t1
     ag[index(lg, k, R_YK)] = y0
     ag[index(lg, k, R_YK + 1)] = y1
     ag[index(lg, k, R_RK)] = r0
     ag[index(lg, k, R_RK + 1)] = r1
+
+
+@njit(cache=True)
+def pd_initial_torque(ag, lg, k, tg0, tg1, g):
+    """τ(0) of agent k under ``controller.kind = "pd"`` (:func:`smms.laws.control.pd_law_s`)
+    towards the target (tg0, tg1) (the initial hold; a slave's includes γ_i), into ``R_TAU``
+    (for the first log row)."""
+    s = _state(ag, lg, k)
+    c1, c2, s2, c12 = trig_s(s[0], s[1])
+    t0, t1 = pd_law_s(s[8], s[9], s[10], s[11], s[12], c1, c2, s2, c12, s[0], s[1], s[2],
+                      s[3], tg0, tg1, _get(ag, lg, k, R_GAIN + G_LAM),
+                      _get(ag, lg, k, R_GAIN + G_KAPPA), g)
+    ag[index(lg, k, R_TAU)] = t0
+    ag[index(lg, k, R_TAU + 1)] = t1
 
 
 @njit(cache=True, inline="always")
@@ -213,29 +237,32 @@ def _take_update(ag, lg, k):
 
 # --------------------------------------------------------------------------- transmissions
 @njit(**NO_REFCOUNT)
-def _master_send(ag, lg, t, step, net, bk):
-    """Copy x_m out of the lanes into ``net.xbar_m`` and broadcast it (:func:`master_send`)."""
-    net.xbar_m[0] = _get(ag, lg, 0, R_X)
-    net.xbar_m[1] = _get(ag, lg, 0, R_X + 1)
+def _master_send(ag, lg, t, step, net, bk, xr):
+    """Copy the master's sent row (``xr``, see :func:`_slave_instant`) out of the lanes into
+    ``net.xbar_m`` and broadcast it (:func:`master_send`)."""
+    net.xbar_m[0] = _get(ag, lg, 0, xr)
+    net.xbar_m[1] = _get(ag, lg, 0, xr + 1)
     return master_send(net, bk, t, step)
 
 
 @njit(**NO_REFCOUNT)
-def _slave_instant(ag, lg, A, t, step, protocol, net, bk):
-    """Copy every x_si out of the lanes into ``net.xbar_s``; the instant itself is
-    :func:`slave_instant`."""
+def _slave_instant(ag, lg, A, t, step, protocol, net, bk, xr):
+    """Copy every slave's sent row (``xr``: R_X, the virtual system, the paper; R_Q, the
+    position, for the P+d baseline) out of the lanes into ``net.xbar_s``; the instant itself
+    is :func:`slave_instant`."""
     for i in range(A - 1):
-        net.xbar_s[i, 0] = _get(ag, lg, i + 1, R_X)
-        net.xbar_s[i, 1] = _get(ag, lg, i + 1, R_X + 1)
+        net.xbar_s[i, 0] = _get(ag, lg, i + 1, xr)
+        net.xbar_s[i, 1] = _get(ag, lg, i + 1, xr + 1)
     return slave_instant(net, bk, protocol, t, step)
 
 
 # --------------------------------------------------------------------------- bookkeeping
 @njit(**NO_REFCOUNT)
-def _log_row(row, t, ag, lg, A, saturate, net, bk):
+def _log_row(row, t, ag, lg, A, saturate, net, bk, ctl):
     """Write one decimated log row: full states of the logged agents, sync errors of all
     (max and mean square over slaves), and the network-induced error |x̂_i − x_si| (max, mean).
-    The logged torque is the applied one (after saturation, before external forces)."""
+    The logged torque is the applied one at the step end (with ``trigger.hold = "model"`` the
+    held −Yθ̂(t_k) minus κ r; after saturation, before external forces)."""
     log_idx, log_q, log_dq, log_x, log_dx = bk.log_idx, bk.log_q, bk.log_dq, bk.log_x, bk.log_dx
     log_th, log_tau, log_sync, log_sync_stats = bk.log_th, bk.log_tau, bk.log_sync, \
         bk.log_sync_stats
@@ -250,6 +277,8 @@ def _log_row(row, t, ag, lg, A, saturate, net, bk):
             log_x[row, a, j] = _get(ag, lg, k, R_X + j)
             log_dx[row, a, j] = _get(ag, lg, k, R_DX + j)
             u = _get(ag, lg, k, R_TAU + j)
+            if ctl == CTL_HELD_MODEL:
+                u -= _get(ag, lg, k, R_GAIN + G_KAPPA) * _get(ag, lg, k, R_CUR + C_R + j)
             if saturate:
                 u = min(max(u, -lim), lim)
             log_tau[row, a, j] = u
@@ -274,9 +303,10 @@ def _log_row(row, t, ag, lg, A, saturate, net, bk):
     # the network-induced error |x̂_i − x_si| (what TOD weighs, eq. (greatest_error))
     nmx = 0.0
     nsum = 0.0
+    xr = R_Q if ctl == CTL_PD else R_X
     for i in range(N):
-        d0 = xhat[i, 0] - _get(ag, lg, i + 1, R_X)
-        d1 = xhat[i, 1] - _get(ag, lg, i + 1, R_X + 1)
+        d0 = xhat[i, 0] - _get(ag, lg, i + 1, xr)
+        d1 = xhat[i, 1] - _get(ag, lg, i + 1, xr + 1)
         d = math.sqrt(d0 * d0 + d1 * d1)
         nsum += d
         if d > nmx:
@@ -346,6 +376,8 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
     h_steps = icfg[I_HSTEPS]
     log_every = icfg[I_LOGEVERY]
     continuous = scheme == SCHEME_ETCOM
+    ctl = icfg[I_CTL]
+    xr = R_Q if ctl == CTL_PD else R_X  # the row the agents transmit
     saturate = icfg[I_SATURATE] != 0
     opkind = icfg[I_OPKIND]
     forces = icfg[I_FORCES] != 0
@@ -378,12 +410,12 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
         e1 = _stage(stage, 1)
         e2 = _stage(stage, 2)
         if small:
-            step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction)
+            step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction, ctl)
         elif chunks > 1:
             step_lanes8_par(ag, nblk, chunks, e0, e1, e2, opk, tgt, dt, g, continuous,
-                            friction)
+                            friction, ctl)
         else:
-            step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction)
+            step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction, ctl)
         n += 1
         t = n * dt
         ist[S_STEP] = n
@@ -401,7 +433,7 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
             send, trig[0, TR_ETA_COMM] = family_event(ckind, iota_m, t, st_f[0, ST_LAST],
                                                       trig[0, TR_ETA_COMM], cpar, dt)
             if send:
-                if not _master_send(ag, lg, t, n, net, bk):
+                if not _master_send(ag, lg, t, n, net, bk, xr):
                     ist[S_STATUS] = STATUS_OVERFLOW
                     break
             fire = icfg[I_HEARTBEAT] != 0 and heartbeat_due(n, ist[S_LASTSLAVE], h_steps)
@@ -421,14 +453,14 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
                         if ckind != TK_DYNAMIC:
                             break
             if fire:
-                if not _slave_instant(ag, lg, A, t, n, protocol, net, bk):
+                if not _slave_instant(ag, lg, A, t, n, protocol, net, bk, xr):
                     ist[S_STATUS] = STATUS_OVERFLOW
                     break
         elif periodic_due(n, h_steps):
-            if not _master_send(ag, lg, t, n, net, bk):
+            if not _master_send(ag, lg, t, n, net, bk, xr):
                 ist[S_STATUS] = STATUS_OVERFLOW
                 break
-            if not _slave_instant(ag, lg, A, t, n, protocol, net, bk):
+            if not _slave_instant(ag, lg, A, t, n, protocol, net, bk, xr):
                 ist[S_STATUS] = STATUS_OVERFLOW
                 break
         if scheme == SCHEME_ETC:
@@ -461,7 +493,7 @@ def run_chunk(n_end, ag, fcfg, icfg, op, net, bk, stage):
                     ag[index(lg, k, R_TAU + 1)] = _get(ag, lg, k, R_CUR + C_TAU + 1)
             row = ist[S_LOGROW]
             if row < bk.log_t.shape[0]:
-                _log_row(row, t, ag, lg, A, saturate, net, bk)
+                _log_row(row, t, ag, lg, A, saturate, net, bk, ctl)
                 ist[S_LOGROW] = row + 1
     return ist[S_STATUS]
 
@@ -474,17 +506,26 @@ def initialize(ag, fcfg, icfg, net, bk):
     lg = icfg[I_LANESLOG2]
     g = fcfg[F_G]
     ist = bk.ist
+    ctl = icfg[I_CTL]
     for k in range(A):
-        _controller_update(ag, lg, k, g)
+        _controller_update(ag, lg, k, g, ctl)
+        if ctl == CTL_PD:  # the logged τ(0): the P+d law at the initial hold
+            if k == 0:
+                pd_initial_torque(ag, lg, k, net.recv_sum[0] / (A - 1),
+                                  net.recv_sum[1] / (A - 1), g)
+            else:
+                pd_initial_torque(ag, lg, k, net.recv_m[0] + _get(ag, lg, k, R_OFF),
+                                  net.recv_m[1] + _get(ag, lg, k, R_OFF + 1), g)
     for k in range(A):
         stat_add(bk.st_ctrl, k, 0.0)
         if icfg[I_SCHEME] == SCHEME_ETC:
             log_event(bk.ev_t, bk.ev_agent, bk.ev_kind, bk.ev_slave, ist, 0.0, k, EV_CONTROL,
                        -1)
-    if not _master_send(ag, lg, 0.0, 0, net, bk):
+    xr = R_Q if ctl == CTL_PD else R_X
+    if not _master_send(ag, lg, 0.0, 0, net, bk, xr):
         ist[S_STATUS] = STATUS_OVERFLOW
-    if not _slave_instant(ag, lg, A, 0.0, 0, icfg[I_PROTOCOL], net, bk):
+    if not _slave_instant(ag, lg, A, 0.0, 0, icfg[I_PROTOCOL], net, bk, xr):
         ist[S_STATUS] = STATUS_OVERFLOW
-    _log_row(0, 0.0, ag, lg, A, icfg[I_SATURATE] != 0, net, bk)
+    _log_row(0, 0.0, ag, lg, A, icfg[I_SATURATE] != 0, net, bk, ctl)
     ist[S_LOGROW] = 1
     return ist[S_STATUS]

@@ -48,7 +48,14 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from smms.laws.control import adaptation_law_s, control_law_s
+from smms.laws.control import (
+    CTL_HELD,
+    CTL_HELD_MODEL,
+    CTL_PD,
+    adaptation_law_s,
+    control_law_s,
+    pd_law_s,
+)
 from smms.laws.observers import observer_accel
 from smms.laws.triggers import control_trigger_part
 from smms.numerics import NO_REFCOUNT
@@ -167,10 +174,10 @@ def _friction_2(v0, v1, dq0, dq1, fr):
 
 
 @njit(cache=True, inline="always")
-def _rhs(s, p, w, u, e, g, continuous, fr, friction):
+def _rhs(s, p, w, u, e, g, continuous, fr, friction, ctl, variant):
     """dS/dt of one agent as a 13-tuple: plant (eqs. (1)-(2) with τ + f + d), virtual system
     (eqs. (virtual_m_c), (virtual_si_c)), controller ((tol_c) held or (tol_event) continuous)
-    and adaptation law θ̂̇ = Γ Yᵀ r.
+    and adaptation law θ̂̇ = Γ Yᵀ r; ``ctl`` the controller mode (:mod:`smms.laws.control`).
 
     ``s`` state (13), ``p`` parameters (θ (5), λ, κ, α, β, Γ, τ̄ (2): the effort bound per
     joint), ``w`` walls and disturbance (pos, side, K, B per joint, amplitude (2)), ``u`` held
@@ -181,11 +188,17 @@ def _rhs(s, p, w, u, e, g, continuous, fr, friction):
     q0, q1, dq0, dq1, x0, x1, dx0, dx1, h0, h1, h2, h3, h4 = s
     t0, t1, t2, t3, t4, lam, kappa, alpha, beta, gam, lim, lim1 = p
     c1, c2, s2, c12 = trig_s(q0, q1)
-    # the controller's τ (continuous, eq. (tol_event)) or the held τ(t_k) (eq. (tol_c)); the
-    # regressor product is dead code for held torques and compiled away
+    # the controller's τ (continuous, eq. (tol_event)), the held τ(t_k) (eq. (tol_c)), or the
+    # held model term Y θ̂(t_k) with −κ r at every stage (ctl: smms.laws.control.CTL_*)
     tc0, tc1, r0, r1, _, _, a0, a1, b0, b1 = control_law_s(
         h0, h1, h2, h3, h4, c1, c2, s2, c12, q0, q1, dq0, dq1, x0, x1, dx0, dx1, lam, kappa, g)
-    if continuous:
+    if variant and ctl == CTL_HELD_MODEL:  # trigger.hold = "model": −κ r(t) − Yθ̂(t_k)
+        v0 = u[0] - kappa * r0
+        v1 = u[1] - kappa * r1
+    elif variant and ctl == CTL_PD:  # controller.kind = "pd": P on the received position
+        v0, v1 = pd_law_s(h0, h1, h2, h3, h4, c1, c2, s2, c12, q0, q1, dq0, dq1, u[2], u[3],
+                          lam, kappa, g)
+    elif continuous:
         v0 = tc0
         v1 = tc1
     else:
@@ -257,8 +270,13 @@ def load_state(ag, j, L):  # noqa: N803
 
 
 @njit(cache=True, inline="always")
-def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous, friction):  # noqa: N803
+def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous, friction, ctl,  # noqa: N803
+          variant):
     """RK4 step and step-end outputs of the agent at flat index j (row 0) with L lanes.
+
+    ``continuous``, ``friction`` and ``variant`` are compile-time flags where the loops pass
+    literals (:func:`step_lanes4`); with ``variant`` the controller mode ``ctl``
+    (``CTL_HELD_MODEL`` or ``CTL_PD``) decides the controller instead of ``continuous``.
 
     ``tgt`` = (master's target (2), received master value (2)): a slave's target is the
     received master value plus its offset γ_i.
@@ -281,10 +299,10 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous, friction):  # noqa:
     u = (ag[j + R_TAU * L], ag[j + (R_TAU + 1) * L], tg0, tg1, opk[0], opk[1], opk[2], opk[3],
          master)
     half = 0.5 * dt
-    k1 = _rhs(s, p, w, u, e0, g, continuous, fr, friction)
-    k2 = _rhs(_axpy(s, half, k1), p, w, u, e1, g, continuous, fr, friction)
-    k3 = _rhs(_axpy(s, half, k2), p, w, u, e1, g, continuous, fr, friction)
-    k4 = _rhs(_axpy(s, dt, k3), p, w, u, e2, g, continuous, fr, friction)
+    k1 = _rhs(s, p, w, u, e0, g, continuous, fr, friction, ctl, variant)
+    k2 = _rhs(_axpy(s, half, k1), p, w, u, e1, g, continuous, fr, friction, ctl, variant)
+    k3 = _rhs(_axpy(s, half, k2), p, w, u, e1, g, continuous, fr, friction, ctl, variant)
+    k4 = _rhs(_axpy(s, dt, k3), p, w, u, e2, g, continuous, fr, friction, ctl, variant)
     n = _rk4(s, k1, k2, k3, k4, dt)
     for c in range(NS):
         ag[j + c * L] = n[c]
@@ -294,6 +312,15 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous, friction):  # noqa:
     p1 = y1 - ag[j + (R_YK + 1) * L]
     d0 = r0 - ag[j + R_RK * L]
     d1 = r1 - ag[j + (R_RK + 1) * L]
+    if variant and ctl == CTL_HELD_MODEL:  # only −Yθ̂ is held: an update holds −Yθ̂, and ε_z ≡ 0
+        t0 = -y0
+        t1 = -y1
+        d0 = 0.0
+        d1 = 0.0
+    elif variant and ctl == CTL_PD:  # the P+d torque at the step end (logged)
+        c1, c2, s2, c12 = trig_s(n[0], n[1])
+        t0, t1 = pd_law_s(n[8], n[9], n[10], n[11], n[12], c1, c2, s2, c12, n[0], n[1], n[2],
+                          n[3], tg0, tg1, p[5], p[6], g)
     cu = j + R_CUR * L
     ag[cu + C_R * L] = r0
     ag[cu + (C_R + 1) * L] = r1
@@ -312,45 +339,67 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous, friction):  # noqa:
 
 # The block loops start at 0 so that LLVM knows every index is non-negative (Numba's
 # negative-index wraparound then folds away and the lane accesses stay contiguous).
+# Each loop is compiled in three copies with compile-time flags (literal arguments of the
+# inlined _lane): the paper's controllers (held τ / continuous) on the ideal plant, the same
+# with friction, and the variants (``trigger.hold = "model"``, ``controller.kind = "pd"``,
+# mode ``ctl`` at run time). One loop with the mode at run time cost +21 % per step on
+# paper-etc (LLVM no longer unswitches it); the copies keep the paper's loop the one
+# compiled before the variants existed.
 @njit(**_KERNEL)
-def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False):
+def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False,
+                ctl=CTL_HELD):
     """Advance the agents of the first ``nblk`` blocks one step, 4 lanes per block.
 
     ``e0, e1, e2`` are the stage inputs at t, t + dt/2, t + dt (:data:`NSTAGE` each),
     ``opk`` the operator's (K0, K1, B0, B1), ``tgt`` the targets (see :func:`_lane`);
     ``continuous`` selects eq. (tol_event) (etcom) over the held torque of eq. (tol_c);
-    ``friction`` adds the plant's friction (rows ``R_PHYS``; a separate loop, so the ideal
-    plant's loop is the one compiled before).
+    ``friction`` adds the plant's friction (rows ``R_PHYS``); ``ctl`` the controller mode
+    (:func:`smms.laws.control.controller_mode`): ``CTL_HELD_MODEL`` (the held model term) and
+    ``CTL_PD`` (the P+d baseline) run in their own loop and override ``continuous``.
     """
+    if ctl == CTL_HELD_MODEL or ctl == CTL_PD:
+        for b in range(nblk):
+            for k in range(LANES_SMALL):
+                _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt,
+                      g, False, friction, ctl, True)
+        return
     if friction:
         for b in range(nblk):
             for k in range(LANES_SMALL):
                 _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt,
-                      g, continuous, True)
+                      g, continuous, True, CTL_HELD, False)
         return
     for b in range(nblk):
         for k in range(LANES_SMALL):
             _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt, g,
-                  continuous, False)
+                  continuous, False, CTL_HELD, False)
 
 
 @njit(**_KERNEL)
-def step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False):
+def step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False,
+                ctl=CTL_HELD):
     """As :func:`step_lanes4`, 8 lanes per block."""
+    if ctl == CTL_HELD_MODEL or ctl == CTL_PD:
+        for b in range(nblk):
+            for k in range(LANES):
+                _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g, False,
+                      friction, ctl, True)
+        return
     if friction:
         for b in range(nblk):
             for k in range(LANES):
                 _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g,
-                      continuous, True)
+                      continuous, True, CTL_HELD, False)
         return
     for b in range(nblk):
         for k in range(LANES):
             _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g, continuous,
-                  False)
+                  False, CTL_HELD, False)
 
 
 @njit(cache=True, parallel=True)
-def step_lanes8_par(ag, nblk, nchunk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False):
+def step_lanes8_par(ag, nblk, nchunk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False,
+                    ctl=CTL_HELD):
     """As :func:`step_lanes8` over ``nblk`` blocks cut into ``nchunk`` contiguous chunks
     that Numba's threads share (many agents). Each chunk is a view starting at its first
     block, so the vectorized serial kernel runs on it unchanged."""
@@ -358,7 +407,7 @@ def step_lanes8_par(ag, nblk, nchunk, e0, e1, e2, opk, tgt, dt, g, continuous, f
         lo = c * nblk // nchunk
         hi = (c + 1) * nblk // nchunk
         step_lanes8(ag[lo * (NR * LANES):hi * (NR * LANES)], hi - lo, e0, e1, e2, opk, tgt,
-                    dt, g, continuous, friction)
+                    dt, g, continuous, friction, ctl)
 
 
 @njit(cache=True)

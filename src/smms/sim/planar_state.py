@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from smms.laws.control import controller_mode
 from smms.laws.network import PROTOCOLS
 from smms.scenario import Scenario
 from smms.sim import engine as E
@@ -263,6 +264,8 @@ def _int_config(sc: Scenario, opkind: int, wallp: np.ndarray, lanes: int,
     icfg[E.I_CHUNKS] = chunks
     icfg[E.I_TKIND] = tkind
     icfg[E.I_CKIND] = ckind
+    icfg[E.I_CTL] = controller_mode(sc.scheme, sc.data["trigger"]["hold"],
+                                    sc.data["controller"]["kind"])
     return icfg
 
 
