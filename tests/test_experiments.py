@@ -1,6 +1,6 @@
 """Tests of the experiments and the report (``smms reproduce``), in the test-only tiny mode.
 
-The report is built once per module (all of E1–E13 and E15, seconds-long runs). Table cells
+The report is built once per module (all of E1–E15, seconds-long runs). Table cells
 are checked against fresh simulations of the exact scenario files the report recorded, through
 the API and through ``smms run --json``.
 """
@@ -331,3 +331,29 @@ def test_e15_equal_bandwidth_and_cells(report: Path):
     assert pd["sent per message"].startswith("q")
     res = simulate(load_scenario(out / "E15" / "scenarios" / "E15.free.pd.toml"), progress=False)
     assert pd["final sync err"] == run_metrics(res)["final_sync_error"]
+
+
+def test_e14_cells_equal_fresh_simulation(report: Path):
+    """E14: a sensor-noise cell equals a fresh simulation of its recorded scenario; the model
+    hold updates less often than the paper's hold on the ideal planar2 team; Algorithm 2 has
+    no controller events to count."""
+    from smms.experiments import e14
+    from smms.experiments._core import Config, RunOut
+
+    out = report.parent
+    tab = _table(out, "E14", "E14_runs")
+    rows = {r[0]: dict(zip(tab["columns"], r, strict=True)) for r in tab["rows"]}
+    assert {r["factor"] for r in rows.values()} == {"ideal", "coulomb", "counts", "noise",
+                                                    "effort"}
+    run = "E14.planar2.noise0.0001.model"
+    res = simulate(load_scenario(out / "E14" / "scenarios" / f"{run}.toml"), progress=False)
+    d = e14.metrics(RunOut(run, res.summary, run_metrics(res), res),
+                    e14.duration(Config("tiny"), "planar2"))
+    for col, k in (("final sync err", "final"), ("late max err", "late_max"),
+                   ("ctrl/s late", "ctrl_late"), ("tx/s", "tx_per_s")):
+        assert rows[run][col] == d[k], col
+    ideal = {c: rows[f"E14.planar2.ideal.{c}"] for c in ("torque", "model", "etcom")}
+    assert ideal["model"]["ctrl/s late"] < 0.5 * ideal["torque"]["ctrl/s late"]
+    assert ideal["etcom"]["ctrl/s late"] is None
+    assert rows["E14.planar2.effort3.torque"]["saturated steps"] > 0
+    assert ideal["torque"]["saturated steps"] == 0

@@ -1,4 +1,4 @@
-"""The experimental evaluation of smms: experiments E1–E13 and the reproducible HTML report.
+"""The experimental evaluation of smms: experiments E1–E15 and the reproducible HTML report.
 
 :func:`reproduce` (``smms reproduce``) plans the jobs of the selected experiments, runs them in a
 process pool (independent simulations and certificate searches), lets every experiment build
@@ -28,6 +28,7 @@ E10    events vs accuracy: trigger families, the hold, the fast mode     e10_tri
 E11    where TOD helps: heterogeneous slaves, crowded channels           e11_where_tod_helps.py
 E12    certificates at any N: certified max h vs N (2 … 10⁵), growth law e12_certificates_any_n.py
 E13    the controllers on MuJoCo arms against the smms model              e13_mujoco_plants.py
+E14    robustness to what the model leaves out: friction, sensors, limits e14_robustness.py
 E15    the paper against the P+d baseline at equal bandwidth             e15_paper_vs_pd.py
 =====  ===============================================================  ======================
 """
@@ -45,13 +46,13 @@ from pathlib import Path
 from types import ModuleType
 
 from smms.analysis.report import Report, Section, Table
-from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13, e15
+from smms.experiments import e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13, e14, e15
 from smms.experiments._core import MODES, Config, Context, _json, run_jobs, write_outputs
 
 __all__ = ["EXPERIMENTS", "MODES", "Config", "example_main", "reproduce"]
 
 EXPERIMENTS: dict[str, ModuleType] = {
-    m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13, e15)}
+    m.ID: m for m in (e1, e2, e3, e4, e5, e6, e7, e8, e9, e10, e11, e12, e13, e14, e15)}
 
 
 def _select(only: list[str] | None) -> list[str]:
@@ -173,7 +174,7 @@ def reproduce(out: Path | str = Path("report"), quick: bool = False,
     quick : bool
         Shorter runs and fewer seeds / sweep points (CI; under 2 minutes on 2 cores).
     only : list of str, optional
-        Experiment ids to run (``["E3", "E4"]``); default all of E1–E13.
+        Experiment ids to run (``["E3", "E4"]``); default all of E1–E15.
     mode : {"full", "quick", "tiny"}, optional
         Overrides ``quick``; ``"tiny"`` is for unit tests (seconds-long runs, same code paths).
     workers : int
@@ -218,7 +219,7 @@ def reproduce(out: Path | str = Path("report"), quick: bool = False,
     summary.html(_rerun_html(cfg.mode))
     front = Section("Semantics", "Semantics, deviations and differences from the paper")
     front.html(_SEMANTICS)
-    report = Report(title="smms — experimental evaluation (E1–E13)", meta=meta,
+    report = Report(title="smms — experimental evaluation (E1–E15)", meta=meta,
                     sections=[summary, front, *sections])
     path = report.write(out / "report.html")
     (out / "summary.json").write_text(json.dumps(

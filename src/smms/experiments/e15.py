@@ -21,6 +21,13 @@ payload        every slave's second link 0.5 kg heavier than the model: the P+d 
                "theta0"``), the paper's controller adapts from θ̂(0) = 0 as always
 =============  ==============================================================================
 
+panda          Panda team (``panda-etc-ideal``: master and three slaves carrying 0, 0.5 and 1 kg,
+               operator 0–10 s); the payloads are unknown to both controllers: the P+d
+               compensates the master's (payload-free) gravity for every arm
+               (``controller.gravity = "theta0"``, θ̂ = the master's θ), and as a reference
+               the true gravity of each arm (``controller.gravity = "true"``); the paper's
+               controller adapts from θ̂(0) = 0
+
 Metrics: final sync error, max error at rest (after the run's settling time + 5 s), settling
 time, sync RMS, controller updates per second and agent, transmissions.
 """
@@ -53,6 +60,36 @@ def duration(cfg: Config) -> float:
 
 def delay_scales(cfg: Config) -> tuple[float, ...]:
     return cfg.pick((2.0, 4.0, 8.0), (4.0,), (4.0,))
+
+
+def panda_duration(cfg: Config) -> float:
+    return cfg.pick(40.0, 15.0, 1.0)
+
+
+#: (tag, label, overrides) of the Panda case: the payloads are unknown to every controller
+PANDA = (
+    ("paper", "paper (Algorithm 1, hold = torque)", {}),
+    ("model", "paper, hold = model", {"trigger.hold": "model"}),
+    ("every", "paper, updated every step", {"scheme": "periodic"}),
+    ("pd", "P+d, gravity of the payload-free master", {"scheme": "periodic",
+                                                      "controller.kind": "pd",
+                                                      "controller.gravity": "theta0"}),
+    ("pdtrue", "P+d, each arm's true gravity (payload known)", {
+        "scheme": "periodic", "controller.kind": "pd"}),
+)
+
+
+def _panda_jobs(cfg: Config) -> list[Job]:
+    base = scenario("panda-etc-ideal")
+    nominal = [float(v) for v in np.asarray(base.theta)[0]]  # the master's θ: no payload
+    T = panda_duration(cfg)
+    jobs = []
+    for c, _, ov in PANDA:
+        over = {"duration": T, **ov}
+        if ov.get("controller.gravity") == "theta0":
+            over["gains.theta0"] = nominal
+        jobs.append(sim_job(key(c, "panda"), scenario("panda-etc-ideal", over), keep=True))
+    return jobs
 
 
 def cases(cfg: Config) -> list[tuple[str, str, dict]]:
@@ -100,7 +137,7 @@ def plan(cfg: Config) -> list[Job]:
     T = duration(cfg)
     return [sim_job(key(c, tag), scenario(preset, _overrides(ov, cov, tag, T)),
                     keep=tag == "free")
-            for tag, _, cov in cases(cfg) for c, _, preset, ov in CONTROLLERS]
+            for tag, _, cov in cases(cfg) for c, _, preset, ov in CONTROLLERS] + _panda_jobs(cfg)
 
 
 def _rest_max(r, T: float) -> float | None:
@@ -137,8 +174,53 @@ def analyze(cfg: Config, ctx: Context) -> Section:
          "settling time", "sync err RMS", "max sync err", "ctrl updates/s/agent", "fwd tx",
          "bwd tx", "sent per message"], rows))
     sec.html(_note(rows, cfg))
+    prow = _panda_rows(cfg, ctx)
+    sec.blocks.append(table(
+        "E15_panda", "E15: Panda team, payloads 0 / 0.5 / 1 kg unknown to the controllers "
+        "(errors in rad; the operator moves the master for 0–10 s; per-slave final errors)",
+        ["run", "controller", "status", "final sync err", "final err s1 (0 kg)",
+         "final err s2 (0.5 kg)", "final err s3 (1 kg)", "max err operator on", "settling time",
+         "ctrl updates/s/agent", "fwd tx", "bwd tx"], prow))
+    sec.html(_panda_note(prow))
     sec.blocks.append(ctx.figure(*_fig(ctx)))
     return sec
+
+
+def _panda_rows(cfg: Config, ctx: Context) -> list[list]:
+    from smms.analysis.metrics import per_slave_sync_error
+
+    T = panda_duration(cfg)
+    rows = []
+    for c, label, _ in PANDA:
+        r = ctx.run(key(c, "panda"))
+        m, s = r.metrics, r.summary
+        ps = per_slave_sync_error(r.result)
+        fin = [float(v) for v in ps[-1]] if ps.size else [None] * 3
+        op_t = min(10.0, T)
+        rows.append([key(c, "panda"), label, m["status"], m["final_sync_error"], *fin[:3],
+                     window_max(r.result.t, r.result.sync_max, 0.0, op_t), m["settling_time"],
+                     m["control_updates_total"] / len(s["control_updates"]) / T, m["forward"],
+                     m["backward"]])
+    return rows
+
+
+def _panda_note(rows: list[list]) -> str:
+    by = {r[0].split(".")[1]: r for r in rows}
+    cells = [f"{r[1]}: final {_g(r[3])} (slaves {_g(r[4])}, {_g(r[5])}, {_g(r[6])}), "
+             f"{_g(r[9])} updates/s" for r in rows]
+    pd, pdt, pa = by.get("pd"), by.get("pdtrue"), by.get("paper")
+    verdict = ""
+    if pd and pa and pd[3] is not None and pa[3] is not None:
+        verdict = (f" With the payloads unknown the P+d ends {pd[3] / pa[3]:.3g}× the paper's "
+                   f"final error (its error grows with the payload: {_g(pd[4])} → {_g(pd[6])} "
+                   "rad from the 0 kg to the 1 kg slave: a fixed gravity compensation leaves a "
+                   "steady offset, the adaptive θ̂ removes it)")
+        if pdt and pdt[3] is not None:
+            verdict += (f"; with each arm's true gravity the P+d reaches {_g(pdt[3])} rad, "
+                        f"{pdt[3] / pa[3]:.3g}× the paper's")
+        verdict += "."
+    return ("<p class='note'>Panda, unknown payloads: " + "; ".join(cells) + "." + verdict
+            + "</p>")
 
 
 def _note(rows: list[list], cfg: Config) -> str:

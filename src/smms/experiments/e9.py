@@ -1,12 +1,14 @@
 """E9 — 7-DOF teleoperation: Franka Panda arms with payload-heterogeneous slaves.
 
-Presets ``panda-etc`` (Algorithm 1) and ``panda-etcom`` (Algorithm 2): a Panda master and three
-Panda slaves carrying 0, 0.5 and 1 kg, the motors' reflected inertia, sine/random delays, an
-operator pulling the master for 10 s, then free motion. Both schemes under TOD and
-Round-Robin, several seeds (the seed changes the random backward delay), and the certificate of
-Lemma 1 with Theorem 1/2 for the same gains: its LMIs do not depend on n (every block is a
-scalar multiple of Iₙ, so the n-joint problem is the scalar one ⊗ Iₙ), so the certificate of the
-2-link presets' gains is the certificate of the 7-DOF team.
+Preset ``panda-etc`` under Algorithm 1 and (``scheme = "etcom"``) Algorithm 2: a Panda master
+and three Panda slaves carrying 0, 0.5 and 1 kg, the motors' reflected inertia, sine/random
+delays, an operator pulling the master for 10 s, then free motion; the plant has Franka's
+per-joint effort limits (87 N m joints 1–4, 12 N m joints 5–7, ``plant.effort_limit = "urdf"``)
+and the Coulomb friction Gaz et al. identified (issue 19), which the controller does not know.
+Both schemes under TOD and Round-Robin, several seeds (the seed changes the random backward
+delay), and the certificate of Lemma 1 with Theorem 1/2 for the same gains: its LMIs do not
+depend on n (every block is a scalar multiple of Iₙ, so the n-joint problem is the scalar one
+⊗ Iₙ), so the certificate of the 2-link presets' gains is the certificate of the 7-DOF team.
 
 Seeds (issue 20): seed 0 is the preset as shipped; every seed ≥ 1 also draws, from its own
 stream, each slave's initial joint positions (q0 + U(±0.15) rad per joint) and payload
@@ -14,9 +16,9 @@ stream, each slave's initial joint positions (q0 + U(±0.15) rad per joint) and 
 only over delay realisations (6e-6 rad before). Per run: the error while the operator moves
 (max over the operator window 0–10 s: the master is dragged and the slaves follow through the
 delayed, sampled network, so this is the teleoperation tracking error, not a convergence
-error), per-slave final errors, and the same with torque limits (``limits.tau_max``, a scalar
-per arm: 87 N m, Franka's limit of joints 1–4; joints 5–7 allow 12 N m, which a per-arm scalar
-cannot state).
+error), per-slave final errors, the step ends with a saturated torque (the limit books), and
+the same team on the ideal plant of the paper (``panda-etc-ideal``: no effort limits, no
+friction).
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from smms.experiments._core import (
 
 ID = "E9"
 TITLE = "E9 — 7-DOF teleoperation: Panda arms with payload-heterogeneous slaves"
-SCHEMES = (("etc", "panda-etc"), ("etcom", "panda-etcom"))
+SCHEMES = (("etc", "panda-etc"), ("etcom", "panda-etc"))  # etcom: scheme = "etcom" on top
 PROTOCOLS = (("tod", "TOD"), ("rr", "Round-Robin"))
 
 
@@ -55,7 +57,14 @@ def key(s: str, pr: str, sd: int) -> str:
     return f"E9.{s}.{pr}.s{sd}"
 
 
-TAU_MAX = 87.0  # N m: Franka's torque limit of joints 1–4 (limits.tau_max, per arm)
+IDEAL = "panda-etc-ideal"  # the same team on the paper's ideal plant
+
+
+def _saturated(summary: dict) -> int:
+    """Step ends with |τ| above the effort bound, summed over agents and joints."""
+    lim = (summary.get("plant") or {}).get("limits") or {}
+    return int(sum(e.get("saturated", {}).get("steps", 0) for arm in lim.values()
+                   for e in arm.values()))
 
 
 def team(preset: str, seed: int) -> dict:
@@ -76,11 +85,13 @@ def plan(cfg: Config) -> list[Job]:
     limits (seed 0), and the two certificates."""
     T = duration(cfg)
     jobs = [sim_job(key(s, pr, sd), scenario(p, {"duration": T, "network.protocol": pr,
-                                                 "seed": sd, **team(p, sd)}), keep=True)
+                                                 "seed": sd, "scheme": s, **team(p, sd)}),
+                    keep=True)
             for s, p in SCHEMES for pr, _ in PROTOCOLS for sd in range(seeds(cfg))]
-    jobs += [sim_job(key(s, "tod", 0) + ".limited", scenario(p, {
-        "duration": T, "limits.tau_max": TAU_MAX}), keep=True) for s, p in SCHEMES]
-    jobs += [cert_job(f"E9.cert.{s}", scenario(p, {"duration": T})) for s, p in SCHEMES]
+    jobs += [sim_job(key(s, "tod", 0) + ".ideal", scenario(IDEAL, {
+        "duration": T, "scheme": s}), keep=True) for s, _ in SCHEMES]
+    jobs += [cert_job(f"E9.cert.{s}", scenario(p, {"duration": T, "scheme": s}))
+             for s, p in SCHEMES]
     return jobs
 
 
@@ -113,8 +124,9 @@ def analyze(cfg: Config, ctx: Context) -> Section:
     S = seeds(cfg)
     sec.text(f"Franka Panda master and N = 3 Panda slaves (payloads 0, 0.5, 1 kg; armature from "
              f"Franka's FR3 data), horizon {duration(cfg):g} s, operator on for 0–10 s, {S} "
-             "seed(s) per point. Rerun: <code>smms run panda-etc</code> and "
-             "<code>smms run panda-etcom --set network.protocol=rr</code>.")
+             "seed(s) per point; Franka's per-joint effort limits and Gaz et al.'s friction in "
+             "the plant. Rerun: <code>smms run panda-etc</code> and "
+             "<code>smms run panda-etc --set scheme=etcom --set network.protocol=rr</code>.")
     rows = []
     for s, _ in SCHEMES:
         cert = ctx.outputs.get(f"E9.cert.{s}")
@@ -133,22 +145,23 @@ def analyze(cfg: Config, ctx: Context) -> Section:
          "virtual sync err RMS", "ctrl updates", "fwd tx", "bwd tx", "certificate"], rows))
     runs = []
     for s, _ in SCHEMES:
-        for pr, label in (*PROTOCOLS, ("tod.limited", f"TOD, |τ| ≤ {TAU_MAX:g} N m")):
-            for sd in range(1 if pr == "tod.limited" else S):
-                k = (key(s, "tod", sd) + ".limited") if pr == "tod.limited" else key(s, pr, sd)
+        for pr, label in (*PROTOCOLS, ("tod.ideal", "TOD, ideal plant")):
+            for sd in range(1 if pr == "tod.ideal" else S):
+                k = (key(s, "tod", sd) + ".ideal") if pr == "tod.ideal" else key(s, pr, sd)
                 r = ctx.run(k)
                 m = r.metrics
                 fin = _per_slave_final(r)
                 runs.append([k, s, label, sd, m["status"], *_operator_errors(r),
                              m["final_sync_error"], *(fin + [None] * (3 - len(fin)))[:3],
-                             m["settling_time"], m["worst_slave"]])
+                             m["settling_time"], m["worst_slave"], _saturated(r.summary)])
     sec.blocks.append(table(
         "E9_runs", "E9: every run (seed ≥ 1: drawn initial positions and payloads; errors in "
         "rad): the error while the operator moves (0–10 s: max, RMS over 5–10 s, value at "
-        "10 s), final error per slave",
+        "10 s), final error per slave, step ends with a saturated torque",
         ["run", "scheme", "protocol", "seed", "status", "max err operator on",
          "RMS err operator 2nd half", "err at operator off", "final sync err", "final err s1",
-         "final err s2", "final err s3", "settling time", "worst slave"], runs))
+         "final err s2", "final err s3", "settling time", "worst slave", "saturated steps"],
+        runs))
     sec.html(_note(runs))
     for s, _ in SCHEMES:
         m = ctx.run(key(s, "tod", 0)).metrics
@@ -165,9 +178,13 @@ def _note(runs: list[list]) -> str:
     ok = [r for r in runs if r[4] == "ok" and r[5] is not None]
     if not ok:
         return ""
-    lim = [r for r in runs if "≤" in r[2]]
-    same = all(any(r2[0] == r[0].removesuffix(".limited") and r2[8] == r[8] for r2 in runs)
-               for r in lim)
+    ideal = {r[1]: r for r in runs if r[0].endswith(".ideal")}
+    lab = {r[1]: r for r in runs if r[0] == key(r[1], "tod", 0)}
+    cmp = "; ".join(
+        f"{s}: final {lab[s][8]:.3g} rad with effort limits and friction against "
+        f"{ideal[s][8]:.3g} on the ideal plant, settling {lab[s][12]} s against "
+        f"{ideal[s][12]} s, {lab[s][14]} saturated step ends"
+        for s in lab if s in ideal and lab[s][8] is not None and ideal[s][8] is not None)
 
     def rng(i: int) -> str:
         v = [r[i] for r in ok if r[i] is not None]
@@ -180,8 +197,8 @@ def _note(runs: list[list]) -> str:
             "the window, so this is mostly the initial convergence plus the lag of the slow "
             "virtual-system consensus behind a moving master, not a steady tracking error. "
             f"Final errors {rng(8)} rad (per slave {rng(9)}, {rng(10)}, {rng(11)}). "
-            + ("The torque limit |τ| ≤ 87 N m never binds here (identical final errors)."
-               if lim and same else "") + "</p>")
+            + (f"The lab's plant against the ideal one (TOD, seed 0): {cmp}." if cmp else "")
+            + "</p>")
 
 
 def _fig(ctx: Context):
