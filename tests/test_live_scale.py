@@ -137,7 +137,7 @@ def test_realtime_group_lost_marks_its_slaves(tmp_path):
         while live.t0 is None and time.monotonic() < deadline:
             time.sleep(0.05)
         assert live.t0 is not None
-        time.sleep(1.0)
+        time.sleep(1.6)  # a checkpoint of the group after the start (every 1 s)
         p = live.procs["slave3-4"]
         live.killed.discard("slave3-4")
         p.kill()  # a crash, not LiveRun.kill (on purpose): the coordinator must see a loss
@@ -145,8 +145,14 @@ def test_realtime_group_lost_marks_its_slaves(tmp_path):
         live.wait(TIMEOUT)
     finally:
         live.close()
-    s = live.result().summary
+    res = live.result()
+    s = res.summary
     assert s["status"] == "degraded", s["health"]
+    # the lost group's log rows up to its last checkpoint, read back from its binary journal
+    assert (tmp_path / "nodes" / "slave3-4.log_rows.f64").exists()
+    seen = np.isfinite(res.q[:, 3:5, 0])
+    assert seen[:20].all() and not seen[-20:].any()  # rows from t = 0, none at the end
+    assert np.isfinite(res.q[:, 1:3, 0]).all()  # the other group: every row
     lost = [h for h in s["health"] if h["kind"] == "node_lost"]
     assert [h["node"] for h in lost] == ["slave3-4"] and lost[0]["slaves"] == [3, 4]
     absent = {h["node"] for h in s["health"] if h["kind"] == "slave_absent"}
@@ -159,3 +165,30 @@ def threading_run(live: LiveRun):
     t = threading.Thread(target=live.run_clock, daemon=True)
     t.start()
     return t
+
+
+def test_binary_journal_replays_rows_and_cuts_a_torn_tail(tmp_path):
+    """A killed group's checkpoint: its log rows come back per slave from the binary journal
+    (cut to the log steps journaled and to whole blocks), the gateway's x̂ log as [step, x̂]."""
+    from smms.live.journal import append_binary, read_reports
+
+    blocks = np.arange(3 * 2 * 4, dtype=float).reshape(3, 2, 4)
+    append_binary(tmp_path / "slave1-2.log_rows.f64", blocks[:2])
+    append_binary(tmp_path / "slave1-2.log_rows.f64", blocks[2])
+    with open(tmp_path / "slave1-2.log_rows.f64", "ab") as fh:
+        fh.write(b"\0" * 12)  # a torn block
+    rep = {"name": "slave1-2", "running": True, "log_steps": [], "log_rows": {"1": [], "2": []},
+           "binary_journal": [{"field": "log_rows", "file": "slave1-2.log_rows.f64",
+                               "layout": "per_key", "keys": ["1", "2"], "width": 4,
+                               "steps_field": "log_steps"}]}
+    (tmp_path / "slave1-2.json").write_text(json.dumps(rep))
+    (tmp_path / "slave1-2.journal").write_text(
+        json.dumps({"f": "log_steps", "k": "", "v": [0, 10]}) + "\n")
+    got = read_reports(tmp_path)["slave1-2"]
+    assert got["log_steps"] == [0, 10]  # the third block has no journaled step: cut
+    assert got["log_rows"]["2"] == blocks[:2, 1].tolist()
+    gw = {"name": "gateway", "running": True, "binary_journal": [
+        {"field": "xhat_log", "file": "gateway.xhat_log.f64", "layout": "stepped", "width": 2}]}
+    append_binary(tmp_path / "gateway.xhat_log.f64", np.array([[0, 1.5, 2.5], [10, 3, 4]]))
+    (tmp_path / "gateway.json").write_text(json.dumps(gw))
+    assert read_reports(tmp_path)["gateway"]["xhat_log"] == [[0, [1.5, 2.5]], [10, [3.0, 4.0]]]

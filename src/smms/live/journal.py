@@ -7,6 +7,12 @@ log rows, event times, instants) are not rewritten but appended, as JSON lines
 ``{"f": field, "k": sub-key, "v": [new items]}``, to ``<node>.journal``. A node killed
 mid-run thus leaves its records up to about its last second; :func:`replay_journal` puts the
 lists back (``smms.live.node.read_reports`` does). The final report replaces both.
+
+Bulk float rows (a slave group's log rows, the gateway's x̂ log) are journaled in binary
+instead (:func:`append_binary`: little-endian float64 blocks appended to
+``<node>.<field>.f64``; the checkpoint report's ``binary_journal`` says the layout and
+:func:`replay_binary` puts them back): JSON text of ≈ 50 000 floats a second held a group's
+process (and its loop, which needs the GIL) for ≈ 50–150 ms of every second.
 """
 
 from __future__ import annotations
@@ -15,6 +21,8 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 CHECKPOINT_S = 1.0  # s between two checkpoints of a node's report and MCAP chunks
 #: the report's lists that only grow during a run: journaled (appended) at each checkpoint,
@@ -70,10 +78,48 @@ def journal_lines(rep: dict[str, Any], at: dict[tuple[str, str], int],
     return lines
 
 
+def append_binary(path: Path, block: np.ndarray) -> None:
+    """Append a float block to a binary journal file (little-endian float64, row-major)."""
+    with open(path, "ab") as fh:
+        fh.write(np.ascontiguousarray(block, dtype="<f8").tobytes())
+
+
+def replay_binary(rep: dict[str, Any], directory: Path) -> None:
+    """Put a checkpoint report's binary-journaled rows back (``rep["binary_journal"]``, a
+    list of ``{"field", "file", "layout", "width", …}``):
+
+    * ``per_key``: blocks of (len(keys), width) — one row per key at each of the report's
+      ``steps_field`` entries → ``rep[field][key]`` lists (both cut to the rows written in
+      full, a torn tail left out);
+    * ``stepped``: rows of 1 + width values, the first the step → ``rep[field]`` as
+      ``[step, [values]]`` items."""
+    for b in rep.get("binary_journal") or []:
+        path = Path(directory) / b["file"]
+        if not path.exists():
+            continue
+        w = int(b["width"])
+        data = path.read_bytes()
+        raw = np.frombuffer(data[:len(data) - len(data) % 8], dtype="<f8")  # torn tail cut
+        if b["layout"] == "per_key":
+            keys = list(b["keys"])
+            m = raw.size // (len(keys) * w)
+            steps = rep.get(b["steps_field"], [])
+            m = min(m, len(steps))
+            rep[b["steps_field"]] = steps[:m]
+            arr = raw[:m * len(keys) * w].reshape(m, len(keys), w)
+            rep[b["field"]] = {k: arr[:, i].tolist() for i, k in enumerate(keys)}
+        else:
+            m = raw.size // (1 + w)
+            arr = raw[:m * (1 + w)].reshape(m, 1 + w)
+            rep[b["field"]] = [[int(r[0]), r[1:].tolist()] for r in arr]
+
+
 def replay_journal(rep: dict[str, Any], path: Path) -> None:
     """Put the journaled growing lists back into a checkpoint report (a node that ended
-    without its final report); a torn last line (killed while writing) is left out."""
+    without its final report); a torn last line (killed while writing) is left out. Then the
+    binary-journaled rows (:func:`replay_binary`)."""
     if not path.exists():
+        replay_binary(rep, path.parent)
         return
     for line in path.read_text().splitlines():
         try:
@@ -86,6 +132,7 @@ def replay_journal(rep: dict[str, Any], path: Path) -> None:
         else:
             rep.setdefault(f, [])
             rep[f].extend(v)
+    replay_binary(rep, path.parent)
 
 
 @dataclass

@@ -49,7 +49,8 @@ class GatewayNode(Node):
         self.fired = False
         self.lock = threading.Lock()
         self.instants: list[tuple[float, int, list[int]]] = []  # (t, step, picked slaves)
-        self.xhat_log: list[tuple[int, list[float]]] = []
+        self.xhat_rows: list[np.ndarray] = []  # per log step: (step, x̂ row-major)
+        self._xhat_done = 0  # rows already in the binary journal
         self.rec = self.recorder("gateway")
         self.protocol_changes: list[dict[str, Any]] = []
         self._seen = np.zeros(sc.N, dtype=bool)
@@ -137,7 +138,7 @@ class GatewayNode(Node):
         sent = self._instant(n)
         if n % self.sc.log_every == 0:  # x̂ after the step's instant (the network error)
             with self.lock:
-                self.xhat_log.append((n, self.gw.xhat.reshape(-1).tolist()))
+                self.xhat_rows.append(np.concatenate([[float(n)], self.gw.xhat.reshape(-1)]))
         return sent
 
     def _instant(self, n: int) -> int:
@@ -166,11 +167,35 @@ class GatewayNode(Node):
     def realtime_step(self, n: int) -> None:
         self.delivery(n)
 
+    def _run_realtime(self) -> None:
+        """Real time with the slave groups' short GIL switch interval
+        (:func:`smms.live.slave_group.short_switch`): the reports' callbacks and the
+        checkpoint are Python in other threads of the gateway's process."""
+        from smms.live.slave_group import short_switch
+
+        with short_switch():
+            super()._run_realtime()
+
+    def journal_binary(self, rep: dict[str, Any]) -> None:
+        """x̂ after each logged instant, in binary (:func:`smms.live.journal.replay_binary`,
+        layout ``stepped``): N·n floats a log step were ≈ 13 ms of JSON a second at N = 100."""
+        from smms.live.journal import append_binary
+
+        m = len(self.xhat_rows)
+        new = self.xhat_rows[self._xhat_done:m]
+        path = self.binary_path("xhat_log")
+        if new:
+            append_binary(path, np.stack(new))
+        self._xhat_done = m
+        rep["binary_journal"] = [{"field": "xhat_log", "file": path.name, "layout": "stepped",
+                                  "width": self.sc.N * self.sc.n}]
+
     def report(self, checkpoint: bool = False) -> dict[str, Any]:
         rep = super().report(checkpoint)
         rep.update({"instants": self.instants, "picks": self.gw.picks.tolist(),
                     "malformed_batches": self.malformed_batches,
-                    "xhat_log": self.xhat_log,
+                    "xhat_log": [] if checkpoint else [(int(r[0]), r[1:].tolist())
+                                                        for r in self.xhat_rows],
                     "skipped": self.gw.skipped, "events": self.gw.events,
                     "Q": self.Q.tolist(), "certificate": self.certificate,
                     "protocol": {"initial": self.sc.protocol, "final": self.gw.protocol,

@@ -483,11 +483,20 @@ class Node:
                     continue
             else:
                 return
+            self.journal_binary(rep)
             lines = journal_lines(rep, self._journal_at, self.now())
             if lines:
                 with open(self.spec.out / f"{self.spec.file_stem}.journal", "a") as fh:
                     fh.write("\n".join(lines) + "\n")
             self._write_report(rep)
+
+    def journal_binary(self, rep: dict[str, Any]) -> None:
+        """Hook of a checkpoint: append the new bulk float rows to binary journal files and
+        say so in ``rep["binary_journal"]`` (:func:`smms.live.journal.replay_binary`)."""
+
+    def binary_path(self, field: str) -> Path:
+        """This node's binary journal file of ``field``."""
+        return self.spec.out / f"{self.spec.file_stem}.{field}.f64"
 
     def _write_report(self, rep: dict[str, Any]) -> None:
         path = self.spec.out / f"{self.spec.file_stem}.json"
@@ -659,6 +668,8 @@ class Node:
             rep.setdefault("mcap_counts", {})[name] = dict(r.counts)
         self._write_report(rep)
         (self.spec.out / f"{self.spec.file_stem}.journal").unlink(missing_ok=True)
+        for p in self.spec.out.glob(f"{self.spec.file_stem}.*.f64"):
+            p.unlink(missing_ok=True)
         try:
             self.tr.close()
         except Exception:  # noqa: BLE001

@@ -16,8 +16,9 @@ only how the per-step work is done, never what it computes:
   of the group's first slave, instead of K messages; the gateway takes the batch row by row
   (:meth:`smms.live.gateway.Gateway.update_rows`); the master's value is received once per
   process (it always was);
-* the log rows are one (K, ·) array per log step; the per-slave lists of the report are made
-  from them outside the loop (in the report, i.e. the checkpoint thread).
+* the log rows are one (K, ·) array per log step, journaled in binary at each checkpoint
+  (:func:`smms.live.journal.append_binary`); the per-slave lists of the report are made from
+  them once, at the end.
 
 Per slave as before: the state, torque, trigger state (η, last event), control times and
 updates, and the recordings (``slave<i>.mcap``, one per slave; the group's batch messages are
@@ -33,6 +34,7 @@ sensor model or an external plant (MuJoCo) takes the per-agent step-end path too
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -49,6 +51,22 @@ from smms.sim import lanes as La
 from smms.sim.lanes import index
 
 SWITCH_S = 2e-4  #: s, the GIL switch interval of a group's process in real time
+
+
+@contextmanager
+def short_switch(interval: float = SWITCH_S):
+    """The process's GIL switch interval set to ``interval`` for the block (default
+    :data:`SWITCH_S`): the loop thread, woken for its step while another thread of the
+    process runs Python (a checkpoint, a subscriber callback), waits up to this long for the
+    GIL instead of CPython's default 5 ms."""
+    import sys
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(interval)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
 
 
 def check_group(sc, per_process: int) -> None:
@@ -257,6 +275,7 @@ class SlaveGroupNode(SlaveNode):
         self.ghist: dict[int, np.ndarray] = {}  # report step → (K, n) values sent
         self.glog: list[np.ndarray] = []  # one (K, ns + n) array per log step
         self._log_done = 0  # glog entries already turned into the report's lists
+        self._bin_done = 0  # glog entries already in the binary journal
         self._rec = self.agent_rec[self.first]
 
     def publisher(self, key: str, fanout: int):
@@ -266,18 +285,9 @@ class SlaveGroupNode(SlaveNode):
         super().publisher(key, fanout)
 
     def _run_realtime(self) -> None:
-        """Real time with a short GIL switch interval (:data:`SWITCH_S`): the group's
-        checkpoint (K slaves' log rows journaled every second) is Python work in another
-        thread, and the loop thread would wait up to the default 5 ms for the GIL each time it
-        wakes during it."""
-        import sys
-
-        old = sys.getswitchinterval()
-        sys.setswitchinterval(SWITCH_S)
-        try:
+        """Real time with a short GIL switch interval (:func:`short_switch`)."""
+        with short_switch():
             super()._run_realtime()
-        finally:
-            sys.setswitchinterval(old)
 
     # ------------------------------------------------------------------ reports
     def _report_batch(self, step: int, fired: np.ndarray | None) -> int:
@@ -390,12 +400,27 @@ class SlaveGroupNode(SlaveNode):
         return sent
 
     # ------------------------------------------------------------------ report
+    def journal_binary(self, rep: dict[str, Any]) -> None:
+        """The log row blocks since the last checkpoint, appended in binary (the report's
+        per-slave lists are made only at the end; :func:`smms.live.journal.replay_binary`)."""
+        from smms.live.journal import append_binary
+
+        m = len(self.glog)
+        new = self.glog[self._bin_done:m]
+        path = self.binary_path("log_rows")
+        if new:
+            append_binary(path, np.stack(new))
+        self._bin_done = m
+        rep["binary_journal"] = [{"field": "log_rows", "file": path.name, "layout": "per_key",
+                                  "keys": [str(k) for k in self.agents],
+                                  "width": self.group.ns + self.n, "steps_field": "log_steps"}]
+
     def report(self, checkpoint: bool = False) -> dict[str, Any]:
-        glog = self.glog[self._log_done:len(self.glog)]  # the loop may append meanwhile
-        for rows in glog:
-            for k, row in zip(self.agents, rows.tolist(), strict=True):
-                self.log_rows[k].append(row)
-        self._log_done += len(glog)
+        if not checkpoint:  # the end: the per-slave lists from the blocks (never in the loop)
+            for rows in self.glog[self._log_done:]:
+                for k, row in zip(self.agents, rows.tolist(), strict=True):
+                    self.log_rows[k].append(row)
+            self._log_done = len(self.glog)
         rep = super().report(checkpoint)
         rep["group"] = {"slaves": len(self.agents), "batch_key": self.batch_key,
                         "compiled_step_end": self.group.compiled}
