@@ -60,7 +60,7 @@ def duration(cfg: Config, team: str) -> float:
 def levels(cfg: Config, team: str) -> dict[str, tuple]:
     """The swept values of each factor (the ideal plant is always run)."""
     if team == "planar2":
-        return {"coulomb": cfg.pick((0.02, 0.1, 0.3), (0.1,), (0.1,)),
+        return {"coulomb": cfg.pick((0.02, 0.05, 0.1), (0.1,), (0.1,)),
                 "counts": cfg.pick((2 ** 20, 2 ** 16, 2 ** 12), (2 ** 16,), (2 ** 16,)),
                 "noise": cfg.pick((1e-5, 1e-4, 1e-3), (1e-4,), (1e-4,)),
                 "effort": cfg.pick((6.0, 4.0, 3.0), (3.0,), (3.0,))}
