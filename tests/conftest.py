@@ -29,9 +29,6 @@ WARM_FAMILIES = {
         "from smms.simulate import warm_up\n"
         "for scheme in ('etc', 'etcom'):\n"
         "    warm_up(load_scenario('paper-etc', {'duration': 0.002, 'scheme': scheme}))\n"),
-    "batch kernel": (
-        "from smms.batch import _warm_kernel\n"
-        "_warm_kernel()\n"),
     "chain engine": (
         "from smms.scenario import load_scenario\n"
         "from smms.simulate import simulate\n"
@@ -43,11 +40,17 @@ WARM_FAMILIES = {
         "    run_local(load_scenario(preset, {'duration': 0.002}))\n"),
 }
 
+#: the warm-up's processes, one per core of the 2-core reference machine: the planar2
+#: engine (the lane kernels, the largest compile) beside the chain engine and then the
+#: per-agent kernels, which reuse the chain kernels compiled in the same process (two
+#: processes compiling the same functions at once would each compile them)
+WARM_PROCESSES = (("planar2 engine",), ("chain engine", "per-agent kernels (live nodes)"))
+
 
 def _warm_kernels(parallel: bool) -> None:
-    """Load or compile every kernel family: the planar2 engine (both loops), the batch
-    kernel, the chain engine, the live nodes' per-agent kernels. ``parallel``: one process
-    per family at once (Numba writes its cache files atomically), else in this process."""
+    """Load or compile every kernel family (:data:`WARM_FAMILIES`). ``parallel``: the
+    processes of :data:`WARM_PROCESSES` at once (Numba writes its cache files atomically),
+    else everything in this process."""
     if not parallel:
         for code in WARM_FAMILIES.values():
             exec(compile(code, "<warm-up>", "exec"), {})
@@ -55,14 +58,15 @@ def _warm_kernels(parallel: bool) -> None:
     import subprocess
     import sys
 
-    procs = {name: subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
-                                    stderr=subprocess.PIPE, text=True)
-             for name, code in WARM_FAMILIES.items()}
+    procs = {names: subprocess.Popen(
+        [sys.executable, "-c", "".join(WARM_FAMILIES[n] for n in names)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        for names in WARM_PROCESSES}
     failed = []
-    for name, proc in procs.items():
+    for names, proc in procs.items():
         _out, err = proc.communicate(timeout=1800)
         if proc.returncode != 0:
-            failed.append(f"{name}: exit {proc.returncode}\n{err[-2000:]}")
+            failed.append(f"{' + '.join(names)}: exit {proc.returncode}\n{err[-2000:]}")
     if failed:
         raise RuntimeError("warming the compiled kernels failed:\n" + "\n".join(failed))
 

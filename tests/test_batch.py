@@ -43,8 +43,24 @@ def test_run_many_groups_shapes_and_keeps_order():
     assert [s["duration"] for s in out] == [0.5, 0.3, 0.5, 0.3]
     assert out[1]["protocol"] == "rr" and "certified" in out[0]
     assert out[0]["control_updates"] == simulate(a).summary["control_updates"]
-    with pytest.raises(ValueError, match="shape"):
-        run_batch([a, b])
+
+
+def test_batch_mixes_robots_lengths_and_n_bit_for_bit():
+    """A batch needs no common shape: planar2 runs of two lengths and a UR5 chain run, on
+    threads at once (the runs outnumber the threads), each equal to its own simulate()."""
+    scs = [load_scenario("paper-etc", {"duration": 0.4}),
+           load_scenario("paper-etcom", {"duration": 0.25, "network.protocol": "rr"}),
+           load_scenario("ur5-etc", {"duration": 0.1}),
+           load_scenario("paper-etc", {"duration": 0.3, "seed": 5})]
+    batched = run_batch(scs, threads=2)
+    for sc, rb in zip(scs, batched, strict=True):
+        r1 = simulate(sc)
+        np.testing.assert_array_equal(rb.final_state, r1.final_state)
+        np.testing.assert_array_equal(rb.q, r1.q)
+        assert rb.summary["control_updates"] == r1.summary["control_updates"]
+        assert rb.summary["batch_size"] == 4 and rb.summary["duration"] == sc.duration
+    with pytest.raises(ValueError, match="2 Q for 4 scenarios"):
+        run_batch(scs, [None, None])
 
 
 def test_batch_keeps_a_diverging_run_separate():

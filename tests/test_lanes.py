@@ -15,6 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from smms.laws.control import CTL_HELD
 from smms.scenario import load_scenario
 from smms.sim import engine as E
 from smms.sim import lanes as La
@@ -144,24 +145,69 @@ def test_thread_chunks_threshold():
         numba.set_num_threads(old)
 
 
+#: x86 floating-point arithmetic on doubles: packed (``…pd``, SIMD) and scalar (``…sd``)
+_X86_ARITH = r"v?(?:add|sub|mul|div|fn?m(?:add|sub)\d*)"
+
+
+def _cached_machine_code(disp) -> list[str]:
+    """The disassembly (``objdump -d``) of every compiled version of ``disp`` in Numba's
+    cache file: the machine code this process loaded and runs. Empty when there is no
+    cache file or no ``objdump``."""
+    import shutil
+    import struct
+    import subprocess
+    import tempfile
+    from pathlib import Path
+
+    cache_file = getattr(getattr(disp, "_cache", None), "_cache_file", None)
+    if cache_file is None or shutil.which("objdump") is None:
+        return []
+    out = []
+    for data_name in cache_file._load_index().values():  # the current source's entries
+        raw = (Path(cache_file._cache_path) / data_name).read_bytes()
+        at = raw.find(b"\x7fELF")  # the pickled object file (ELF64)
+        if at < 0:
+            continue
+        (shoff,) = struct.unpack_from("<Q", raw, at + 0x28)
+        shentsize, shnum = struct.unpack_from("<HH", raw, at + 0x3A)
+        with tempfile.NamedTemporaryFile(suffix=".o") as obj:
+            obj.write(raw[at:at + shoff + shentsize * shnum])
+            obj.flush()
+            out.append(subprocess.run(["objdump", "-d", "--no-show-raw-insn", obj.name],
+                                      capture_output=True, text=True, check=True).stdout)
+    return out
+
+
 @pytest.mark.parametrize("lanes", [La.LANES_SMALL, La.LANES])
 def test_lane_kernel_is_vectorized(lanes):
     """The engine's speed rests on LLVM turning the lane loop into SIMD code. Guard against a
     change that silently falls back to scalar code (an index Numba cannot prove non-negative,
-    a refcount or exception branch inside the loop): compile the kernel afresh and look for
-    vector arithmetic in its LLVM IR (the cached kernel carries no IR)."""
+    a refcount or exception branch inside the loop): look for packed double arithmetic in the
+    kernel's machine code, read from Numba's cache file (the code that runs; x86 with
+    objdump), else compile the kernel afresh and look in its LLVM IR."""
     from numba import njit
 
     if "_nrt" not in La._KERNEL:
         pytest.skip("this Numba has no '_nrt' option: the kernels run refcounted (scalar)")
-    opts = {k: v for k, v in La._KERNEL.items() if k != "cache"}
-    py = (La.step_lanes4 if lanes == La.LANES_SMALL else La.step_lanes8).py_func
-    kern = njit(**opts)(py)
+    disp = La.step_lanes4 if lanes == La.LANES_SMALL else La.step_lanes8
     sc = load_scenario("paper-etc", {"duration": 0.01})
     st_ = build_state(sc, lanes=lanes)
     e = tuple(float(v) for v in st_.stage[0])
-    kern(st_.ag, int(st_.icfg[E.I_NBLOCKS]), e, e, e, (0.0,) * 4, (0.1, 0.2, 0.3, 0.4),
-         sc.dt, 9.81, False)
+    args = (st_.ag, int(st_.icfg[E.I_NBLOCKS]), e, e, e, (0.0,) * 4, (0.1, 0.2, 0.3, 0.4),
+            sc.dt, 9.81, False, False, CTL_HELD)  # the types of run_chunk's call
+    disp(*args)  # loaded from the cache (warmed by the session), or compiled into it
+    codes = _cached_machine_code(disp)
+    for asm in codes:
+        ops = re.findall(r"^\s+[0-9a-f]+:\s+(\S+)", asm, re.M)
+        packed = sum(bool(re.fullmatch(_X86_ARITH + "pd", o)) for o in ops)
+        scalar = sum(bool(re.fullmatch(_X86_ARITH + "sd", o)) for o in ops)
+        assert packed > 100 and scalar * 10 < packed, (
+            f"lane kernel not vectorized: {packed} packed, {scalar} scalar double operations")
+    if codes:
+        return
+    opts = {k: v for k, v in La._KERNEL.items() if k != "cache"}
+    kern = njit(**opts)(disp.py_func)
+    kern(*args)
     ir = "".join(kern.inspect_llvm().values())
     widths = [int(w) for w in re.findall(r"fmul <(\d+) x double>", ir)]
     assert len(widths) > 100 and min(widths) >= 2, (

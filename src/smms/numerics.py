@@ -25,7 +25,10 @@ from numba.core.cpu import CPUTargetOptions
 #: Without it every read of an array out of a named tuple (the engines' Network, Books, the
 #: chain kernels' Work) is an atomic incref/decref pair, which doubled the planar2 loop's
 #: cost per step and stops LLVM from vectorizing the lane loops.
-NO_REFCOUNT = {"cache": True, **({"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {})}
+#: ``nogil``: the engines' entry points release the GIL, so that :mod:`smms.batch` runs many
+#: runs on threads through the very kernels (and cache files) of a single run.
+NO_REFCOUNT = {"cache": True, "nogil": True,
+               **({"_nrt": False} if hasattr(CPUTargetOptions, "_nrt") else {})}
 
 _TWO_OVER_PI = 6.36619772367581382433e-01
 _PIO2_1 = 1.57079632673412561417e00  # first 33 bits of π/2
