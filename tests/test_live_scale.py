@@ -61,10 +61,13 @@ def _run_through(live: LiveRun):
 
 
 @pytest.mark.parametrize("preset,over,k,names", [
-    # groups (1, 2) and a single slave 3: batched and per-slave reports in one run
-    ("paper-etc", {"duration": 0.3}, 2, {"slave1-2", "slave3"}),
-    # N = 5 in groups of 3: (1, 2, 3), (4, 5)
-    ("e7-many-slaves", {"duration": 0.3, "plant.slave.count": 5}, 3, {"slave1-3", "slave4-5"}),
+    # groups (1, 2) and a single slave 3: batched and per-slave reports in one run; the held
+    # model term (the logged τ is −Yθ̂ − κ r)
+    ("paper-etc", {"duration": 0.3, "trigger.hold": "model"}, 2, {"slave1-2", "slave3"}),
+    # N = 5 in groups of 3: (1, 2, 3), (4, 5); periodic, the P+d baseline (q sent, not x)
+    ("e7-many-slaves", {"duration": 0.3, "plant.slave.count": 5, "scheme": "periodic",
+                        "controller.kind": "pd"}, 3,
+     {"slave1-3", "slave4-5"}),
     # every step a batch with the fired flags of each slave (the comm triggers decide)
     ("paper-etcom", {"duration": 0.3, "trigger.c_s": 0.001, "network.heartbeat": False}, 3,
      {"slave1-3"}),

@@ -40,6 +40,7 @@ from typing import Any
 import numpy as np
 from numba import njit
 
+from smms.laws.control import CTL_HELD_MODEL, CTL_PD
 from smms.laws.triggers import control_trigger, family_event
 from smms.live.messages import MAX_N, Kind, SessionKey, batch_x
 from smms.live.node import Diverged, NodeSpec
@@ -180,24 +181,33 @@ class GroupKernels:
         return self.kern.st.ags.S[self.agents]
 
     def rows(self) -> np.ndarray:
-        """(K, ns + n): the state then the held torque τ — a log row per agent (the order of
-        :data:`smms.live.robot_nodes.STATE_FIELDS`)."""
+        """(K, ns + n): the state then the torque τ — a log row per agent (the order of
+        :data:`smms.live.robot_nodes.STATE_FIELDS`; τ as
+        :meth:`smms.sim.agents.AgentKernels.tau` gives it, agent by agent under
+        ``trigger.hold = "model"``)."""
         k = self.kern
         if k.closed_form:
             out = np.empty((self.K, self.ns + self.n))
             _gather(k.st.ag, k.lg, self.agents, La.R_S, self.ns, out, 0)
             _gather(k.st.ag, k.lg, self.agents, La.R_TAU, self.n, out, self.ns)
-            return out
-        return np.concatenate([k.st.ags.S[self.agents], k.st.ags.tau[self.agents]], axis=1)
+        else:
+            out = np.concatenate([k.st.ags.S[self.agents], k.st.ags.tau[self.agents]], axis=1)
+        if k.ctl == CTL_HELD_MODEL:
+            for a, i in enumerate(self.agents):
+                out[a, self.ns:] = k.tau(int(i))
+        return out
 
-    def x(self) -> np.ndarray:
-        """(K, n): the virtual systems x_si (a new array)."""
+    def sent(self) -> np.ndarray:
+        """(K, n): what the agents transmit (a new array) — the virtual systems x_si, or the
+        positions q_si under ``controller.kind = "pd"``
+        (:meth:`smms.sim.agents.AgentKernels.sent_value`)."""
         k, n = self.kern, self.n
+        c0 = 0 if k.ctl == CTL_PD else 2 * n
         if k.closed_form:
             out = np.empty((self.K, n))
-            _gather(k.st.ag, k.lg, self.agents, La.R_S + 2 * n, n, out, 0)
+            _gather(k.st.ag, k.lg, self.agents, La.R_S + c0, n, out, 0)
             return out
-        return k.st.ags.S[self.agents, 2 * n:3 * n]
+        return k.st.ags.S[self.agents, c0:c0 + n]
 
     def step_end(self, logging: bool) -> str | None:
         """The step-end outputs and the divergence screen of every agent
@@ -241,7 +251,7 @@ class GroupKernels:
         """Load (or compile) the group kernels on a throwaway copy's arrays."""
         self.states()
         self.rows()
-        self.x()
+        self.sent()
         self.step_end(True)
         self.control_events(self.kern.dt)
         self.take_all()
@@ -291,7 +301,7 @@ class SlaveGroupNode(SlaveNode):
 
     # ------------------------------------------------------------------ reports
     def _report_batch(self, step: int, fired: np.ndarray | None) -> int:
-        xs = self.group.x()
+        xs = self.group.sent()
         self.ghist[step] = xs
         if len(self.ghist) > 4096:
             for s in sorted(self.ghist)[:2048]:
@@ -379,7 +389,7 @@ class SlaveGroupNode(SlaveNode):
             if m.kind == Kind.PICK and m.step > self.last_instant:
                 self.last_instant = int(m.step)
                 xs = self.ghist.get(self.last_instant)
-                self.gref = xs if xs is not None else self.group.x()
+                self.gref = xs if xs is not None else self.group.sent()
         for m in self.take_inbox():
             if m.kind == Kind.MASTER and m.step >= self.held_m and m.x.shape == (self.n,):
                 self.held_m = int(m.step)
