@@ -11,3 +11,8 @@ class ScenarioError(ValueError):
         self.key = key
         self.reason = reason
         super().__init__(f"scenario key '{key}': {reason}")
+
+    def __reduce__(self):
+        # picklable with its two arguments: an experiment job's ScenarioError in a worker
+        # process otherwise fails to unpickle in the parent and breaks the whole process pool
+        return (type(self), (self.key, self.reason))
