@@ -1,10 +1,10 @@
 """Test-session setup: compile (or load) the compiled kernels once before any test runs.
 
 Under pytest-xdist (``make test`` runs ``-n 2 --dist loadgroup``) the controller compiles
-every kernel family at session start, before the workers exist, one process per family at once
+every kernel family at session start, before the workers exist, in two processes at once
 (Numba writes each cache file atomically); the workers then load Numba's on-disk cache instead
-of compiling the same kernels twice each. Without xdist the warm-up runs in the one test
-process.
+of compiling the same kernels twice each. Without xdist (one file, one test) nothing is warmed:
+a test compiles what it calls.
 """
 
 from __future__ import annotations
@@ -88,13 +88,17 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    if os.environ.get("PYTEST_XDIST_WORKER") is None:  # the controller, or a plain run
-        _warm_kernels(parallel=session.config.getoption("numprocesses", None) is not None)
+    # the xdist controller compiles every family once, before its workers start; a plain
+    # run (one file, one test) compiles only what its tests call, when they call it
+    if os.environ.get("PYTEST_XDIST_WORKER") is None and \
+            session.config.getoption("numprocesses", None):
+        _warm_kernels(parallel=True)
 
 
 @pytest.fixture(scope="session", autouse=True)
 def _compiled_engine():
-    # load what was compiled (in this process, or by the controller's warm-up processes), so
-    # that the first test's time is its own
-    _warm_kernels(parallel=False)
+    # an xdist worker loads what the controller's warm-up processes compiled, so that the
+    # first test's time is its own
+    if os.environ.get("PYTEST_XDIST_WORKER") is not None:
+        _warm_kernels(parallel=False)
     yield

@@ -265,9 +265,9 @@ def test_schema_key_sets_equal_the_validators(schema, monkeypatch):
         seen.setdefault(_norm(key), set()).update(allowed)
         return real(key, table, allowed)
 
-    from smms.scenario import sections
+    from smms.scenario import plant, sections
 
-    for module in (S, sections):  # from_dict and the section parsers
+    for module in (S, sections, plant):  # from_dict and the section parsers
         monkeypatch.setattr(module, "_check_keys", record)
     for raw in _coverage_scenarios():
         S.from_dict(raw, base_dir=PRESETS[0].parent)

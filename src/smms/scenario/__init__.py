@@ -38,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from smms.errors import ScenarioError
 from smms.laws.network import DelayModel
 from smms.scenario.sections import (  # noqa: F401 - the schema tables are re-exported
     _ARM_KEYS_EXTRA,
@@ -53,7 +54,6 @@ from smms.scenario.sections import (  # noqa: F401 - the schema tables are re-ex
     DEFAULT_PRESET,
     MAX_STEPS,
     SCHEMES,
-    ScenarioError,
     _check_keys,
     _check_trigger_families,
     _choice,
@@ -189,19 +189,9 @@ def _toml_safe(obj):
     return obj
 
 
-def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
-    """Validate ``raw`` (a parsed TOML document) and build a :class:`Scenario`.
-
-    Raises
-    ------
-    ScenarioError
-        Naming the dotted key and the reason, for every class of bad input.
-    """
-    raw = copy.deepcopy(raw)
-    if not isinstance(raw, dict):
-        _fail("", "a scenario must be a table")
-    allowed = set(_TOP) | set(_SECTIONS)
-    _check_keys("", raw, allowed)
+def _parse_top(raw: dict) -> tuple[dict[str, Any], str, int, int]:
+    """The top-level keys (name, description, scheme, duration, dt, log_dt, seed), resolved:
+    (the resolved table, the scheme, the number of steps, the log period in steps)."""
     d: dict[str, Any] = {}
     for k, default in _TOP.items():
         d[k] = raw.get(k, default)
@@ -221,6 +211,24 @@ def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -
     if abs(n_steps * dt - duration) > 1e-9 * max(1.0, duration):
         _fail("duration", f"must be a whole multiple of dt = {dt:g} (got {duration:g})")
     d.update(duration=duration, dt=dt, log_dt=log_dt, seed=seed)
+    return d, scheme, n_steps, log_every
+
+
+def from_dict(raw: dict, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
+    """Validate ``raw`` (a parsed TOML document) and build a :class:`Scenario`.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the dotted key and the reason, for every class of bad input.
+    """
+    raw = copy.deepcopy(raw)
+    if not isinstance(raw, dict):
+        _fail("", "a scenario must be a table")
+    allowed = set(_TOP) | set(_SECTIONS)
+    _check_keys("", raw, allowed)
+    d, scheme, n_steps, log_every = _parse_top(raw)
+    duration, dt, seed = d["duration"], d["dt"], d["seed"]
 
     sec = {}
     for s, schema in _SECTIONS.items():
