@@ -77,9 +77,20 @@ def _run_through(live: LiveRun):
 def test_lockstep_groups_equal_smms_run(tmp_path, preset, over, k, names):
     sets = [f"{a}={json.dumps(v)}" for a, v in over.items()]
     live = LiveRun(preset, sets, lockstep=True, nodes_dir=tmp_path / "nodes",
-                   timeout=TIMEOUT, slaves_per_process=k, record=False, run=f"grp{k}{preset}")
+                   timeout=TIMEOUT, slaves_per_process=k, record=k == 2,
+                   run=f"grp{k}{preset}")
     res = _run_through(live)
     _same_as_run(res, preset, over)
+    if k == 2:  # recordings per slave; the group's batches in its first slave's
+        from smms.live.recording import read_counts
+
+        nd = tmp_path / "nodes"
+        firsts = {int(n.removeprefix("slave").split("-")[0]) for n in names}
+        for i in range(1, load_scenario(preset, sets).N + 1):
+            c = read_counts(nd / f"slave{i}.mcap")
+            assert c[f"/slave{i}/state"] == len(res.t), i
+            assert c[f"/slave{i}/events"] == res.summary["control_updates"][i], i
+            assert (c.get(f"/slave{i}/tx", 0) > 0) == (i in firsts), i
     nodes = res.summary["live"]["nodes"]
     assert {n for n in nodes if n.startswith("slave")} == names
     assert res.summary["live"]["rejected"] == {}
@@ -132,7 +143,7 @@ def test_realtime_group_lost_marks_its_slaves(tmp_path):
     entry per slave), the other group goes on; the run is degraded, never ok or failed."""
     live = LiveRun("e7-many-slaves", ["duration=3.0", "plant.slave.count=4"],
                    nodes_dir=tmp_path / "nodes", timeout=TIMEOUT, slaves_per_process=2,
-                   record=False, run="grplost")
+                   run="grplost")
     try:
         live.start()
         t = threading_run(live)
@@ -156,6 +167,11 @@ def test_realtime_group_lost_marks_its_slaves(tmp_path):
     seen = np.isfinite(res.q[:, 3:5, 0])
     assert seen[:20].all() and not seen[-20:].any()  # rows from t = 0, none at the end
     assert np.isfinite(res.q[:, 1:3, 0]).all()  # the other group: every row
+    from smms.live.recording import read_counts
+
+    rows = len(json.loads((tmp_path / "nodes" / "slave1-2.json").read_text())["log_steps"])
+    for i in (1, 2):  # the writer thread's state records, drained at the end
+        assert read_counts(tmp_path / "nodes" / f"slave{i}.mcap")[f"/slave{i}/state"] == rows
     lost = [h for h in s["health"] if h["kind"] == "node_lost"]
     assert [h["node"] for h in lost] == ["slave3-4"] and lost[0]["slaves"] == [3, 4]
     absent = {h["node"] for h in s["health"] if h["kind"] == "slave_absent"}

@@ -18,7 +18,8 @@ only how the per-step work is done, never what it computes:
   process (it always was);
 * the log rows are one (K, ·) array per log step, journaled in binary at each checkpoint
   (:func:`smms.live.journal.append_binary`); the per-slave lists of the report are made from
-  them once, at the end.
+  them once, at the end; in real time the per-slave state records (MCAP, the ROS 2 bridge)
+  are written from a writer thread every 50 ms, not from the loop.
 
 Per slave as before: the state, torque, trigger state (η, last event), control times and
 updates, and the recordings (``slave<i>.mcap``, one per slave; the group's batch messages are
@@ -34,6 +35,7 @@ sensor model or an external plant (MuJoCo) takes the per-agent step-end path too
 from __future__ import annotations
 
 import math
+import threading
 from contextlib import contextmanager
 from typing import Any
 
@@ -286,6 +288,9 @@ class SlaveGroupNode(SlaveNode):
         self.glog: list[np.ndarray] = []  # one (K, ns + n) array per log step
         self._log_done = 0  # glog entries already turned into the report's lists
         self._bin_done = 0  # glog entries already in the binary journal
+        self._pending_states: list[tuple[int, np.ndarray]] = []  # for the writer thread
+        self._writer_stop = threading.Event()
+        self._writer_thread: threading.Thread | None = None
         self._rec = self.agent_rec[self.first]
 
     def publisher(self, key: str, fanout: int):
@@ -295,7 +300,12 @@ class SlaveGroupNode(SlaveNode):
         super().publisher(key, fanout)
 
     def _run_realtime(self) -> None:
-        """Real time with a short GIL switch interval (:func:`short_switch`)."""
+        """Real time with a short GIL switch interval (:func:`short_switch`) and the state
+        records written by a writer thread (:meth:`_writer`)."""
+        if self.ros_states is not None or any(r is not None for r in self.agent_rec.values()):
+            self._writer_thread = threading.Thread(target=self._writer, name="state records",
+                                                   daemon=True)
+            self._writer_thread.start()
         with short_switch():
             super()._run_realtime()
 
@@ -350,7 +360,9 @@ class SlaveGroupNode(SlaveNode):
             self.group.take_all()
 
     def log(self, step: int) -> None:
-        """The group's log row block at a log step (every ``log_every`` steps, t = 0 too)."""
+        """The group's log row block at a log step (every ``log_every`` steps, t = 0 too);
+        its per-slave state records (MCAP, ROS 2 bridge) are written by :meth:`_write_states`
+        — in real time from a writer thread, off the loop (:meth:`_writer`)."""
         if step % self.sc.log_every:
             return
         self.log_steps.append(step)
@@ -360,6 +372,12 @@ class SlaveGroupNode(SlaveNode):
         self.glog.append(rows)
         if self.ros_states is None and all(r is None for r in self.agent_rec.values()):
             return
+        if self._writer_thread is not None:
+            self._pending_states.append((step, rows))  # list.append: atomic
+        else:
+            self._write_states(step, rows)
+
+    def _write_states(self, step: int, rows: np.ndarray) -> None:
         n, p = self.n, self.sc.p
         cuts = np.cumsum([n, n, n, n, p])
         states = {}
@@ -371,6 +389,27 @@ class SlaveGroupNode(SlaveNode):
                 r.state(step * self.dt, d)
         if self.ros_states is not None:
             self.ros_states.publish(step, states, None if self.spec.lockstep else self.t0)
+
+    def _drain_states(self) -> None:
+        m = len(self._pending_states)
+        todo, self._pending_states[:m] = self._pending_states[:m], []
+        for step, rows in todo:
+            self._write_states(step, rows)
+
+    def _writer(self) -> None:
+        """Real time: the state records every 50 ms from this thread (50 slaves' records at
+        every log step cost ≈ 1–2 ms of Python, which in the loop thread was a miss)."""
+        while not self._writer_stop.wait(0.05):
+            self._drain_states()
+
+    def finish(self) -> None:
+        """The writer thread stopped and drained, then the base's finish (recordings closed,
+        the report written)."""
+        if self._writer_thread is not None:
+            self._writer_stop.set()
+            self._writer_thread.join(5.0)
+            self._drain_states()
+        super().finish()
 
     def compute(self, n: int) -> int:
         self.check_watchdog()
