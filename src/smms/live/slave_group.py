@@ -22,8 +22,9 @@ only how the per-step work is done, never what it computes:
   are written from a writer thread every 50 ms, not from the loop.
 
 Per slave as before: the state, torque, trigger state (η, last event), control times and
-updates, and the recordings (``slave<i>.mcap``, one per slave; the group's batch messages are
-recorded as ``tx`` in the recording of its first slave only). The gateway still sees every
+updates, and the recordings (``slave<i>.mcap``, one per slave, with its state and control
+events; the group's batch messages (``tx``) and the messages it receives (``rx``) are
+recorded once, in the recording of its first slave). The gateway still sees every
 slave by its own index (absence, rejoin, picks). A group process that dies takes its K slaves
 with it: its ``node_lost`` entry lists them (``slaves``).
 
@@ -293,6 +294,11 @@ class SlaveGroupNode(SlaveNode):
         self._writer_thread: threading.Thread | None = None
         self._rec = self.agent_rec[self.first]
 
+    def subscribe(self, key: str, handler, recs=()) -> None:
+        """The group's received messages are recorded once, in its first slave's recording
+        (not K times)."""
+        super().subscribe(key, handler, recs=tuple(recs)[:1])
+
     def publisher(self, key: str, fanout: int):
         """Only the group's batch key (its first slave's) is published."""
         if key.startswith(f"{self.keys.root}/s/") and key != self.keys.slave_x(self.agents[0]):
@@ -354,7 +360,11 @@ class SlaveGroupNode(SlaveNode):
                 self.updates[k] += 1
                 self.control_t[k].append(t1)
                 r = self.agent_rec[k]
-                if r is not None:
+                if r is None:
+                    continue
+                if self._writer_thread is not None:  # recorded by the writer thread
+                    self._pending_states.append((-1, (t1, k)))
+                else:
                     r.event(t1, "control", agent=k)
         elif self.sc.scheme == "periodic":
             self.group.take_all()
@@ -394,7 +404,10 @@ class SlaveGroupNode(SlaveNode):
         m = len(self._pending_states)
         todo, self._pending_states[:m] = self._pending_states[:m], []
         for step, rows in todo:
-            self._write_states(step, rows)
+            if step < 0:  # a control event (t, k)
+                self.agent_rec[rows[1]].event(rows[0], "control", agent=rows[1])
+            else:
+                self._write_states(step, rows)
 
     def _writer(self) -> None:
         """Real time: the state records every 50 ms from this thread (50 slaves' records at
