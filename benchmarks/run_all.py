@@ -251,7 +251,8 @@ def main(argv: list[str] | None = None) -> int:
     out()
     nb = 32 if quick else 256
     r = _subprocess_json(_BATCH.format(n=nb), threads=2)
-    out(f"`smms.batch.run_many` (batches of 64 runs in one parallel compiled call, 2 threads): "
+    out("`smms.batch.run_many` (each run on one of 2 threads, through the single run's "
+        f"compiled kernels): "
         f"{r['runs']} runs (etc, N = 3, 2 s each) in {r['wall_s']:.2f} s → "
         f"{r['runs'] / r['wall_s']:.0f} runs/s, "
         f"{r['runs'] * 4 * r['steps'] / r['wall_s']:.3g} robot-steps/s.")

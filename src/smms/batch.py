@@ -13,7 +13,6 @@ input order.
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 
@@ -27,12 +26,11 @@ from smms.simulate import run_state, warm_up
 
 
 def batch_threads(n_runs: int) -> int:
-    """Threads for ``n_runs`` runs: one per run up to the cores this process may use."""
-    try:
-        cores = len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        cores = os.cpu_count() or 1
-    return max(1, min(n_runs, cores))
+    """Threads for ``n_runs`` runs: one per run, up to Numba's thread count (the cores, or
+    ``NUMBA_NUM_THREADS``)."""
+    import numba
+
+    return max(1, min(n_runs, numba.get_num_threads()))
 
 
 def run_batch(scenarios: Sequence[Scenario], Q: Sequence[np.ndarray | None] | None = None,

@@ -339,12 +339,13 @@ def _lane(ag, j, L, e0, e1, e2, opk, tgt, dt, g, continuous, friction, ctl,  # n
 
 # The block loops start at 0 so that LLVM knows every index is non-negative (Numba's
 # negative-index wraparound then folds away and the lane accesses stay contiguous).
-# Each loop is compiled in three copies with compile-time flags (literal arguments of the
-# inlined _lane): the paper's controllers (held τ / continuous) on the ideal plant, the same
-# with friction, and the variants (``trigger.hold = "model"``, ``controller.kind = "pd"``,
-# mode ``ctl`` at run time). One loop with the mode at run time cost +21 % per step on
-# paper-etc (LLVM no longer unswitches it); the copies keep the paper's loop the one
-# compiled before the variants existed.
+# Each loop is compiled in two copies: the paper's controllers (held τ / continuous) on the
+# ideal plant with compile-time flags (literal arguments of the inlined _lane), and one loop
+# with friction and the controller mode at run time (``trigger.hold = "model"``,
+# ``controller.kind = "pd"``, a plant with friction). One loop with the mode at run time cost
+# +21 % per step on paper-etc (LLVM no longer unswitches it), so the paper's loop keeps its
+# own copy; a third copy (friction apart from the variants) cost ~1/3 more compile time of
+# the planar2 engine (its largest part: Numba's inlining of _lane, ~15-30 CPU-s a copy).
 @njit(**_KERNEL)
 def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False,
                 ctl=CTL_HELD):
@@ -357,17 +358,12 @@ def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=Fals
     (:func:`smms.laws.control.controller_mode`): ``CTL_HELD_MODEL`` (the held model term) and
     ``CTL_PD`` (the P+d baseline) run in their own loop and override ``continuous``.
     """
-    if ctl == CTL_HELD_MODEL or ctl == CTL_PD:
+    if friction or ctl == CTL_HELD_MODEL or ctl == CTL_PD:
+        variant = ctl == CTL_HELD_MODEL or ctl == CTL_PD
         for b in range(nblk):
             for k in range(LANES_SMALL):
                 _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt,
-                      g, False, friction, ctl, True)
-        return
-    if friction:
-        for b in range(nblk):
-            for k in range(LANES_SMALL):
-                _lane(ag, b * (NR * LANES_SMALL) + k, LANES_SMALL, e0, e1, e2, opk, tgt, dt,
-                      g, continuous, True, CTL_HELD, False)
+                      g, continuous, friction, ctl, variant)
         return
     for b in range(nblk):
         for k in range(LANES_SMALL):
@@ -379,17 +375,12 @@ def step_lanes4(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=Fals
 def step_lanes8(ag, nblk, e0, e1, e2, opk, tgt, dt, g, continuous, friction=False,
                 ctl=CTL_HELD):
     """As :func:`step_lanes4`, 8 lanes per block."""
-    if ctl == CTL_HELD_MODEL or ctl == CTL_PD:
+    if friction or ctl == CTL_HELD_MODEL or ctl == CTL_PD:
+        variant = ctl == CTL_HELD_MODEL or ctl == CTL_PD
         for b in range(nblk):
             for k in range(LANES):
-                _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g, False,
-                      friction, ctl, True)
-        return
-    if friction:
-        for b in range(nblk):
-            for k in range(LANES):
-                _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g,
-                      continuous, True, CTL_HELD, False)
+                _lane(ag, b * (NR * LANES) + k, LANES, e0, e1, e2, opk, tgt, dt, g, continuous,
+                      friction, ctl, variant)
         return
     for b in range(nblk):
         for k in range(LANES):
