@@ -37,7 +37,7 @@ $(CHROMIUM):
 # experiment report, are built once) and the live modules share one group, so that one live
 # run at a time meets its deadlines (tests/conftest.py); prints how long it took
 test: $(VENV)/.stamp-test | $(CHROMIUM)
-	@start=$$(date +%s); $(PY) -m pytest -rs -q -n $(TEST_WORKERS) --dist loadgroup; rc=$$?; \
+	@start=$$(date +%s); $(PY) -m pytest -rsx -q -n $(TEST_WORKERS) --dist loadgroup; rc=$$?; \
 	  echo "make test: pytest took $$(( $$(date +%s) - start )) s (exit $$rc)"; exit $$rc
 
 # refresh the README's screenshots: the browser tests write them to build/screenshots/

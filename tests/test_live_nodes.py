@@ -297,10 +297,10 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
         lv["links"]["backward"]["duplicated"]
 
 
-@pytest.mark.xfail(strict=False, reason=(
+@pytest.mark.xfail(strict=False, run=os.environ.get("SMMS_RUN_KNOWN_FAILURES") == "1", reason=(
     "a restarted Zenoh peer often links to only 1 of the running mesh's 6 endpoints on this "
-    "machine (seen since d971e38, before this session's changes): an open transport bug, see "
-    "the closing notes of issue 18"))
+    "machine (seen since d971e38): an open transport bug, see the closing notes of issue 18; "
+    "it spent ~2 min failing on every run, so it runs only with SMMS_RUN_KNOWN_FAILURES=1"))
 def test_kill_and_restart_a_slave(tmp_path):
     """Kill slave 2 mid-run: the master and the other slaves keep running, the gateway marks
     it absent, TOD skips it; a restarted slave 2 rejoins."""
