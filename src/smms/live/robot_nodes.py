@@ -428,17 +428,33 @@ class SlaveNode(_RobotNode):
         for k in self.agents:
             self._report_x(k, n, False)
 
+    def safe_hold_step(self, n: int) -> int | None:
+        """One step in safe hold: inputs and picks dropped, the hold step logged. Returns the
+        new step when x_si = q_hold is due to be reported (every step under etcom, else at
+        the send instants), else ``None``."""
+        self.take_inbox()
+        with self.lock:
+            self.picks_seen = []
+        n1 = self.hold_step(n)
+        self.log(n1)
+        if self.sc.scheme != "etcom" and n1 % self.sc.h_steps:
+            return None
+        return n1
+
+    def take_master(self) -> None:
+        """Hold the newest master value received (a stale or malformed one is ignored) and
+        hand it to the kernels."""
+        for m in self.take_inbox():
+            if m.kind == Kind.MASTER and m.step >= self.held_m and m.x.shape == (self.n,):
+                self.held_m = int(m.step)
+                self.recv_m = m.x
+        self.kern.set_received(master=self.recv_m)
+
     def compute(self, n: int) -> int:
         self.check_watchdog()
-        if self.hold_q is not None:  # safe hold: inputs ignored, x_si = q_hold reported
-            self.take_inbox()
-            with self.lock:
-                self.picks_seen = []
-            n1 = self.hold_step(n)
-            self.log(n1)
-            if self.sc.scheme != "etcom" and n1 % self.sc.h_steps:
-                return 0
-            return sum(self._report_x(k, n1, False) for k in self.agents)
+        if self.hold_q is not None:
+            n1 = self.safe_hold_step(n)
+            return 0 if n1 is None else sum(self._report_x(k, n1, False) for k in self.agents)
         with self.lock:
             picks, self.picks_seen = self.picks_seen, []
         for m in picks:  # a slave-side instant: x̄_si := x_si at that instant (every slave)
@@ -447,11 +463,7 @@ class SlaveNode(_RobotNode):
                 for k in self.agents:
                     x = self.hist[k].get(self.last_instant)
                     self.ref[k] = x if x is not None else self.kern.x(k)
-        for m in self.take_inbox():
-            if m.kind == Kind.MASTER and m.step >= self.held_m and m.x.shape == (self.n,):
-                self.held_m = int(m.step)
-                self.recv_m = m.x
-        self.kern.set_received(master=self.recv_m)
+        self.take_master()
         n1 = self.advance(n)
         t1 = n1 * self.dt
         sent = 0

@@ -426,15 +426,9 @@ class SlaveGroupNode(SlaveNode):
 
     def compute(self, n: int) -> int:
         self.check_watchdog()
-        if self.hold_q is not None:  # safe hold: inputs ignored, x_si = q_hold reported
-            self.take_inbox()
-            with self.lock:
-                self.picks_seen = []
-            n1 = self.hold_step(n)
-            self.log(n1)
-            if self.sc.scheme != "etcom" and n1 % self.sc.h_steps:
-                return 0
-            return self._report_batch(n1, None)
+        if self.hold_q is not None:
+            n1 = self.safe_hold_step(n)
+            return 0 if n1 is None else self._report_batch(n1, None)
         with self.lock:
             picks, self.picks_seen = self.picks_seen, []
         for m in picks:  # a slave-side instant: x̄_si := x_si at that instant (every slave)
@@ -442,11 +436,7 @@ class SlaveGroupNode(SlaveNode):
                 self.last_instant = int(m.step)
                 xs = self.ghist.get(self.last_instant)
                 self.gref = xs if xs is not None else self.group.sent()
-        for m in self.take_inbox():
-            if m.kind == Kind.MASTER and m.step >= self.held_m and m.x.shape == (self.n,):
-                self.held_m = int(m.step)
-                self.recv_m = m.x
-        self.kern.set_received(master=self.recv_m)
+        self.take_master()
         n1 = self.advance(n)
         sent = 0
         etcom = self.sc.scheme == "etcom"
