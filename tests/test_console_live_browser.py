@@ -82,7 +82,9 @@ def test_console_drives_a_real_live_run(tmp_path):
     from smms.live.run import LiveRun
 
     t_test = time.monotonic()
-    live = LiveRun("paper-etc", ["duration=15"], nodes_dir=tmp_path / "nodes", record=False,
+    # long enough for every stage under CI load (a 15 s run once ended before the loss stage
+    # was reached); the test interrupts the run when its checks are done
+    live = LiveRun("paper-etc", ["duration=90"], nodes_dir=tmp_path / "nodes", record=False,
                    timeout=TIMEOUT)
     sc = live.sc
     with live:
@@ -166,8 +168,10 @@ def _drive(page, srv, sc, clock, tmp_path) -> None:
     page.fill("#ctl-loss", "1")
     _poll(lambda: page.inner_text("#ctl-log"), lambda t: "sent network" in t, 10.0,
           "the page's answer to the loss slider")
+    t_loss = _run_time(page)
+    assert t_loss < sc.duration - 25.0, f"the run is at t = {t_loss} s: too late to see losses"
     lost = _poll(lambda: _lost_forward(page), lambda v: v >= lost0 + 20, 20.0,
-                 f"forward packets counted lost (from {lost0})")
+                 f"forward packets counted lost (from {lost0}; run time then {t_loss} s)")
     print(f"lost_forward on the page {lost0} → {lost}")
     page.screenshot(path=str(tmp_path / "console-live.png"), full_page=True)
     DOC_IMG.parent.mkdir(parents=True, exist_ok=True)
