@@ -1,5 +1,5 @@
-r"""Reading a session key file safely (docs/live.md, "Keys"): what :func:`smms.live.messages
-.load_key` reads before it parses the hex.
+r"""Session keys (docs/live.md, "Keys"): the HMAC key object (:class:`SessionKey`), a fresh
+key, writing a key file (mode 0600) and reading one safely (:func:`load_key`).
 
 A key file must be a regular file (no FIFO, device, directory: opened non-blocking and checked
 on the open descriptor, so ``/dev/zero`` or a FIFO cannot hang or flood the reader), at most
@@ -10,10 +10,16 @@ caller allows it (``--insecure-key``), and then a warning names the file and its
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import os
+import secrets
 import stat
 import sys
 from pathlib import Path
+
+KEY_ENV = "SMMS_KEY"
+MIN_KEY_BYTES = 16
 
 MAX_KEY_FILE = 512  # bytes: a 32-byte key is 65 bytes of hex and a newline
 
@@ -69,3 +75,94 @@ def read_key_text(path: str | Path, *, insecure: bool = False) -> str:
     if len(tokens) != 1:
         raise ValueError(f"{where}: holds {len(tokens)} keys, need exactly one hex key")
     return tokens[0]
+
+
+class SessionKey:
+    """An HMAC session key whose bytes are never shown by ``repr``/``str``.
+
+    Parameters
+    ----------
+    raw : bytes
+        At least :data:`MIN_KEY_BYTES` bytes.
+    """
+
+    __slots__ = ("_raw", "_mac")
+
+    def __init__(self, raw: bytes) -> None:
+        if not isinstance(raw, bytes | bytearray) or len(raw) < MIN_KEY_BYTES:
+            raise ValueError(f"session key: need at least {MIN_KEY_BYTES} bytes")
+        self._raw = bytes(raw)
+        self._mac = hmac.new(self._raw, digestmod=hashlib.sha256)
+
+    @property
+    def raw(self) -> bytes:
+        """The key bytes (write them only to a 0600 file or a child's environment)."""
+        return self._raw
+
+    def hex(self) -> str:
+        """The key as hex (the ``SMMS_KEY`` format)."""
+        return self._raw.hex()
+
+    def fingerprint(self) -> str:
+        """8 hex digits that identify the key without revealing it (safe to log)."""
+        return hashlib.sha256(b"smms-key-fingerprint" + self._raw).hexdigest()[:8]
+
+    def mac(self, data: bytes | memoryview) -> bytes:
+        """HMAC-SHA256 of ``data``."""
+        m = self._mac.copy()
+        m.update(data)
+        return m.digest()
+
+    def __repr__(self) -> str:
+        return f"SessionKey(<{len(self._raw)} bytes>, fingerprint={self.fingerprint()})"
+
+    __str__ = __repr__
+
+
+def generate_key() -> SessionKey:
+    """A fresh random 32-byte session key (``smms live`` makes one per run)."""
+    return SessionKey(secrets.token_bytes(32))
+
+
+def write_key(path: str | Path, key: SessionKey, *, exclusive: bool = False) -> Path:
+    """Write ``key`` as hex to ``path`` with mode 0600 (created or truncated; ``exclusive``:
+    refuse an existing path, FileExistsError). Never follows a symlink at ``path``."""
+    path = Path(path)
+    flags = os.O_WRONLY | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0) | \
+        (os.O_EXCL if exclusive else os.O_TRUNC)
+    fd = os.open(path, flags, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(key.hex() + "\n")
+    os.chmod(path, 0o600)
+    return path
+
+
+def _parse_hex(text: str, where: str) -> SessionKey:
+    try:
+        raw = bytes.fromhex(text.strip())
+    except ValueError:
+        raise ValueError(f"{where}: not a hex string") from None
+    if len(raw) < MIN_KEY_BYTES:
+        raise ValueError(f"{where}: key too short ({len(raw)} bytes, need ≥ {MIN_KEY_BYTES})")
+    return SessionKey(raw)
+
+
+def load_key(path: str | Path | None = None, *, env: str = KEY_ENV,
+             insecure: bool = False) -> SessionKey:
+    """The session key from ``path`` (hex text) if given, else from ``$SMMS_KEY`` (hex).
+
+    The file is checked first (:func:`smms.live.keyfile.read_key_text`: a regular file of at
+    most 512 bytes holding exactly one key, mode 0600 unless ``insecure``).
+
+    Raises
+    ------
+    ValueError
+        Naming the file or the variable and the reason (missing, not a regular file, too
+        large, readable by others, not hex, too short); the message never contains the key.
+    """
+    if path is not None:
+        return _parse_hex(read_key_text(path, insecure=insecure), f"key file {path}")
+    text = os.environ.get(env)
+    if not text:
+        raise ValueError(f"session key: give a key file or set ${env} (hex)")
+    return _parse_hex(text, f"${env}")
