@@ -35,7 +35,7 @@ WARM_FAMILIES = {
         "simulate(load_scenario('ur5-etc', {'duration': 0.002}))\n"),
     "per-agent kernels (live nodes)": (
         "from smms.scenario import load_scenario\n"
-        "from smms.sim.agents import run_local\n"
+        "from smms.sim.local import run_local\n"
         "for preset in ('paper-etc', 'ur5-etc'):\n"
         "    run_local(load_scenario(preset, {'duration': 0.002}))\n"),
 }

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from smms.scenario import load_scenario
-from smms.sim.agents import AgentKernels, run_local
+from smms.sim.agents import AgentKernels
+from smms.sim.local import run_local
 from smms.simulate import simulate
 
 

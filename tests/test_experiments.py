@@ -261,7 +261,7 @@ def test_e13_mujoco_agrees_with_the_model(report: Path):
     model's, transmissions equal, the arms' trajectories within 1e-2 rad; its MuJoCo row
     equals a fresh run_local of the recorded scenario file."""
     pytest.importorskip("mujoco", reason="the mujoco extra is not installed")
-    from smms.sim.agents import run_local
+    from smms.sim.local import run_local
 
     out = report.parent
     tab = _table(out, "E13", "E13_engines")

@@ -19,7 +19,8 @@ from smms.plants.mujoco_plant import MujocoPlant, dynamics, mjcf  # noqa: E402
 from smms.robots.chain import ChainModel  # noqa: E402
 from smms.robots.library import shipped  # noqa: E402
 from smms.scenario import ScenarioError, load_scenario  # noqa: E402
-from smms.sim.agents import AgentKernels, run_local  # noqa: E402
+from smms.sim.agents import AgentKernels  # noqa: E402
+from smms.sim.local import run_local  # noqa: E402
 from smms.simulate import simulate  # noqa: E402
 
 G = 9.81

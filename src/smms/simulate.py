@@ -92,7 +92,7 @@ def simulate(scenario: Scenario, *, progress: bool | None = None,
         raise ScenarioError("plant.engine", f"{scenario.data['plant']['engine']!r}: the "
                             "compiled simulator integrates the smms model only; run an "
                             "external plant with `smms live SCENARIO --lockstep` (the same "
-                            "outputs) or smms.sim.agents.run_local")
+                            "outputs) or smms.sim.local.run_local")
     if check_step:
         from smms.scenario.stiffness import check_step_size
 

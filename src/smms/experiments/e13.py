@@ -1,7 +1,7 @@
 """E13 — against physics no one here wrote: the same controllers on MuJoCo arms.
 
 Presets ``ur5-etc`` (Algorithm 1) and ``panda-etcom`` (Algorithm 2) run twice through
-:func:`smms.sim.agents.run_local` — the simulator's own kernels with the network bookkeeping in
+:func:`smms.sim.local.run_local` — the simulator's own kernels with the network bookkeeping in
 Python, equal to ``smms run`` bit for bit on the smms model — once with ``plant.engine =
 "model"`` and once with ``"mujoco"``: the arms built into MuJoCo from the same description and
 true parameters (:mod:`smms.plants.mujoco_plant`) and driven through the sampled-data
@@ -48,7 +48,7 @@ def _run(data: dict, every: int, key_: str) -> RunOut:
 
     try:
         from smms.scenario import from_dict
-        from smms.sim.agents import run_local
+        from smms.sim.local import run_local
 
         sc = from_dict(data)
         t0 = time.perf_counter()
@@ -85,7 +85,7 @@ def plan(cfg: Config) -> list[Job]:
 def analyze(cfg: Config, ctx: Context) -> Section:
     """Table and figure of E13."""
     sec = Section(ID, TITLE)
-    sec.text(f"Each preset for {duration(cfg):g} s through <code>smms.sim.agents.run_local</code> "
+    sec.text(f"Each preset for {duration(cfg):g} s through <code>smms.sim.local.run_local</code> "
              "with the smms model and with MuJoCo plants (RK4 at dt = 1 ms in both; MuJoCo "
              "holds the torque and the operator's force over each period, docs/plants.md). "
              "Sync error: max over slaves of |q_m − (q_si − γ_i)| [rad], the arms' joints. "

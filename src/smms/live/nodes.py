@@ -2,7 +2,7 @@ r"""The runtime's nodes: master, slave(s), gateway and netem as processes over Z
 
 Every robot node steps its own agents through :class:`smms.sim.agents.AgentKernels` — the
 simulator's compiled kernels on the simulator's arrays — and does per step exactly what
-:func:`smms.sim.agents.run_local` does for it; no equation of the paper is restated here.
+:func:`smms.sim.local.run_local` does for it; no equation of the paper is restated here.
 
 =========  ==================================================================================
 role       per base step n (t_n → t_{n+1})

@@ -1,6 +1,6 @@
 r"""A MuJoCo plant: the scenario's robot built into MuJoCo, driven as a :class:`RobotInterface`.
 
-``plant.engine = "mujoco"`` makes each robot node (and :func:`smms.sim.agents.run_local`) step
+``plant.engine = "mujoco"`` makes each robot node (and :func:`smms.sim.local.run_local`) step
 its arms in MuJoCo — physics no one here wrote — instead of the smms model's own RK4 step.
 The controller, observer, adaptation law and triggers stay the simulator's compiled kernels
 (:func:`smms.sim.chain_agent.measured_input`, :func:`smms.sim.chain_agent.controller_step`).

@@ -117,7 +117,7 @@ _INFO: dict[str, tuple[dict, str]] = {
     "effort_limit": (_EFFORT, "This arm's effort limits (instead of plant.effort_limit)."),
     "plant.engine": ({"type": "string", "enum": ["model", "mujoco"]},
                      "Who integrates the arms: the smms model (the compiled RK4 step) or MuJoCo "
-                     "(live nodes and smms.sim.agents.run_local; serial chains only)."),
+                     "(live nodes and smms.sim.local.run_local; serial chains only)."),
     "plant.substeps": ({"type": "integer", "minimum": 1},
                        "MuJoCo steps per control period dt (plant.engine = 'mujoco')."),
     # arms

@@ -10,7 +10,8 @@ module              what
 ``books``           the network bookkeeping, written once for both engines
 ``engine``          planar2's compiled loop (RK4 in ``lanes``)
 ``chain_engine``    the robot-generic compiled loop (per-agent kernels in ``chain_agent``)
-``agents``          per-agent access to the kernels (the live nodes, ``run_local``)
+``agents``          per-agent access to the kernels (the live nodes)
+``local``           ``run_local``: every agent through ``agents`` in one process
 ==================  ==========================================================================
 
 :func:`smms.simulate.simulate` is the front door; nothing here is imported by ``import smms``.
