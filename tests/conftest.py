@@ -33,18 +33,22 @@ WARM_FAMILIES = {
         "from smms.scenario import load_scenario\n"
         "from smms.simulate import simulate\n"
         "simulate(load_scenario('ur5-etc', {'duration': 0.002}))\n"),
-    "per-agent kernels (live nodes)": (
+    "per-agent planar2 kernels (live nodes)": (
         "from smms.scenario import load_scenario\n"
         "from smms.sim.local import run_local\n"
-        "for preset in ('paper-etc', 'ur5-etc'):\n"
-        "    run_local(load_scenario(preset, {'duration': 0.002}))\n"),
+        "run_local(load_scenario('paper-etc', {'duration': 0.002}))\n"),
+    "per-agent chain kernels (live nodes)": (
+        "from smms.scenario import load_scenario\n"
+        "from smms.sim.local import run_local\n"
+        "run_local(load_scenario('ur5-etc', {'duration': 0.002}))\n"),
 }
 
-#: the warm-up's processes, one per core of the 2-core reference machine: the planar2
-#: engine (the lane kernels, the largest compile) beside the chain engine and then the
-#: per-agent kernels, which reuse the chain kernels compiled in the same process (two
+#: the warm-up's processes, one per core of the 2-core reference machine, balanced (cold,
+#: load ~1: planar2 engine 91 s + its per-agent kernels 13 s | chain engine 92 s + its
+#: per-agent kernels 6 s, which reuse the chain kernels compiled in the same process; two
 #: processes compiling the same functions at once would each compile them)
-WARM_PROCESSES = (("planar2 engine",), ("chain engine", "per-agent kernels (live nodes)"))
+WARM_PROCESSES = (("planar2 engine", "per-agent planar2 kernels (live nodes)"),
+                  ("chain engine", "per-agent chain kernels (live nodes)"))
 
 
 def _warm_kernels(parallel: bool) -> None:

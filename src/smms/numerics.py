@@ -20,6 +20,10 @@ import math
 from numba import njit
 from numba.core.cpu import CPUTargetOptions
 
+from smms.numba_inline import install as _linear_inline
+
+_linear_inline()  # before any kernel compiles: Numba's inliner in linear time (compile only)
+
 #: Compile options of kernels that never allocate: no reference counting (``_nrt``, a Numba
 #: option without a public name; a release without it still compiles them, only slower).
 #: Without it every read of an array out of a named tuple (the engines' Network, Books, the

@@ -128,8 +128,8 @@ def warm_up(scenario: Scenario, Q: np.ndarray | None = None) -> float:
     name = "engine.run_chunk" if kind else "chain_engine.run_chunk"
     cache = Path(os.environ.get("SMMS_NUMBA_CACHE", Path(E.__file__).parent / "__pycache__"))
     if not any(cache.rglob(f"{name}-*.nbi")):
-        sys.stderr.write("smms: compiling the simulation engine (first run only; about a "
-                         "minute, then cached)...\n")
+        sys.stderr.write("smms: compiling the simulation engine (first run only; 1-2 "
+                         "minutes, then cached)...\n")
     t0 = time.perf_counter()
     run_state(build_any(scenario, Q=Q), 1, progress=False)
     _WARM.add(kind)
