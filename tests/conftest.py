@@ -16,6 +16,23 @@ from hypothesis import settings
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
+
+def _worker_port_range() -> None:
+    """Each xdist worker picks live listen ports from its own slice of the default range
+    (``SMMS_PORT_RANGE``, inherited by the node processes it starts), so two workers' runs never
+    pick the same port between a pick and a node's bind."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    count = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1") or 1)
+    if not worker.startswith("gw") or count < 2 or "SMMS_PORT_RANGE" in os.environ:
+        return
+    lo, hi = 20000, 32767
+    width = (hi - lo + 1) // count
+    start = lo + int(worker[2:]) * width
+    os.environ["SMMS_PORT_RANGE"] = f"{start}-{start + width - 1}"
+
+
+_worker_port_range()
+
 # no time limit per example: the suite tests results, never timings (a first call that
 # compiles, or a loaded machine, must not fail a property; speed lives in benchmarks/)
 settings.register_profile("smms", deadline=None)

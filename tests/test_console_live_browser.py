@@ -135,8 +135,8 @@ def _drive(page, srv, sc, clock, tmp_path) -> None:
                     page.inner_text("#counters"))
     assert per and 0 < int(per[1]) <= int(per[2]) + 1, page.inner_text("#counters")
     # the team synchronizing before the drag (the virtual systems' error decays from ≈ 1
-    # rad): the largest read-out over 0.5 s once it is below 0.15
-    _poll(lambda: max(_sync(page)), lambda v: v < 0.15, 30.0, "the team to synchronize")
+    # rad): the largest read-out over 0.5 s once it is below 0.05
+    _poll(lambda: max(_sync(page)), lambda v: v < 0.05, 40.0, "the team to synchronize")
     before = 0.0
     for _ in range(10):
         before = max(before, *_sync(page))
@@ -152,15 +152,27 @@ def _drive(page, srv, sc, clock, tmp_path) -> None:
     k = box["width"] / 520.0  # CSS pixels per canvas pixel
     s = min(520, 400) * 0.46 / meta["reach"]  # app.js project(): canvas pixels per metre
     px, py = box["x"] + k * (260 + s * tip[0]), box["y"] + k * (200 - s * tip[1])
-    page.fill("#ctl-stiffness", "100")
+    # K = 30 (D = 3): K = 100 diverged the master (its adaptive law) 0.64 s after such a
+    # drag on one CI run; docs/console.md has the measured stiffness limits
+    page.fill("#ctl-stiffness", "30")
     page.mouse.move(px - 30 * k, py)
     page.mouse.down()
     page.mouse.move(px, py, steps=5)
     page.mouse.up()
     # without the operator the error keeps decaying; pulled away, the master leads the
     # slaves and the error rises
-    after = _poll(lambda: max(_sync(page)), lambda v: v > before + 0.1, 20.0,
-                  f"the slaves' sync error to react to the drag (before {before:.4g})")
+    seen: list[tuple[float, float]] = []  # (run time, largest sync error) after the drag
+
+    def sync_after() -> float:
+        seen.append((_run_time(page), max(_sync(page))))
+        return seen[-1][1]
+
+    try:
+        after = _poll(sync_after, lambda v: v > before + 0.03, 20.0,
+                      f"the slaves' sync error to react to the drag (before {before:.4g})")
+    finally:
+        print("after the drag (run time, sync error):",
+              [(round(t, 2), round(v, 4)) for t, v in seen[::5]])
     print(f"sync error before the drag {before:.4g}, after {after:.4g} rad")
     page.screenshot(path=str(tmp_path / "console-live-drag.png"), full_page=True)
     # the loss slider to 1: the netem drops every packet, the page counts them

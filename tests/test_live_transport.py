@@ -218,3 +218,29 @@ def test_data_keys_are_best_effort_and_control_keys_reliable():
                 assert d.priority == zenoh.Priority.REAL_TIME
             else:
                 assert d.congestion_control == zenoh.CongestionControl.BLOCK
+
+
+def test_free_port_picks_distinct_free_ports_in_its_range(monkeypatch):
+    """free_port picks from SMMS_PORT_RANGE (default below the kernel's ephemeral range, where
+    outgoing connections take their source ports), never a bound port, never one twice."""
+    from smms.live import transport
+
+    monkeypatch.delenv(transport.PORT_RANGE_ENV, raising=False)
+    assert transport.port_range() == transport.DEFAULT_PORT_RANGE
+    lo_eph = int(open("/proc/sys/net/ipv4/ip_local_port_range").read().split()[0])
+    assert transport.DEFAULT_PORT_RANGE[1] < lo_eph
+    import socket
+
+    with socket.socket() as busy:  # the only other port of a 2-port range is taken
+        busy.bind(("127.0.0.1", 0))
+        taken = busy.getsockname()[1]
+        monkeypatch.setenv(transport.PORT_RANGE_ENV, f"{taken}-{taken}")
+        with pytest.raises(OSError, match="SMMS_PORT_RANGE"):
+            free_port()
+    monkeypatch.setenv(transport.PORT_RANGE_ENV, "21000-21063")
+    ports = [free_port() for _ in range(20)]
+    assert len(set(ports)) == 20 and all(21000 <= p <= 21063 for p in ports)
+    for bad in ("21000", "9-80", "30000-20000", "x-y"):
+        monkeypatch.setenv(transport.PORT_RANGE_ENV, bad)
+        with pytest.raises(ValueError, match="SMMS_PORT_RANGE"):
+            free_port()

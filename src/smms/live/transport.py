@@ -37,6 +37,8 @@ endpoints nothing leaves loopback), or uses a Zenoh router with nodes in ``clien
 from __future__ import annotations
 
 import json
+import os
+import random
 import re
 import socket
 import threading
@@ -100,11 +102,67 @@ def expect_for(key_expr: str) -> Expect:
     return Expect(channel_id(key_expr), check)
 
 
+#: environment variable ``LO-HI`` (inclusive): the TCP ports :func:`free_port` picks from
+PORT_RANGE_ENV = "SMMS_PORT_RANGE"
+#: the default listen-port range: below Linux's default ephemeral range (32768–60999), from
+#: which the kernel takes the source port of every outgoing connection
+DEFAULT_PORT_RANGE = (20000, 32767)
+_port_lock = threading.Lock()
+_ports_given: set[int] = set()
+
+
+def port_range() -> tuple[int, int]:
+    """The inclusive TCP port range :func:`free_port` picks from: ``$SMMS_PORT_RANGE``
+    (``LO-HI``) or :data:`DEFAULT_PORT_RANGE`.
+
+    Raises
+    ------
+    ValueError
+        ``SMMS_PORT_RANGE`` is not ``LO-HI`` with 1024 ≤ LO ≤ HI ≤ 65535.
+    """
+    text = os.environ.get(PORT_RANGE_ENV, "").strip()
+    if not text:
+        return DEFAULT_PORT_RANGE
+    m = re.fullmatch(r"(\d+)\s*-\s*(\d+)", text)
+    lo, hi = (int(m.group(1)), int(m.group(2))) if m else (0, -1)
+    if not (1024 <= lo <= hi <= 65535):
+        raise ValueError(f"{PORT_RANGE_ENV}={text!r}: expected LO-HI with "
+                         f"1024 <= LO <= HI <= 65535")
+    return lo, hi
+
+
 def free_port(host: str = "127.0.0.1") -> int:
-    """A currently free TCP port on ``host`` (bind port 0 and read it back)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((host, 0))
-        return int(s.getsockname()[1])
+    """A currently free TCP port on ``host`` for a node to listen on.
+
+    Picked at random from :func:`port_range` (outside the kernel's ephemeral range by default,
+    so no outgoing connection of any process can take it between this call and the node's
+    bind: a port 0 pick came from that range and once lost that race), checked free by binding
+    it, and never the same port twice in one process (a node binds only after its launcher has
+    picked every port of the run).
+
+    Raises
+    ------
+    OSError
+        No port of the range is free.
+    """
+    lo, hi = port_range()
+    rng = random.Random()
+    with _port_lock:
+        tried = set()
+        while len(tried) < min(hi - lo + 1, 512):
+            port = rng.randint(lo, hi)
+            if port in tried or port in _ports_given:
+                tried.add(port)
+                continue
+            tried.add(port)
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                try:
+                    s.bind((host, port))
+                except OSError:
+                    continue
+            _ports_given.add(port)
+            return port
+    raise OSError(f"no free TCP port on {host} in {lo}-{hi} ({PORT_RANGE_ENV})")
 
 
 def is_data_key(key: str) -> bool:
