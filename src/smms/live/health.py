@@ -112,29 +112,52 @@ def derive_health(sc, reports: dict[str, dict[str, Any]], *, max_miss: float = 0
                       "failed" if name in CORE or lockstep else "degraded"))
     for name, r in reports.items():
         for inc in [*r.get("incarnations", []), r]:
-            stem = name + (f".{inc['tag']}" if inc.get("tag") else "")
             out.extend(inc.get("health", []))  # the node's own entries, every one
-            if inc.get("running"):
-                core = name in CORE or lockstep
-                if ("node_lost", name) not in seen and ("node_lost", stem) not in seen:
-                    sl = list(inc.get("slaves") or r.get("slaves") or [])
-                    add(entry("node_lost", stem, inc.get("checkpoint_t"),
-                              "no final report: the process ended during the run; its "
-                              f"records end at its last checkpoint (t = "
-                              f"{inc.get('checkpoint_t') or 0:.3f} s)",
-                              "failed" if core else "degraded", **({"slaves": sl} if sl else {})))
-            if inc.get("status") == "error":
-                add(entry("node_error", stem, None, str(inc.get("error")), "failed"))
-        loop = r.get("loop") or {}
-        mf = loop.get("miss_fraction")
-        if mf is not None and mf > max_miss:
-            add(entry("deadline_misses", name, None,
-                      f"{loop['deadline_misses']} deadline misses and {loop.get('skipped', 0)}"
-                      f" skipped of {loop['steps']} steps ({100 * mf:.2f} % > --max-miss "
-                      f"{100 * max_miss:g} %)"))
+            for e in _incarnation_entries(name, r, inc, seen, lockstep):
+                add(e)
+        for e in _loop_entries(name, r, max_miss):
+            add(e)
     for e in _absences(reports.get("gateway", {})):
         add(e)
     faults = (sc.data["network"].get("faults") or {})
+    for e in _channel_entries(reports, faults):
+        add(e)
+    for e in _pick_entries(sc, reports, faults):
+        add(e)
+    return out
+
+
+def _incarnation_entries(name: str, r: dict[str, Any], inc: dict[str, Any], seen: set,
+                         lockstep: bool):
+    """``node_lost`` (a process that ended without its final report) and ``node_error``
+    entries of one incarnation ``inc`` of node ``name`` (report ``r``)."""
+    stem = name + (f".{inc['tag']}" if inc.get("tag") else "")
+    if inc.get("running") and ("node_lost", name) not in seen and \
+            ("node_lost", stem) not in seen:
+        sl = list(inc.get("slaves") or r.get("slaves") or [])
+        yield entry("node_lost", stem, inc.get("checkpoint_t"),
+                    "no final report: the process ended during the run; its records end at "
+                    f"its last checkpoint (t = {inc.get('checkpoint_t') or 0:.3f} s)",
+                    "failed" if name in CORE or lockstep else "degraded",
+                    **({"slaves": sl} if sl else {}))
+    if inc.get("status") == "error":
+        yield entry("node_error", stem, None, str(inc.get("error")), "failed")
+
+
+def _loop_entries(name: str, r: dict[str, Any], max_miss: float):
+    """``deadline_misses``: node ``name``'s real-time loop missed more than ``max_miss``."""
+    loop = r.get("loop") or {}
+    mf = loop.get("miss_fraction")
+    if mf is not None and mf > max_miss:
+        yield entry("deadline_misses", name, None,
+                    f"{loop['deadline_misses']} deadline misses and {loop.get('skipped', 0)}"
+                    f" skipped of {loop['steps']} steps ({100 * mf:.2f} % > --max-miss "
+                    f"{100 * max_miss:g} %)")
+
+
+def _channel_entries(reports: dict[str, dict[str, Any]], faults: dict[str, Any]):
+    """``stale`` and ``rejected`` entries per receiving channel (more than the shares the
+    scenario's injected faults explain), and ``netem_lag`` for a late-releasing link."""
     allowed = float(faults.get("corrupt", 0.0)) + float(faults.get("duplicate", 0.0))
     for name, r in reports.items():
         for key, c in r.get("channels", {}).items():
@@ -144,31 +167,36 @@ def derive_health(sc, reports: dict[str, dict[str, Any]], *, max_miss: float = 0
                 continue
             stale = c["rejected"].get("stale", 0)
             if stale / total > STALE_SHARE:
-                add(entry("stale", name, None, f"{key}: {stale} of {total} packets stale "
-                          f"({100 * stale / total:.1f} % > {100 * STALE_SHARE:g} %)"))
+                yield entry("stale", name, None, f"{key}: {stale} of {total} packets stale "
+                            f"({100 * stale / total:.1f} % > {100 * STALE_SHARE:g} %)")
             if rej / total > allowed + REJECT_MARGIN:
-                add(entry("rejected", name, None, f"{key}: {rej} of {total} packets rejected "
-                          f"{dict(c['rejected'])}"))
+                yield entry("rejected", name, None, f"{key}: {rej} of {total} packets "
+                            f"rejected {dict(c['rejected'])}")
     for d, lag in (reports.get("netem", {}).get("release_lag") or {}).items():
         if lag["count"] and lag["over"] / lag["count"] > LATE_SHARE:
-            add(entry("netem_lag", "netem", None,
-                      f"{d} link: {lag['over']} of {lag['count']} packets released more than "
-                      f"{lag['bound'] * 1e3:g} ms late (max {lag['max']:.3f} s)"))
+            yield entry("netem_lag", "netem", None,
+                        f"{d} link: {lag['over']} of {lag['count']} packets released more "
+                        f"than {lag['bound'] * 1e3:g} ms late (max {lag['max']:.3f} s)")
+
+
+def _pick_entries(sc, reports: dict[str, dict[str, Any]], faults: dict[str, Any]):
+    """``picks_lost``: the master accepted fewer of the gateway's picks than the loss rate
+    explains (once both finished)."""
     master, gw = reports.get("master"), reports.get("gateway")
-    if master and gw and not master.get("running") and not gw.get("running"):
-        # the picks that had time to arrive: sent at least one backward delay bound before
-        # the end (the later ones are still in flight when the run stops)
-        t_end = float(master.get("steps", 0)) * float(sc.dt)
-        sent = sum(len(p) for t, _, p in gw.get("instants", [])
-                   if t <= t_end - float(sc.backward.bound))
-        got = sum(c["received"] for k, c in master.get("channels", {}).items()
-                  if k.endswith("gw/pick"))
-        want = PICK_SHARE * (1.0 - float(faults.get("loss", 0.0))) * sent
-        if sent and got < want:
-            add(entry("picks_lost", "master", None,
-                      f"accepted {got} of the {sent} picks the gateway sent in time (< "
-                      f"{PICK_SHARE:g} × (1 − loss))"))
-    return out
+    if not (master and gw and not master.get("running") and not gw.get("running")):
+        return
+    # the picks that had time to arrive: sent at least one backward delay bound before the
+    # end (the later ones are still in flight when the run stops)
+    t_end = float(master.get("steps", 0)) * float(sc.dt)
+    sent = sum(len(p) for t, _, p in gw.get("instants", [])
+               if t <= t_end - float(sc.backward.bound))
+    got = sum(c["received"] for k, c in master.get("channels", {}).items()
+              if k.endswith("gw/pick"))
+    want = PICK_SHARE * (1.0 - float(faults.get("loss", 0.0))) * sent
+    if sent and got < want:
+        yield entry("picks_lost", "master", None,
+                    f"accepted {got} of the {sent} picks the gateway sent in time (< "
+                    f"{PICK_SHARE:g} × (1 − loss))")
 
 
 __all__ = ["CORE", "PICK_SHARE", "REJECT_MARGIN", "STALE_SHARE", "derive_health", "entry",
