@@ -327,6 +327,8 @@ def test_messages_name_the_key_and_why(tmp_path):
             "out of range")
     refused(smms("run", str(_dh(tmp_path, "down", dh={"gravity_dir": "down"})), *run),
             "plant.dh.gravity_dir", "3 numbers")
+    refused(smms("run", str(_dh(tmp_path, "typo", dh={"gravity": [0, 0, -1]})), *run),
+            "plant.dh.gravity", "unknown key", "gravity_dir")
     refused(smms("run", str(_dh(tmp_path, "amb")), "--set", "gains.kappa=[5, 6]", *run),
             "gains.kappa", "ambiguous", "[[5, 5], [6, 6]]", "[[5, 6], [5, 6]]")
     refused(smms("run", "paper-etc", "--set", "plant.model='urdf'", "--set", "plant.urdf=42"),

@@ -80,6 +80,9 @@ Chain = namedtuple("Chain", ["jtype", "axis", "Rp", "pp", "armature"])
 Work = namedtuple("Work", ["E", "r", "v", "vr", "ar", "psi", "arp", "fc", "fp", "Ic", "M",
                            "L", "y", "a", "b", "rr", "u", "qdd", "zero"])
 
+#: the keys of the ``[plant.dh]`` table (its ``links`` rows: :mod:`smms.robots.dh`)
+DH_TABLE_KEYS = ("convention", "links", "name", "gravity_dir")
+
 
 def make_chain(desc) -> Chain:
     """The kernels' :class:`Chain` from a ChainDescription (armature flag from the
@@ -535,6 +538,10 @@ def load_description(model: str, plant: dict, base_dir: Path | None):
             from smms.robots.dh import from_dh
 
             dh = plant["dh"]
+            unknown = sorted(set(dh) - set(DH_TABLE_KEYS))
+            if unknown:
+                raise ScenarioError(f"plant.dh.{unknown[0]}", f"unknown key (known: "
+                                    f"{', '.join(DH_TABLE_KEYS)})")
             gd = dh.get("gravity_dir", (0.0, 0.0, -1.0))
             if not (isinstance(gd, (list, tuple)) and len(gd) == 3 and all(
                     isinstance(v, (int, float)) and not isinstance(v, bool) for v in gd)):
