@@ -434,3 +434,47 @@ def test_a_node_that_dies_fails_the_clock_at_once(tmp_path, lockstep):
         assert lost and lost[0]["node"] == "slave2" and lost[0]["severity"] == "failed"
     finally:
         live.close()
+
+
+def test_node_exit_codes_follow_smms_run():
+    """A node's exit code is its status's, as smms run / smms live give theirs: 0 ok,
+    3 diverged, 130 interrupted by SIGINT, 143 by SIGTERM, 1 an error."""
+    from types import SimpleNamespace
+
+    from smms.live.node import Node
+
+    def code(status, sig=None):
+        return Node.exit_code(SimpleNamespace(status=status, stop_signal=sig))
+
+    assert [code("ok"), code("diverged"), code("error")] == [0, 3, 1]
+    assert [code("interrupted", signal.SIGINT), code("interrupted", signal.SIGTERM)] == [130, 143]
+
+
+def test_smms_node_stopped_by_sigterm_says_so_in_its_exit_code(tmp_path):
+    """`smms node master` waiting for its run's start, stopped by SIGTERM: it ends cleanly
+    with its report ("interrupted") and exit 143, not 0 (SIGINT → 130: the mapping above; one
+    process start here, ~20 s of the serial live group)."""
+    sig, want = signal.SIGTERM, 143
+    from smms.live.messages import generate_key, write_key
+    from smms.live.transport import free_port
+
+    kf = write_key(tmp_path / "k.hex", generate_key())
+    out = tmp_path / "node"
+    cmd = [sys.executable, "-m", "smms.live", "node", "master", "paper-etc", "--run", "sig",
+           "--key-file", str(kf), "--out", str(out), "--timeout", "60",
+           "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=child_env())
+    try:
+        deadline = time.monotonic() + 90
+        while not (out / "master.json").exists() and time.monotonic() < deadline:
+            assert p.poll() is None, p.communicate()[1].decode()[-2000:]
+            time.sleep(0.1)  # its first checkpoint report: built and waiting
+        assert (out / "master.json").exists(), "no report within 90 s"
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+    assert p.returncode == want, err.decode()[-2000:]
+    assert json.loads((out / "master.json").read_text())["status"] == "interrupted"

@@ -17,9 +17,14 @@ import sys
 import tempfile
 from pathlib import Path
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_DIVERGED, EXIT_INTERRUPTED = 0, 1, 2, 3, 130
-
-from smms.live.outcome import (  # noqa: E402 - after the exit codes it shares
+from smms.live.exitcodes import (  # noqa: F401 - the CLI's exit codes (re-exported)
+    EXIT_DIVERGED,
+    EXIT_ERROR,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_USAGE,
+)
+from smms.live.outcome import (
     EXIT_TERMINATED,
     STATUS_EXIT,
     Terminated,

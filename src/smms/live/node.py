@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import threading
 import time
 from pathlib import Path
@@ -15,6 +16,13 @@ from typing import Any
 
 from smms.live.clocksync import run_fingerprint, skewed_wall
 from smms.live.counters import Channels
+from smms.live.exitcodes import (
+    EXIT_DIVERGED,
+    EXIT_ERROR,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+)
 from smms.live.journal import CHECKPOINT_S, NodeReport, journal_lines, read_reports  # noqa: F401 - re-exported
 from smms.live.messages import (
     Kind,
@@ -72,6 +80,7 @@ class Node:
         self.loop = None
         self.loop_stats: dict | None = None
         self.status = "ok"
+        self.stop_signal: int | None = None  # the signal that stopped it (run_node)
         self.error: str | None = None
         self.steps_done = 0
         self.start_step = 0
@@ -404,7 +413,15 @@ class Node:
             self.status, self.error = "error", f"{type(exc).__name__}: {exc}"
         finally:
             self.finish()
-        return 0 if self.status in ("ok", "interrupted") else 1
+        return self.exit_code()
+
+    def exit_code(self) -> int:
+        """The process's exit code for its status, as ``smms run`` / ``smms live`` give
+        theirs: 0 ok, 3 diverged, 130 interrupted (143 when a SIGTERM stopped it), 1 an
+        error."""
+        if self.status == "interrupted":
+            return EXIT_TERMINATED if self.stop_signal == signal.SIGTERM else EXIT_INTERRUPTED
+        return {"ok": EXIT_OK, "diverged": EXIT_DIVERGED}.get(self.status, EXIT_ERROR)
 
     def on_linked(self) -> None:
         """The node is linked to its peers: subscribe to the console's commands it handles

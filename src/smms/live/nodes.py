@@ -83,8 +83,9 @@ NODE_CLASSES = {"master": MasterNode, "slave": SlaveNode, "gateway": GatewayNode
 def run_node(spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> int:
     """Build and run one node in this process (SIGINT/SIGTERM stop it cleanly, in every
     phase: a signal during start-up — loading kernels, opening the session — ends the node
-    as soon as it is built, with no traceback); returns the exit code (0 ok or interrupted,
-    1 error or divergence). The node gets SIGTERM when its parent dies
+    as soon as it is built, with no traceback); returns the exit code
+    (:meth:`Node.exit_code`: 0 ok, 3 diverged, 130 interrupted, 143 stopped by SIGTERM,
+    1 error). The node gets SIGTERM when its parent dies
     (:func:`smms.live.journal.die_with_parent`)."""
     import faulthandler
     import os
@@ -95,11 +96,14 @@ def run_node(spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> int
     ppid = os.getppid()
     die_with_parent(signal.SIGTERM)
     box: list = []
+    stop_signal: list[int] = []
     signalled = threading.Event()
 
     def handler(signum, frame) -> None:
         signalled.set()
+        stop_signal.append(signum)
         if box:
+            box[0].stop_signal = signum
             box[0].stop()
 
     if threading.current_thread() is threading.main_thread():
@@ -113,10 +117,10 @@ def run_node(spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> int
     node = cls(spec, key, transport)
     box.append(node)
     if signalled.is_set():  # stopped while starting: report it and end
-        node.status = "interrupted"
+        node.status, node.stop_signal = "interrupted", stop_signal[0]
         node.stop()
         node.finish()
-        return 0
+        return node.exit_code()
     code = node.run()
     if node.status not in ("ok", "interrupted"):  # the reason on stderr too, not only in JSON
         why = node.error or (f"no START or clock within --timeout {spec.timeout:g} s" if

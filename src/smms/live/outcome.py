@@ -8,11 +8,15 @@ import json
 import sys
 from pathlib import Path
 
-EXIT_OK, EXIT_ERROR, EXIT_DIVERGED, EXIT_DEGRADED = 0, 1, 3, 4
-EXIT_INTERRUPTED, EXIT_TERMINATED = 130, 143
-#: a run's status → the exit code of ``smms live`` / ``smms merge``
-STATUS_EXIT = {"ok": EXIT_OK, "degraded": EXIT_DEGRADED, "failed": EXIT_ERROR,
-               "diverged": EXIT_DIVERGED, "interrupted": EXIT_INTERRUPTED}
+from smms.live.exitcodes import (  # noqa: F401 - re-exported (their first home)
+    EXIT_DEGRADED,
+    EXIT_DIVERGED,
+    EXIT_ERROR,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    EXIT_TERMINATED,
+    STATUS_EXIT,
+)
 
 
 class Terminated(KeyboardInterrupt):
