@@ -319,11 +319,11 @@ def test_nodes_die_with_their_parent(tmp_path):
 
 
 def test_bad_scenario_key_leaves_no_temp_dir(tmp_path):
-    """A bad ``--set`` key: exit non-zero naming it, and no ``smms-live-*``/``smms-key-*``
-    directory left in the temp dir."""
+    """A bad ``--set`` key: exit 2 (bad input) naming it, and no ``smms-live-*``/
+    ``smms-key-*`` directory left in the temp dir."""
     live = Live(tmp_path, "--set", "plant.no_such_key=1", out=False)
     code, _ = live.finish()
-    assert code != 0 and "no_such_key" in live.stderr()
+    assert code == 2 and "no_such_key" in live.stderr()
     _no_temp_left(live)
 
 
