@@ -178,6 +178,8 @@ def test_lockstep_run_in_foxglove_is_the_recorded_run(tmp_path):
             clock.start()
             clock.join(TIMEOUT)
             assert not clock.is_alive(), "the lockstep clock did not finish"
+            for proc in live.procs.values():  # the nodes linger and still publish: let them
+                proc.wait(TIMEOUT)  # end, so the bridge's counts are final before the drain
             _drain(bridge, c)
             c.close()
         finally:
