@@ -297,14 +297,13 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
         lv["links"]["backward"]["duplicated"]
 
 
-@pytest.mark.xfail(strict=False, run=os.environ.get("SMMS_RUN_KNOWN_FAILURES") == "1", reason=(
-    "a restarted Zenoh peer often links to only 1 of the running mesh's 6 endpoints on this "
-    "machine (seen since d971e38): an open transport bug, see the closing notes of issue 18; "
-    "it spent ~2 min failing on every run, so it runs only with SMMS_RUN_KNOWN_FAILURES=1"))
 def test_kill_and_restart_a_slave(tmp_path):
     """Kill slave 2 mid-run: the master and the other slaves keep running, the gateway marks
-    it absent, TOD skips it; a restarted slave 2 rejoins."""
-    live = LiveRun("paper-etc", ["duration=5.0"], nodes_dir=tmp_path / "nodes",
+    it absent, TOD skips it; a restarted slave 2 rejoins. 14 s: beside two busy processes a
+    restarted node joined 4.0 and 7.6 s after its restart here (at nice −10; past 8.7 s at
+    nice 0), after the end of the 5 s run this test had, which was taken for a Zenoh re-link
+    bug."""
+    live = LiveRun("paper-etc", ["duration=14.0"], nodes_dir=tmp_path / "nodes",
                    absent_after=0.1, timeout=TIMEOUT)
     try:
         live.start()
@@ -322,7 +321,7 @@ def test_kill_and_restart_a_slave(tmp_path):
     reps = read_reports(tmp_path / "nodes")
     assert reps["slave2"]["tag"] == "r1" and reps["slave2"]["start_step"] > 1300
     for name in ("master", "slave1", "slave3", "gateway"):
-        assert reps[name]["status"] == "ok" and reps[name]["steps"] >= 5000
+        assert reps[name]["status"] == "ok" and reps[name]["steps"] >= 14000
     gw = reps["gateway"]
     ev = [(t, kind) for t, i, kind in gw["events"] if i == 1]
     assert ev and ev[0][1] == "rejoin", ev

@@ -16,7 +16,6 @@ Every test starts and stops its own processes and bounds every wait."""
 
 from __future__ import annotations
 
-import os
 import statistics
 import threading
 import time
@@ -224,14 +223,11 @@ def test_realtime_delay_change_and_pause(tmp_path):
     assert len({e[1] for e in absent}) < sc.N, absent
 
 
-@pytest.mark.xfail(strict=False, run=os.environ.get("SMMS_RUN_KNOWN_FAILURES") == "1", reason=(
-    "a restarted Zenoh peer often links to only 1 of the running mesh's 6 endpoints on this "
-    "machine (seen since d971e38): an open transport bug, see the closing notes of issue 18; "
-    "it spent ~2 min failing on every run, so it runs only with SMMS_RUN_KNOWN_FAILURES=1"))
 def test_realtime_kill_and_restart_by_command(tmp_path):
     """Kill slave 2 at t ≈ 0.8 s by command; a restart while paused is refused; after a
-    ≈ 1 s pause the restart joins where the others are (step (wall − t0 − paused)/dt)."""
-    live = LiveRun("paper-etc", ["duration=4.0"], nodes_dir=tmp_path / "nodes",
+    ≈ 1 s pause the restart joins where the others are (step (wall − t0 − paused)/dt). 12 s:
+    the restart (at ≈ 2 s) has time to link under load (it took up to 7.6 s here)."""
+    live = LiveRun("paper-etc", ["duration=12.0"], nodes_dir=tmp_path / "nodes",
                    record=False, timeout=TIMEOUT)
     sc = live.sc
     with live:

@@ -9,6 +9,7 @@ import json
 import math
 import os
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -44,6 +45,7 @@ from smms.live.status import StatusPublisher
 from smms.live.transport import Keys, Transport, TransportConfig
 
 LINGER = 0.3  # s a real-time node stays subscribed after its last step
+LATE_JOIN_GRACE = 5.0  # s after its run's end a node still waiting for its links gives up
 
 
 class Diverged(RuntimeError):
@@ -397,10 +399,21 @@ class Node:
             # machine; the router(s) across machines), so no first message is lost
             want = len(self.tr.config.connect)
             deadline = time.monotonic() + self.spec.timeout
+            said = time.monotonic()
             while not self.tr.wait_linked(want, 0.2):  # a stop (Ctrl-C) ends the wait
                 if self.stop_event.is_set():
                     self.status = "interrupted"
-                    return 0
+                    return self.exit_code()
+                if time.monotonic() - said >= 5.0:  # the wait, in its log
+                    said = time.monotonic()
+                    sys.stderr.write(f"smms node {self.spec.name}: linked to "
+                                     f"{self.tr.linked()} of {want} endpoints, waiting\n")
+                    sys.stderr.flush()
+                if self._run_over():
+                    raise RuntimeError(
+                        f"the run (t0 = {self.t0:.3f}, {self.sc.duration:g} s) ended before "
+                        f"this node linked ({self.tr.linked()} of {want} endpoints): it "
+                        f"started too late to join")
                 if time.monotonic() >= deadline:
                     raise TimeoutError(f"--connect: linked to {self.tr.linked()} of {want} "
                                        f"endpoints after {self.spec.timeout} s")
@@ -414,6 +427,15 @@ class Node:
         finally:
             self.finish()
         return self.exit_code()
+
+    def _run_over(self) -> bool:
+        """A real-time node given its run's epoch (a restart, ``--t0``) that is still waiting
+        for its links after the run's end (plus :data:`LATE_JOIN_GRACE` s for pauses it
+        could not hear): the peers it waits for are gone."""
+        if self.spec.lockstep or self.t0 is None:
+            return False
+        end = self.t0 + self.paused_s + float(self.sc.duration) + LATE_JOIN_GRACE
+        return self.wall() > end
 
     def exit_code(self) -> int:
         """The process's exit code for its status, as ``smms run`` / ``smms live`` give

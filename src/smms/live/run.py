@@ -36,6 +36,10 @@ from smms.live.transport import Keys, Transport, TransportConfig, free_port, loo
 
 SUPERVISE_S = 0.05  #: how often the coordinator checks its node processes (real time)
 GRACE_S = 1.8  #: s the nodes get to stop after Ctrl-C or SIGTERM before they are killed
+#: nice value of a restarted node's process (its main thread; until its real-time loop takes
+#: SCHED_FIFO): under two busy cores a restart at nice 0 took over 9 s to link, past its run's
+#: end, and so never rejoined
+RESTART_NICE = -10
 
 
 class NodeLost(RuntimeError):
@@ -392,7 +396,12 @@ class LiveRun:
         self._lost.discard(name)
         self.health.append(entry("node_restarted", name, self.run_time(),
                                  f"incarnation r{self.tags[name]} started", "info"))
-        self._spawn(name, t0=self.t0, tag=f"r{self.tags[name]}", paused_s=self.paused_total())
+        p = self._spawn(name, t0=self.t0, tag=f"r{self.tags[name]}",
+                        paused_s=self.paused_total())
+        try:  # its start-up (imports, kernels, links) races the run's end: give it the CPU
+            os.setpriority(os.PRIO_PROCESS, p.pid, RESTART_NICE)  # ahead of normal processes
+        except OSError:  # no privilege: it starts at the normal priority
+            pass
 
     def run_time(self) -> float | None:
         """Seconds since the real-time epoch (None before the start or in lockstep)."""

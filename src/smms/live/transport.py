@@ -104,6 +104,8 @@ def expect_for(key_expr: str) -> Expect:
 
 #: environment variable ``LO-HI`` (inclusive): the TCP ports :func:`free_port` picks from
 PORT_RANGE_ENV = "SMMS_PORT_RANGE"
+#: environment variable: a Zenoh log filter (e.g. ``zenoh_transport=debug``) for its stderr
+ZENOH_LOG_ENV = "SMMS_ZENOH_LOG"
 #: the default listen-port range: below Linux's default ephemeral range (32768–60999), from
 #: which the kernel takes the source port of every outgoing connection
 DEFAULT_PORT_RANGE = (20000, 32767)
@@ -330,6 +332,8 @@ class Transport:
         self.config = config if config is not None else TransportConfig()
         zenoh = _zenoh()
         try:
+            if os.environ.get(ZENOH_LOG_ENV):  # Zenoh's own log on stderr (debugging links)
+                zenoh.init_log_from_env_or(os.environ[ZENOH_LOG_ENV])
             self.session = zenoh.open(self.config.zenoh_config())
         except zenoh.ZError as exc:
             raise RuntimeError(f"zenoh session (--listen {' '.join(self.config.listen) or '-'}"
