@@ -299,10 +299,10 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
 
 def test_kill_and_restart_a_slave(tmp_path):
     """Kill slave 2 mid-run: the master and the other slaves keep running, the gateway marks
-    it absent, TOD skips it; a restarted slave 2 rejoins. 14 s: beside two busy processes a
-    restarted node joined 4.0 and 7.6 s after its restart here (at nice −10; past 8.7 s at
-    nice 0), after the end of the 5 s run this test had, which was taken for a Zenoh re-link
-    bug."""
+    it absent, TOD skips it; a restarted slave 2 rejoins. 14 s: beside four busy processes a
+    restarted node joined 4.0 and 7.6 s after its restart here (at nice −10; beside three at
+    nice 0, not within 8.7 s), after the end of the 5 s run this test had, which was taken
+    for a Zenoh re-link bug."""
     live = LiveRun("paper-etc", ["duration=14.0"], nodes_dir=tmp_path / "nodes",
                    absent_after=0.1, timeout=TIMEOUT)
     try:

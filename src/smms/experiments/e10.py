@@ -519,7 +519,10 @@ def _fig_fronts(recs: list[dict]):
             ax.set_xlabel("events per second")
             ax.set_ylabel("sync error RMS [rad]")
             ax.grid(alpha=0.3, which="both")
-            if row == 0:
+            if not ax.get_lines():  # every run of this panel diverged or had no events
+                ax.text(0.5, 0.5, "no run to show", transform=ax.transAxes, ha="center",
+                        fontsize=8)
+            elif row == 0:
                 ax.legend(fontsize=6)
     fig.suptitle("E10: sync-error RMS against event rate per family (points: the family's "
                  "parameter; dashed: levers; diverged runs omitted)")
