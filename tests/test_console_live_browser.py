@@ -159,8 +159,9 @@ def _drive(page, srv, sc, clock, tmp_path) -> None:
     page.mouse.down()
     page.mouse.move(px, py, steps=5)
     page.mouse.up()
-    # without the operator the error keeps decaying; pulled away, the master leads the
-    # slaves and the error rises
+    # without the operator the error keeps decaying (below `before`); pulled away, the master
+    # leads the slaves and the error rises (peaks 0.087-0.097 quiet; under CI load the page
+    # samples ~1 s apart and saw 0.073 first, after 0.049 before)
     seen: list[tuple[float, float]] = []  # (run time, largest sync error) after the drag
 
     def sync_after() -> float:
@@ -168,7 +169,7 @@ def _drive(page, srv, sc, clock, tmp_path) -> None:
         return seen[-1][1]
 
     try:
-        after = _poll(sync_after, lambda v: v > before + 0.03, 20.0,
+        after = _poll(sync_after, lambda v: v > before + 0.015, 20.0,
                       f"the slaves' sync error to react to the drag (before {before:.4g})")
     finally:
         print("after the drag (run time, sync error):",
