@@ -477,3 +477,28 @@ def test_smms_node_stopped_by_sigterm_says_so_in_its_exit_code(tmp_path):
             p.wait(10)
     assert p.returncode == want, err.decode()[-2000:]
     assert json.loads((out / "master.json").read_text())["status"] == "interrupted"
+
+
+@pytest.mark.parametrize("after", [0.3, 0.8, 1.5])
+def test_smms_node_interrupted_while_starting_exits_130_without_a_traceback(tmp_path, after):
+    """SIGINT (a terminal's Ctrl-C reaches a node with its process group) while `smms node`
+    still imports, loads the scenario and runs its checks — before it takes SIGINT over —
+    exits 130 with one line, no traceback (a CI run's node log had a KeyboardInterrupt
+    traceback from the step-size check)."""
+    from smms.live.messages import generate_key, write_key
+    from smms.live.transport import free_port
+
+    kf = write_key(tmp_path / "k.hex", generate_key())
+    cmd = [sys.executable, "-m", "smms.live", "node", "master", "paper-etc", "--run", "int",
+           "--key-file", str(kf), "--out", str(tmp_path / "node"), "--timeout", "30",
+           "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=child_env())
+    try:
+        time.sleep(after)
+        p.send_signal(signal.SIGINT)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait(10)
+    assert p.returncode == 130 and "Traceback" not in err.decode(), err.decode()[-2000:]

@@ -67,7 +67,17 @@ def _bad(msg: str) -> int:
 
 
 def cmd_node(args) -> int:
-    """``smms node ROLE``: one node in this process until the run ends."""
+    """``smms node ROLE``: one node in this process until the run ends (a Ctrl-C before the
+    node takes SIGINT over — while it imports, loads and checks — exits 130 with one line,
+    no traceback)."""
+    try:
+        return _cmd_node(args)
+    except KeyboardInterrupt:
+        sys.stderr.write(f"smms node {args.role}: interrupted while starting\n")
+        return EXIT_INTERRUPTED
+
+
+def _cmd_node(args) -> int:
     from smms.live.messages import load_key
     from smms.live.nodes import NodeSpec, run_node
     from smms.live.transport import TransportConfig, loopback
