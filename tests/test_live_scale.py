@@ -165,7 +165,10 @@ def test_realtime_group_lost_marks_its_slaves(tmp_path):
     # the lost group's log rows up to its last checkpoint, read back from its binary journal
     assert (tmp_path / "nodes" / "slave3-4.log_rows.f64").exists()
     seen = np.isfinite(res.q[:, 3:5, 0])
-    assert seen[:20].all() and not seen[-20:].any()  # rows from t = 0, none at the end
+    # rows from t = 0 up to its last checkpoint (how many depends on the load: a CI run kept
+    # 17 before the kill at t0 + 1.6 s), none after it
+    kept = int(np.argmin(seen.all(axis=1)))
+    assert kept >= 5 and seen[:kept].all() and not seen[kept:].any(), kept
     assert np.isfinite(res.q[:, 1:3, 0]).all()  # the other group: every row
     from smms.live.recording import read_counts
 
