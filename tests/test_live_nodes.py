@@ -449,20 +449,27 @@ def test_node_exit_codes_follow_smms_run():
     assert [code("interrupted", signal.SIGINT), code("interrupted", signal.SIGTERM)] == [130, 143]
 
 
+def _master_node(tmp_path, out) -> subprocess.Popen:
+    """`python -m smms.live node master paper-etc` alone (its own key file and loopback port,
+    output in ``out``), waiting for a run that never starts."""
+    from smms.live.messages import generate_key, write_key
+    from smms.live.transport import free_port
+
+    kf = write_key(tmp_path / "k.hex", generate_key())
+    cmd = [sys.executable, "-m", "smms.live", "node", "master", "paper-etc", "--run", "alone",
+           "--key-file", str(kf), "--out", str(out), "--timeout", "60",
+           "--listen", f"tcp/127.0.0.1:{free_port()}"]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            env=child_env())
+
+
 def test_smms_node_stopped_by_sigterm_says_so_in_its_exit_code(tmp_path):
     """`smms node master` waiting for its run's start, stopped by SIGTERM: it ends cleanly
     with its report ("interrupted") and exit 143, not 0 (SIGINT → 130: the mapping above; one
     process start here, ~20 s of the serial live group)."""
     sig, want = signal.SIGTERM, 143
-    from smms.live.messages import generate_key, write_key
-    from smms.live.transport import free_port
-
-    kf = write_key(tmp_path / "k.hex", generate_key())
     out = tmp_path / "node"
-    cmd = [sys.executable, "-m", "smms.live", "node", "master", "paper-etc", "--run", "sig",
-           "--key-file", str(kf), "--out", str(out), "--timeout", "60",
-           "--listen", f"tcp/127.0.0.1:{free_port()}"]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=child_env())
+    p = _master_node(tmp_path, out)
     try:
         deadline = time.monotonic() + 90
         while not (out / "master.json").exists() and time.monotonic() < deadline:
@@ -485,14 +492,7 @@ def test_smms_node_interrupted_while_starting_exits_130_without_a_traceback(tmp_
     still imports, loads the scenario and runs its checks — before it takes SIGINT over —
     exits 130 with one line, no traceback (a CI run's node log had a KeyboardInterrupt
     traceback from the step-size check)."""
-    from smms.live.messages import generate_key, write_key
-    from smms.live.transport import free_port
-
-    kf = write_key(tmp_path / "k.hex", generate_key())
-    cmd = [sys.executable, "-m", "smms.live", "node", "master", "paper-etc", "--run", "int",
-           "--key-file", str(kf), "--out", str(tmp_path / "node"), "--timeout", "30",
-           "--listen", f"tcp/127.0.0.1:{free_port()}"]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=child_env())
+    p = _master_node(tmp_path, tmp_path / "node")
     try:
         time.sleep(after)
         p.send_signal(signal.SIGINT)
