@@ -231,7 +231,8 @@ def test_lockstep_watch_does_not_time_out_while_paused():
     from smms.live.node import Node
 
     ls = SimpleNamespace(stopped=threading.Event(), error=None, done_step=7)
-    me = SimpleNamespace(ops=None, paused=True, spec=SimpleNamespace(timeout=0.5))
+    me = SimpleNamespace(ops=None, paused=True, spec=SimpleNamespace(timeout=0.5),
+                         stop_event=threading.Event())
     threading.Timer(1.5, ls.stopped.set).start()
     t = time.monotonic()
     Node.watch_lockstep(me, ls)  # paused for 1.5 s > timeout: returns when stopped
@@ -242,3 +243,10 @@ def test_lockstep_watch_does_not_time_out_while_paused():
     with pytest.raises(TimeoutError, match="no step for 0.5 s"):
         Node.watch_lockstep(me, ls)
     assert time.monotonic() - t < 5.0
+    # a stop (SIGINT/SIGTERM) that came before the lockstep node existed (Node.stop could not
+    # reach it) still ends the watch at once, and stops that node
+    ls.stopped.clear()
+    me.stop_event.set()
+    t = time.monotonic()
+    Node.watch_lockstep(me, ls)
+    assert ls.stopped.is_set() and time.monotonic() - t < 1.0

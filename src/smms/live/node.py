@@ -15,15 +15,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-from smms.live.clocksync import run_fingerprint, skewed_wall
-from smms.live.counters import Channels
-from smms.live.exitcodes import (
+from smms.exitcodes import (
     EXIT_DIVERGED,
     EXIT_ERROR,
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_TERMINATED,
 )
+from smms.live.clocksync import run_fingerprint, skewed_wall
+from smms.live.counters import Channels
 from smms.live.journal import CHECKPOINT_S, NodeReport, journal_lines, read_reports  # noqa: F401 - re-exported
 from smms.live.messages import (
     Kind,
@@ -476,6 +476,9 @@ class Node:
         (``pause`` commands are applied here every 0.2 s; in lockstep they hold nothing)."""
         last, last_t = -2, time.monotonic()
         while not node.stopped.wait(0.2):
+            if self.stop_event.is_set():  # a stop that came before the lockstep node existed
+                node.stopped.set()
+                break
             if node.error is not None:
                 raise node.error
             if self.ops is not None:
@@ -527,6 +530,8 @@ class Node:
         self.loop = RealtimeLoop(self.dt, self._tick, priority=spec.rt_priority or None,
                                  others_priority=spec.rt_others_priority or None,
                                  catch_up=spec.catch_up)
+        if self.stop_event.is_set():  # a stop that came before the loop existed
+            self.loop.stop()
         watcher = threading.Thread(target=self._watch_pause, name="pause", daemon=True)
         watcher.start()
         status = StatusPublisher(self.tr, self.spec.run, self.spec.file_stem, self.key,
