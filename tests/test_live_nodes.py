@@ -8,6 +8,7 @@ and listens on 127.0.0.1 only. Durations are short: this machine has 2 shared co
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -74,11 +75,19 @@ def _lockstep(tmp_path, preset: str, over: dict, **kw):
     return live
 
 
-def test_lockstep_etc_equals_smms_run_and_mcap(tmp_path):
-    """paper-etc (N = 3, sine delays both ways) as six processes on the lockstep clock."""
+@pytest.mark.parametrize("node_start", ["fork", "exec"])
+def test_lockstep_etc_equals_smms_run_and_mcap(tmp_path, node_start):
+    """paper-etc (N = 3, sine delays both ways) as six processes on the lockstep clock, the
+    nodes forked from the preloaded server (the default, every other live test) or started as
+    fresh interpreters (smms.live.launch)."""
+    if node_start == "fork" and "forkserver" not in multiprocessing.get_all_start_methods():
+        pytest.skip("no forkserver on this platform")
     over = {"duration": 0.4}
-    live = _lockstep(tmp_path, "paper-etc", over)
+    live = _lockstep(tmp_path, "paper-etc", over, node_start=node_start)
+    assert live.node_start == node_start
     res = _run_through(live)
+    forked = {type(p).__name__ for p in live.procs.values()}
+    assert forked == {"ForkedNode" if node_start == "fork" else "Popen"}
     _same_as_run(res, "paper-etc", over)
     s = res.summary
     assert s["live"]["mode"] == "lockstep" and s["live"]["rejected"] == {}
@@ -449,6 +458,32 @@ def test_node_exit_codes_follow_smms_run():
     assert [code("interrupted", signal.SIGINT), code("interrupted", signal.SIGTERM)] == [130, 143]
 
 
+def test_an_interrupt_is_recognised_through_the_errors_python_wraps_it_in():
+    """Python wraps a KeyboardInterrupt raised in a class body's `__set_name__` in a
+    RuntimeError; smms.exitcodes.caused_by_interrupt sees it through the chain, and nothing
+    else."""
+    import dataclasses
+
+    from smms.exitcodes import caused_by_interrupt
+
+    class Interrupting:
+        def __set_name__(self, owner, name):
+            raise KeyboardInterrupt
+
+    with pytest.raises(RuntimeError) as wrapped:
+        type("Owner", (), {"field": Interrupting()})
+    assert caused_by_interrupt(wrapped.value) and caused_by_interrupt(KeyboardInterrupt())
+    try:
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise ValueError("while handling it") from None
+    except ValueError as exc:
+        assert caused_by_interrupt(exc)  # its __context__ (kept although suppressed)
+    assert not caused_by_interrupt(RuntimeError("plain"))
+    assert not caused_by_interrupt(dataclasses.FrozenInstanceError("x"))
+
+
 def _master_node(tmp_path, out) -> subprocess.Popen:
     """`python -m smms.live node master paper-etc` alone (its own key file and loopback port,
     output in ``out``), waiting for a run that never starts."""
@@ -486,12 +521,14 @@ def test_smms_node_stopped_by_sigterm_says_so_in_its_exit_code(tmp_path):
     assert json.loads((out / "master.json").read_text())["status"] == "interrupted"
 
 
-@pytest.mark.parametrize("after", [0.3, 0.8, 1.5])
+@pytest.mark.parametrize("after", [0.3, 0.4, 0.8, 1.5])
 def test_smms_node_interrupted_while_starting_exits_130_without_a_traceback(tmp_path, after):
     """SIGINT (a terminal's Ctrl-C reaches a node with its process group) while `smms node`
     still imports, loads the scenario and runs its checks — before it takes SIGINT over —
     exits 130 with one line, no traceback (a CI run's node log had a KeyboardInterrupt
-    traceback from the step-size check)."""
+    traceback from the step-size check; at ~0.4 s an interrupt inside a namedtuple's `eval`
+    ended the process by SIGINT, −2, and one inside a dataclass's `__set_name__` came out as
+    a RuntimeError with exit 1: smms.exitcodes)."""
     p = _master_node(tmp_path, tmp_path / "node")
     try:
         time.sleep(after)

@@ -33,11 +33,15 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-EXIT_OK = 0
-EXIT_FAILED = 1
-EXIT_BAD_INPUT = 2
-EXIT_DIVERGED = 3
-EXIT_INTERRUPTED = 130
+from smms.exitcodes import (  # noqa: F401 - the CLI's exit codes (re-exported)
+    EXIT_BAD_INPUT,
+    EXIT_DIVERGED,
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    exit_if_interrupted_while_starting,
+)
+
 #: bisection solves of one ``--max`` search (for the certify time estimate)
 SEARCH_SOLVES = 30
 
@@ -485,6 +489,7 @@ def main(argv: list[str] | None = None) -> int:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             code = args.func(args)
+        exit_if_interrupted_while_starting()  # `smms node` stopped while starting: exit 130 now
         seen = set()
         for w in caught:  # after a clean finish, each distinct warning once, on one line
             text = " ".join(str(w.message).split())

@@ -19,7 +19,7 @@ import webbrowser
 from pathlib import Path
 from typing import Any
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+from smms.exitcodes import EXIT_INTERRUPTED, EXIT_OK, EXIT_USAGE
 
 
 def _port(text: str) -> int:

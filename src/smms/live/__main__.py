@@ -2,15 +2,22 @@
 
 A Ctrl-C that arrives while the command is still starting (importing, parsing its arguments:
 a node process gets the terminal's SIGINT with its whole process group) exits 130 with one
-line, no traceback; once running, each command handles SIGINT itself."""
+line, no traceback (:func:`smms.live.cli.guarded_main`); once running, each command handles
+SIGINT itself."""
 
+import os
 import sys
 
 try:
-    from smms.live.cli import main
+    from smms.live.cli import guarded_main
 
-    code = main()
-except KeyboardInterrupt:
+    code = guarded_main()
+except BaseException as exc:  # during the import itself
+    from smms.exitcodes import caused_by_interrupt
+
+    if not caused_by_interrupt(exc):
+        raise
     sys.stderr.write("smms: interrupted while starting\n")
-    code = 130
+    sys.stderr.flush()
+    os._exit(130)  # not sys.exit: see smms.exitcodes.exit_if_interrupted_while_starting
 sys.exit(code)

@@ -15,14 +15,18 @@ import argparse
 import json
 import sys
 import tempfile
+import threading
 from pathlib import Path
 
-from smms.live.exitcodes import (  # noqa: F401 - the CLI's exit codes (re-exported)
+from smms.exitcodes import (  # noqa: F401 - the CLI's exit codes (re-exported)
     EXIT_DIVERGED,
     EXIT_ERROR,
     EXIT_INTERRUPTED,
     EXIT_OK,
     EXIT_USAGE,
+    STARTUP_INTERRUPTED,
+    caused_by_interrupt,
+    exit_if_interrupted_while_starting,
 )
 from smms.live.outcome import (
     EXIT_TERMINATED,
@@ -72,9 +76,12 @@ def cmd_node(args) -> int:
     no traceback)."""
     try:
         return _cmd_node(args)
-    except KeyboardInterrupt:
-        sys.stderr.write(f"smms node {args.role}: interrupted while starting\n")
-        return EXIT_INTERRUPTED
+    except BaseException as exc:  # a KeyboardInterrupt, or an error Python raised from one
+        if not caused_by_interrupt(exc):
+            raise
+    sys.stderr.write(f"smms node {args.role}: interrupted while starting\n")
+    STARTUP_INTERRUPTED.set()
+    return EXIT_INTERRUPTED
 
 
 def _cmd_node(args) -> int:
@@ -121,10 +128,12 @@ def _cmd_node(args) -> int:
         sys.stderr.write(f"smms node {spec.name}: run {args.run}, key fingerprint "
                          f"{key.fingerprint()}\n")
         return run_node(spec, key, tcfg)
-    except (ValueError, ScenarioError) as exc:
+    except (ValueError, ScenarioError, RuntimeError) as exc:
+        if caused_by_interrupt(exc):  # a Ctrl-C that Python wrapped (while importing)
+            raise KeyboardInterrupt from exc
+        if isinstance(exc, RuntimeError):
+            return _err(str(exc))
         return _bad(str(exc))
-    except RuntimeError as exc:
-        return _err(str(exc))
 
 
 def _ros2_bridge(args, key, tcfg) -> int:
@@ -178,7 +187,6 @@ def _estop(args, key, tcfg) -> int:
 def _coordinate(args, key, tcfg) -> int:
     """The clock of a multi-machine run: lockstep steps, or the real-time START; the
     console's ``pause`` holds it (``slave`` is refused: the nodes run on other machines)."""
-    import threading
     import time
 
     from smms.live.coordinator import announce_start
@@ -302,7 +310,7 @@ def cmd_live(args) -> int:
                            rt_priority=args.rt_priority,
                            rt_others_priority=args.rt_others_priority, node_args=node_args,
                            max_miss=getattr(args, "max_miss", 0.01), catch_up=args.catch_up,
-                           watchdog=args.watchdog)
+                           watchdog=args.watchdog, node_start=args.node_start)
         except (ValueError, ScenarioError) as exc:
             return _bad(str(exc))
         if out is None:  # only now: a bad scenario leaves no temporary directory behind
@@ -470,6 +478,25 @@ def _close_bridge(bridge) -> None:
             bridge.close()
         except Exception as exc:  # noqa: BLE001
             sys.stderr.write(f"smms live: closing {type(bridge).__name__}: {exc}\n")
+
+
+def guarded_main(argv: list[str] | None = None) -> int:
+    """:func:`main` as a process's entry point (``python -m smms.live``, a forked node): a
+    Ctrl-C that arrives while the command is still starting (parsing its arguments, importing:
+    a node process gets the terminal's SIGINT with its whole process group) ends the process
+    at once with exit 130 and one line, no traceback
+    (:func:`smms.exitcodes.exit_if_interrupted_while_starting`); once running, each command
+    handles SIGINT itself."""
+    try:
+        code = main(argv)
+    except BaseException as exc:
+        if not caused_by_interrupt(exc):
+            raise
+        sys.stderr.write("smms: interrupted while starting\n")
+        STARTUP_INTERRUPTED.set()
+        code = EXIT_INTERRUPTED
+    exit_if_interrupted_while_starting()
+    return code
 
 
 def main(argv: list[str] | None = None) -> int:

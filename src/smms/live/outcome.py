@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from smms.live.exitcodes import (  # noqa: F401 - re-exported (their first home)
+from smms.exitcodes import (  # noqa: F401 - re-exported (their first home)
     EXIT_DEGRADED,
     EXIT_DIVERGED,
     EXIT_ERROR,

@@ -118,6 +118,10 @@ def add_live_parser(subparsers, func) -> None:
                          "run degraded (default 0.01)")
     lv.add_argument("--max-time", type=opt.seconds, default=None, metavar="DURATION",
                     help="refuse a run estimated to take longer (e.g. 2h; default 24h)")
+    lv.add_argument("--node-start", choices=("fork", "exec"), default=None,
+                    help="start the node processes forked from a preloaded server (fast; the "
+                         "default on Linux and macOS) or as fresh interpreters "
+                         "(default $SMMS_NODE_START, else fork where possible)")
     lv.set_defaults(func=func)
 
 

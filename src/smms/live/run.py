@@ -136,6 +136,9 @@ class LiveRun:
         connects to; open them with :meth:`transport_config` before :meth:`start`).
     node_args : sequence of str
         Further ``smms node`` options for every node process (``--ros2`` …).
+    node_start : {"fork", "exec"}, optional
+        How the node processes start (:mod:`smms.live.launch`): forked from a preloaded server
+        (fast) or as fresh interpreters; default :func:`smms.live.launch.default_node_start`.
     """
 
     def __init__(self, scenario: str, overrides: Sequence[str] = (), *, lockstep: bool = False,
@@ -145,8 +148,12 @@ class LiveRun:
                  extra_lockstep_nodes: Sequence[int] = (),
                  extra_sessions: Sequence[str] = (), node_args: Sequence[str] = (),
                  max_miss: float = 0.01, catch_up: str = "skip",
-                 watchdog: float | None = None) -> None:
+                 watchdog: float | None = None, node_start: str | None = None) -> None:
+        from smms.live.launch import check_node_start, default_node_start
         from smms.scenario import load_scenario
+
+        self.node_start = default_node_start() if node_start is None else \
+            check_node_start(node_start)
 
         self.scenario = str(scenario)
         self.overrides = list(overrides)
@@ -195,7 +202,7 @@ class LiveRun:
             self.specs[node_name("slave", g)] = ("slave", g)
         names = ["coordinator", *self.specs, *extra_sessions]
         self.ports = {name: free_port() for name in names}
-        self.procs: dict[str, subprocess.Popen] = {}
+        self.procs: dict[str, Any] = {}  # name → Popen or smms.live.launch.ForkedNode
         self.killed: set[str] = set()  # killed on purpose (LiveRun.kill), not crashed
         self.tags: dict[str, int] = {}
         self.t0: float | None = None
@@ -253,13 +260,16 @@ class LiveRun:
                 "--rt-others-priority", str(self.rt_others_priority)]
         return cmd + self.node_args
 
-    def _spawn(self, name: str, **kw) -> subprocess.Popen:
+    def _spawn(self, name: str, **kw):
+        """Start node ``name`` (:func:`smms.live.launch.start_node`: a Popen-like handle), its
+        output in ``NODES_DIR/NAME[.TAG].log``."""
+        from smms.live.launch import start_node
+
         tag = kw.get("tag", "")
-        log = open(self.nodes_dir / f"{name}{'.' + tag if tag else ''}.log", "wb")  # noqa: SIM115
+        log = self.nodes_dir / f"{name}{'.' + tag if tag else ''}.log"
         env = {**child_env(), **self.node_env.get(name, {})}
-        p = subprocess.Popen(self.command(name, **kw), stdout=log, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, env=env)
-        log.close()
+        argv = self.command(name, **kw)[3:]  # after `python -m smms.live`
+        p = start_node(argv, log, env, self.node_start, name)
         self.procs[name] = p
         return p
 
@@ -267,6 +277,10 @@ class LiveRun:
         """Warm the kernels, open the coordinator's session and start every node."""
         self.nodes_dir.mkdir(parents=True, exist_ok=True)
         t = time.perf_counter()
+        if self.node_start == "fork":  # the server preloads while this process warms up
+            from smms.live.launch import ensure_server
+
+            ensure_server()
         warm_kernels(self.sc, self.groups)
         self.startup_s = time.perf_counter() - t
         self.tr = Transport(self.transport_config("coordinator"))

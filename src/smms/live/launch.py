@@ -1,0 +1,221 @@
+"""How ``smms live`` starts its node processes: forked from a preloaded server, or executed.
+
+Every node of a local run is ``python -m smms.live node ROLE …`` (:meth:`LiveRun.command`).
+Started as a fresh interpreter (``exec``), each node pays ~1.5 CPU-s before its first step —
+Python, NumPy, SciPy and Numba imports, and Numba's CPU target set-up when the first compiled
+kernel loads — so six nodes on two cores take ~5 s to start. With ``fork`` (the default where
+the platform has it) the nodes are forked from :mod:`multiprocessing`'s *forkserver*, a server
+process started once per launcher that has imported the node modules and set Numba's target up
+(:mod:`smms.live.preload`); a forked node runs the very same entry point
+(``smms/live/__main__.py``, run as ``__main__``) with the same arguments, its own log file,
+working directory and environment, and starts in a fraction of a second.
+
+The server holds no Zenoh session and no thread when it forks (Zenoh is first imported in the
+node), so a node opens its own session as an executed one does. The secret never reaches the
+server's environment either (``SMMS_KEY`` is left out of it, as out of every node's).
+
+A node still dies with its launcher: the forkserver exits when the launcher does (a forked node
+gives back its copy of the server's liveness pipe), and a node gets SIGTERM when its parent
+dies (:func:`smms.live.journal.die_with_parent`).
+
+``SMMS_NODE_START=exec`` (or ``LiveRun(node_start="exec")``, ``smms live --node-start exec``)
+starts fresh interpreters instead.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import threading
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+#: the ways a node process can start
+NODE_STARTS = ("fork", "exec")
+#: environment variable that picks the default of :func:`default_node_start`
+NODE_START_ENV = "SMMS_NODE_START"
+#: the modules the fork server imports before its first fork (:mod:`smms.live.preload`)
+PRELOAD = ("smms.live.preload",)
+PR_SET_NAME = 15  #: prctl option: the calling thread's (here the process's) name
+
+_server_lock = threading.Lock()
+
+
+def default_node_start() -> str:
+    """``$SMMS_NODE_START`` if set, else ``fork`` where :mod:`multiprocessing` has a forkserver
+    (Linux, macOS) and this process's main module is safe to re-import, else ``exec``.
+
+    A forked node re-imports the launcher's main module, as every :mod:`multiprocessing` child
+    started by a forkserver does: that is safe for ``smms live``, ``python -m …``, a console
+    script, a notebook or ``python -c``, but a plain script (``python my_experiment.py``) that
+    starts a :class:`smms.live.run.LiveRun` outside ``if __name__ == "__main__":`` would run
+    again in every node; such a script gets ``exec`` unless it asks for ``fork``."""
+    want = os.environ.get(NODE_START_ENV, "").strip()
+    if want:
+        return check_node_start(want, f"${NODE_START_ENV}")
+    import multiprocessing
+
+    if "forkserver" not in multiprocessing.get_all_start_methods():
+        return "exec"
+    return "fork" if main_reimport_is_safe() else "exec"
+
+
+def main_reimport_is_safe() -> bool:
+    """Whether a forked child's re-import of ``__main__`` runs no user code: no main file
+    (a notebook, ``python -c``), a module run with ``-m`` (its ``__main__`` guard holds), or
+    a console script of this environment (``…/bin/smms``, ``…/bin/pytest``)."""
+    main = sys.modules.get("__main__")
+    path = getattr(main, "__file__", None)
+    if path is None or getattr(main, "__spec__", None) is not None:
+        return True
+    bindir = Path(sys.prefix) / "bin"
+    return Path(path).resolve().parent == bindir.resolve()
+
+
+def check_node_start(value: str, what: str = "--node-start") -> str:
+    """``value`` if it is one of :data:`NODE_STARTS`, else a ValueError naming ``what``."""
+    if value not in NODE_STARTS:
+        raise ValueError(f"{what} {value!r}: must be one of {', '.join(NODE_STARTS)}")
+    if value == "fork":
+        import multiprocessing
+
+        if "forkserver" not in multiprocessing.get_all_start_methods():
+            raise ValueError(f"{what} fork: this platform has no forkserver; use exec")
+    return value
+
+
+def _forkserver_context():
+    """The forkserver context, its server started (once per process) with :data:`PRELOAD` and
+    an environment without ``SMMS_KEY``."""
+    import multiprocessing
+    from multiprocessing import forkserver
+
+    ctx = multiprocessing.get_context("forkserver")
+    with _server_lock:
+        ctx.set_forkserver_preload(list(PRELOAD))
+        secret = os.environ.pop("SMMS_KEY", None)  # the server (and so every fork) never has it
+        try:
+            forkserver.ensure_running()
+        finally:
+            if secret is not None:
+                os.environ["SMMS_KEY"] = secret
+    return ctx
+
+
+def ensure_server() -> None:
+    """Start the fork server now (it preloads in the background) if it does not run yet."""
+    _forkserver_context()
+
+
+def _node_main(argv: Sequence[str], log: str, cwd: str, env: Mapping[str, str],
+               title: str) -> None:
+    """A forked node's body: output to ``log``, the launcher's ``cwd`` and ``env``, process
+    name ``title``, then ``python -m smms.live ARGV`` itself (:mod:`smms.live.__main__`, run
+    as the main module: :func:`smms.live.cli.guarded_main`); exits with its code."""
+    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.dup2(fd, 1)
+    os.dup2(fd, 2)
+    os.close(fd)
+    _release_server_liveness()
+    _name_process(title)
+    os.chdir(cwd)
+    os.environ.clear()
+    os.environ.update(env)
+    import runpy
+
+    sys.argv = ["python -m smms.live", *argv]
+    runpy.run_module("smms.live", run_name="__main__", alter_sys=True)  # exits with its code
+
+
+def _name_process(title: str) -> None:
+    """Name this fork ``title`` (``smms-master``, ``smms-slave2``: what ``ps -o comm`` and
+    ``top`` show, at most 15 bytes; a fork's command line stays the server's)."""
+    try:
+        import ctypes
+        import ctypes.util
+
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        libc.prctl(PR_SET_NAME, title.encode()[:15], 0, 0, 0)
+    except (OSError, AttributeError):
+        pass
+
+
+def _release_server_liveness() -> None:
+    """Close this fork's copy of the forkserver's liveness pipe: the server exits when every
+    holder has closed it, which must mean when the launcher ends (then this node gets its
+    parent-death SIGTERM), not when the last node does."""
+    try:
+        from multiprocessing import forkserver
+
+        fd = forkserver._forkserver._forkserver_alive_fd  # noqa: SLF001 - see the docstring
+        if fd is not None:
+            os.close(fd)
+            forkserver._forkserver._forkserver_alive_fd = None  # noqa: SLF001
+    except (AttributeError, OSError):
+        pass
+
+
+class ForkedNode:
+    """A node forked from the server, with the part of :class:`subprocess.Popen` that
+    :class:`smms.live.run.LiveRun` uses (``pid``, ``returncode``, ``poll``, ``wait``,
+    ``send_signal``, ``kill``, ``terminate``); ``returncode`` is −N after signal N, as Popen's."""
+
+    def __init__(self, argv: Sequence[str], log: Path, env: Mapping[str, str],
+                 name: str = "node") -> None:
+        ctx = _forkserver_context()
+        self.args = list(argv)
+        self._proc = ctx.Process(target=_node_main, name=f"smms {name}",
+                                 daemon=True,  # SIGTERM if the launcher exits first
+                                 args=(self.args, str(log), os.getcwd(), dict(env),
+                                       f"smms-{name}"))
+        self._proc.start()
+        self.pid: int = self._proc.pid
+
+    @property
+    def returncode(self) -> int | None:
+        return self._proc.exitcode
+
+    def poll(self) -> int | None:
+        """The exit code, or None while the node runs."""
+        return self._proc.exitcode
+
+    def wait(self, timeout: float | None = None) -> int:
+        """Wait for the node to end; :class:`subprocess.TimeoutExpired` after ``timeout`` s."""
+        self._proc.join(timeout)
+        if self._proc.exitcode is None:
+            raise subprocess.TimeoutExpired(self.args, timeout)
+        return self._proc.exitcode
+
+    def send_signal(self, signum: int) -> None:
+        if self._proc.exitcode is None:
+            try:
+                os.kill(self.pid, signum)
+            except ProcessLookupError:  # ended between the check and the signal
+                pass
+
+    def kill(self) -> None:
+        import signal
+
+        self.send_signal(signal.SIGKILL)
+
+    def terminate(self) -> None:
+        import signal
+
+        self.send_signal(signal.SIGTERM)
+
+
+def start_node(argv: Sequence[str], log: Path, env: Mapping[str, str], how: str,
+               name: str = "node"):
+    """Start ``python -m smms.live ARGV`` (node ``name``) with its output (stdout and stderr)
+    in ``log``: a :class:`ForkedNode` (``how="fork"``) or a :class:`subprocess.Popen`
+    (``"exec"``)."""
+    if how == "fork":
+        log.write_bytes(b"")
+        return ForkedNode(argv, log, env, name)
+    with open(log, "wb") as out:
+        return subprocess.Popen([sys.executable, "-m", "smms.live", *argv], stdout=out,
+                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                env=dict(env))
