@@ -22,6 +22,7 @@ from pathlib import Path
 
 import pytest
 import tomli_w
+from forked_cli import run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -34,8 +35,8 @@ ENV = {**os.environ, "MPLBACKEND": "Agg"}
 
 def smms(*args: str, timeout: float = 120, cwd: Path | None = None
          ) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "smms.cli", *args], capture_output=True,
-                          text=True, env=ENV, timeout=timeout, cwd=cwd)
+    """`smms ARGS` in a process of its own (forked_cli: forked from the preloaded server)."""
+    return run_cli(args, env=ENV, timeout=timeout, cwd=cwd)
 
 
 def refused(cp: subprocess.CompletedProcess, *words: str, code: int = 2) -> str:

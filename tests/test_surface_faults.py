@@ -30,14 +30,15 @@ import urllib.request
 from pathlib import Path
 
 import pytest
+from forked_cli import run_cli
 
 ENV = {**os.environ, "MPLBACKEND": "Agg"}
 TINY = ["--set", "duration=0.05", "--no-certify", "--no-plots"]
 
 
 def smms(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "smms.cli", *args], capture_output=True,
-                          text=True, env=ENV, timeout=timeout)
+    """`smms ARGS` in a process of its own (forked_cli: forked from the preloaded server)."""
+    return run_cli(args, env=ENV, timeout=timeout)
 
 
 def refused(cp: subprocess.CompletedProcess, *words: str, code: int = 2) -> str:

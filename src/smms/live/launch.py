@@ -108,15 +108,20 @@ def ensure_server() -> None:
     _forkserver_context()
 
 
-def _node_main(argv: Sequence[str], log: str, cwd: str, env: Mapping[str, str],
-               title: str) -> None:
-    """A forked node's body: output to ``log``, the launcher's ``cwd`` and ``env``, process
-    name ``title``, then ``python -m smms.live ARGV`` itself (:mod:`smms.live.__main__`, run
-    as the main module: :func:`smms.live.cli.guarded_main`); exits with its code."""
-    fd = os.open(log, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+def _forked_main(entry: str, argv: Sequence[str], out: str, err: str, cwd: str,
+                 env: Mapping[str, str], title: str) -> None:
+    """A fork's body: stdout to ``out`` and stderr to ``err`` (the same file if equal), the
+    launcher's ``cwd`` and ``env``, process name ``title``, then ``entry``: a module run as
+    ``python -m MODULE ARGV`` (``"smms.live"``: :mod:`smms.live.__main__` as the main
+    module), or ``"module:function"`` called with ``ARGV`` as a console script is; exits with
+    its code."""
     sys.stdout.flush()
     sys.stderr.flush()
+    fd = os.open(out, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 1)
+    if err != out:
+        os.close(fd)
+        fd = os.open(err, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 2)
     os.close(fd)
     _release_server_liveness()
@@ -124,10 +129,15 @@ def _node_main(argv: Sequence[str], log: str, cwd: str, env: Mapping[str, str],
     os.chdir(cwd)
     os.environ.clear()
     os.environ.update(env)
+    module, _, function = entry.partition(":")
+    sys.argv = [f"python -m {module}", *argv]
+    if function:
+        import importlib
+
+        sys.exit(getattr(importlib.import_module(module), function)(list(argv)))
     import runpy
 
-    sys.argv = ["python -m smms.live", *argv]
-    runpy.run_module("smms.live", run_name="__main__", alter_sys=True)  # exits with its code
+    runpy.run_module(module, run_name="__main__", alter_sys=True)  # exits with its code
 
 
 def _name_process(title: str) -> None:
@@ -158,19 +168,35 @@ def _release_server_liveness() -> None:
         pass
 
 
-class ForkedNode:
-    """A node forked from the server, with the part of :class:`subprocess.Popen` that
+class ForkedProcess:
+    """A process forked from the server, with the part of :class:`subprocess.Popen` that
     :class:`smms.live.run.LiveRun` uses (``pid``, ``returncode``, ``poll``, ``wait``,
-    ``send_signal``, ``kill``, ``terminate``); ``returncode`` is −N after signal N, as Popen's."""
+    ``send_signal``, ``kill``, ``terminate``); ``returncode`` is −N after signal N, as Popen's.
 
-    def __init__(self, argv: Sequence[str], log: Path, env: Mapping[str, str],
-                 name: str = "node") -> None:
+    Parameters
+    ----------
+    entry : str
+        What it runs (:func:`_forked_main`): ``"smms.live"`` (``python -m smms.live``) or
+        ``"module:function"`` (a console script's entry point, e.g. ``"smms.cli:main"``).
+    argv : sequence of str
+    out, err : Path
+        Its stdout and stderr (may be one file).
+    env : mapping
+        Its environment.
+    title : str
+        Its process name (``ps -o comm``).
+    cwd : Path, optional
+        Its working directory (default: this process's).
+    """
+
+    def __init__(self, entry: str, argv: Sequence[str], out: Path, err: Path,
+                 env: Mapping[str, str], title: str, cwd: Path | None = None) -> None:
         ctx = _forkserver_context()
         self.args = list(argv)
-        self._proc = ctx.Process(target=_node_main, name=f"smms {name}",
+        self._proc = ctx.Process(target=_forked_main, name=title,
                                  daemon=True,  # SIGTERM if the launcher exits first
-                                 args=(self.args, str(log), os.getcwd(), dict(env),
-                                       f"smms-{name}"))
+                                 args=(entry, self.args, str(out), str(err),
+                                       str(cwd or os.getcwd()), dict(env), title))
         self._proc.start()
         self.pid: int = self._proc.pid
 
@@ -179,11 +205,11 @@ class ForkedNode:
         return self._proc.exitcode
 
     def poll(self) -> int | None:
-        """The exit code, or None while the node runs."""
+        """The exit code, or None while it runs."""
         return self._proc.exitcode
 
     def wait(self, timeout: float | None = None) -> int:
-        """Wait for the node to end; :class:`subprocess.TimeoutExpired` after ``timeout`` s."""
+        """Wait for it to end; :class:`subprocess.TimeoutExpired` after ``timeout`` s."""
         self._proc.join(timeout)
         if self._proc.exitcode is None:
             raise subprocess.TimeoutExpired(self.args, timeout)
@@ -205,6 +231,15 @@ class ForkedNode:
         import signal
 
         self.send_signal(signal.SIGTERM)
+
+
+class ForkedNode(ForkedProcess):
+    """``python -m smms.live ARGV`` (node ``name``) forked from the server, stdout and stderr
+    in ``log``, named ``smms-NAME``."""
+
+    def __init__(self, argv: Sequence[str], log: Path, env: Mapping[str, str],
+                 name: str = "node") -> None:
+        super().__init__("smms.live", argv, log, log, env, f"smms-{name}")
 
 
 def start_node(argv: Sequence[str], log: Path, env: Mapping[str, str], how: str,
