@@ -124,6 +124,10 @@ def _forked_main(entry: str, argv: Sequence[str], out: str, err: str, cwd: str,
         fd = os.open(err, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     os.dup2(fd, 2)
     os.close(fd)
+    import faulthandler
+    import signal
+
+    faulthandler.register(signal.SIGUSR1, all_threads=True)  # a stack dump, from the start
     _release_server_liveness()
     _name_process(title)
     os.chdir(cwd)

@@ -64,11 +64,12 @@ class Node:
         self.key = key
         self.sc = load_spec_scenario(spec)
         self.keys = Keys(spec.run)
-        if spec.lockstep:  # the lockstep clock counts every delivery: nothing may be dropped
-            from dataclasses import replace
+        from dataclasses import replace
 
+        if spec.lockstep:  # the lockstep clock counts every delivery: nothing may be dropped
             transport = replace(transport, data_qos="reliable")
-        self.tr = Transport(transport)
+        # no wait in open: run() waits for every link before the node's first message
+        self.tr = Transport(replace(transport, open_wait_ms=0))
         self.id = node_id(spec.role, spec.slaves)
         self.dt = self.sc.dt
         self.n_steps = self.sc.n_steps

@@ -22,6 +22,7 @@ import tempfile
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -283,7 +284,8 @@ class LiveRun:
             ensure_server()
         warm_kernels(self.sc, self.groups)
         self.startup_s = time.perf_counter() - t
-        self.tr = Transport(self.transport_config("coordinator"))
+        # no wait in open: the coordinator waits for every node's HELLO before it sends a step
+        self.tr = Transport(replace(self.transport_config("coordinator"), open_wait_ms=0))
         if not self.lockstep:
             from smms.live.clocksync import ClockServer
 

@@ -257,6 +257,11 @@ class TransportConfig:
         priority real time, express (no batching); ``reliable``: every key reliable and
         blocking on congestion (lockstep runs use it: their clock counts every delivery).
         Control keys are reliable and blocking in both.
+    open_wait_ms : int
+        How long opening the session waits for its peers (Zenoh's ``scouting/delay``; 500 ms,
+        Zenoh's default). A node sets 0: it waits for its links itself
+        (:meth:`Transport.wait_linked`) before its first message, so the 0.5 s that every
+        open otherwise took while some peer was not yet listening is gone.
     """
 
     listen: tuple[str, ...] = (loopback(DEFAULT_PORT),)
@@ -264,6 +269,7 @@ class TransportConfig:
     mode: str = "peer"
     gossip: bool = False
     data_qos: str = "realtime"
+    open_wait_ms: int = 500
 
     def __post_init__(self) -> None:
         if self.mode not in ("peer", "client", "router"):
@@ -284,6 +290,7 @@ class TransportConfig:
         c.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         c.insert_json5("scouting/multicast/enabled", "false")
         c.insert_json5("scouting/gossip/enabled", json.dumps(bool(self.gossip)))
+        c.insert_json5("scouting/delay", json.dumps(int(self.open_wait_ms)))
         return c
 
 
