@@ -10,8 +10,10 @@ process started once per launcher that has imported the node modules and set Num
 (``smms/live/__main__.py``, run as ``__main__``) with the same arguments, its own log file,
 working directory and environment, and starts in a fraction of a second.
 
-The server holds no Zenoh session and no thread when it forks (Zenoh is first imported in the
-node), so a node opens its own session as an executed one does. The secret never reaches the
+The server holds no Zenoh session and no Python thread when it forks (Zenoh is first imported
+in the node), so a node opens its own session as an executed one does; its only other threads
+are NumPy's and SciPy's OpenBLAS pools, which OpenBLAS shuts down and restarts around a fork
+(as for every ``multiprocessing`` fork after ``import numpy``). The secret never reaches the
 server's environment either (``SMMS_KEY`` is left out of it, as out of every node's).
 
 A node still dies with its launcher: the forkserver exits when the launcher does (a forked node
