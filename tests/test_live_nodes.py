@@ -23,6 +23,7 @@ pytest.importorskip("zenoh", reason="eclipse-zenoh is not installed (the 'live' 
 pytest.importorskip("mcap", reason="mcap is not installed (the 'live' extra)")
 
 from smms.live.coordinator import LockstepNode  # noqa: E402
+from smms.live.launch import default_node_start  # noqa: E402
 from smms.live.messages import (  # noqa: E402
     Kind,
     Message,
@@ -34,6 +35,10 @@ from smms.live.messages import (  # noqa: E402
 from smms.live.nodes import read_reports  # noqa: E402
 from smms.live.recording import iter_records, read_counts, write_result_mcap  # noqa: E402
 from smms.live.run import LiveRun, child_env  # noqa: E402
+
+#: a real-time run that restarts a node: long enough for the new incarnation to link under
+#: load (test_kill_and_restart_a_slave says what was measured)
+RESTART_RUN_S = 5.0 if default_node_start() == "fork" else 14.0
 from smms.live.transport import Transport, expect_for  # noqa: E402
 from smms.scenario import load_scenario  # noqa: E402
 from smms.simulate import simulate  # noqa: E402
@@ -308,11 +313,13 @@ def test_realtime_lossy_run_sync_error_falls(tmp_path):
 
 def test_kill_and_restart_a_slave(tmp_path):
     """Kill slave 2 mid-run: the master and the other slaves keep running, the gateway marks
-    it absent, TOD skips it; a restarted slave 2 rejoins. 14 s: beside four busy processes a
-    restarted node joined 4.0 and 7.6 s after its restart here (at nice −10; beside three at
-    nice 0, not within 8.7 s), after the end of the 5 s run this test had, which was taken
-    for a Zenoh re-link bug."""
-    live = LiveRun("paper-etc", ["duration=14.0"], nodes_dir=tmp_path / "nodes",
+    it absent, TOD skips it; a restarted slave 2 rejoins. The run's length leaves the restart
+    (at t = 1.3 s) time to link under load: forked (the default start), a restarted node
+    rejoined 0.37–0.51 s after its restart here, also beside four busy processes, so 5 s; as a
+    fresh interpreter it took 4.0 and 7.6 s beside four busy processes (at nice −10), so 14 s
+    (a 5 s run then ended before it linked, which was once taken for a Zenoh re-link bug)."""
+    duration = RESTART_RUN_S
+    live = LiveRun("paper-etc", [f"duration={duration}"], nodes_dir=tmp_path / "nodes",
                    absent_after=0.1, timeout=TIMEOUT)
     try:
         live.start()
@@ -330,7 +337,7 @@ def test_kill_and_restart_a_slave(tmp_path):
     reps = read_reports(tmp_path / "nodes")
     assert reps["slave2"]["tag"] == "r1" and reps["slave2"]["start_step"] > 1300
     for name in ("master", "slave1", "slave3", "gateway"):
-        assert reps[name]["status"] == "ok" and reps[name]["steps"] >= 14000
+        assert reps[name]["status"] == "ok" and reps[name]["steps"] >= duration * 1000
     gw = reps["gateway"]
     ev = [(t, kind) for t, i, kind in gw["events"] if i == 1]
     assert ev and ev[0][1] == "rejoin", ev

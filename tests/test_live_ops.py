@@ -225,9 +225,13 @@ def test_realtime_delay_change_and_pause(tmp_path):
 
 def test_realtime_kill_and_restart_by_command(tmp_path):
     """Kill slave 2 at t ≈ 0.8 s by command; a restart while paused is refused; after a
-    ≈ 1 s pause the restart joins where the others are (step (wall − t0 − paused)/dt). 12 s:
-    the restart (at ≈ 2 s) has time to link under load (it took up to 7.6 s here)."""
-    live = LiveRun("paper-etc", ["duration=12.0"], nodes_dir=tmp_path / "nodes",
+    ≈ 1 s pause the restart joins where the others are (step (wall − t0 − paused)/dt). 5 s
+    with forked nodes (the default; a forked restart linked within 0.51 s here, also beside
+    four busy processes), 12 s as fresh interpreters (a restart at ≈ 2 s took up to 7.6 s)."""
+    from smms.live.launch import default_node_start
+
+    duration = 5.0 if default_node_start() == "fork" else 12.0
+    live = LiveRun("paper-etc", [f"duration={duration}"], nodes_dir=tmp_path / "nodes",
                    record=False, timeout=TIMEOUT)
     sc = live.sc
     with live:
