@@ -44,6 +44,19 @@ PR_SET_NAME = 15  #: prctl option: the calling thread's (here the process's) nam
 _server_lock = threading.Lock()
 
 
+def child_env() -> dict[str, str]:
+    """This process's environment for a node child: without ``SMMS_KEY`` (the key travels in
+    a file), and with the Numba cache *base* so the child finds the kernels this process
+    compiled (``smms/__init__`` sets ``NUMBA_CACHE_DIR`` to the keyed directory itself; a
+    child that inherited it would nest a fresh, empty cache inside it and recompile)."""
+    env = {k: v for k, v in os.environ.items() if k != "SMMS_KEY"}
+    cache = env.get("SMMS_NUMBA_CACHE")
+    if cache and env.get("NUMBA_CACHE_DIR") == cache:
+        env.pop("NUMBA_CACHE_DIR")
+        env["SMMS_CACHE_DIR"] = str(Path(cache).parent)
+    return env
+
+
 def default_node_start() -> str:
     """``$SMMS_NODE_START`` if set, else ``fork`` where :mod:`multiprocessing` has a forkserver
     (Linux, macOS) and this process's main module is safe to re-import, else ``exec``.

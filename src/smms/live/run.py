@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from smms.live.health import CORE, entry
+from smms.live.launch import child_env  # also imported from here (its first home)
 from smms.live.merge import live_stats, merge_reports  # noqa: F401 - re-exported
 from smms.live.messages import SessionKey, generate_key, write_key
 from smms.live.nodes import lockstep_steps, node_id, node_name, read_reports
@@ -90,19 +91,6 @@ def pausable_coordinator(resumed: threading.Event, *args, **kwargs):
     from smms.live.coordinator import LockstepCoordinator
 
     return LockstepCoordinator(*args, gate=resumed, **kwargs)
-
-
-def child_env() -> dict[str, str]:
-    """This process's environment for a node child: without ``SMMS_KEY`` (the key travels in
-    a file), and with the Numba cache *base* so the child finds the kernels this process
-    compiled (``smms/__init__`` sets ``NUMBA_CACHE_DIR`` to the keyed directory itself; a
-    child that inherited it would nest a fresh, empty cache inside it and recompile)."""
-    env = {k: v for k, v in os.environ.items() if k != "SMMS_KEY"}
-    cache = env.get("SMMS_NUMBA_CACHE")
-    if cache and env.get("NUMBA_CACHE_DIR") == cache:
-        env.pop("NUMBA_CACHE_DIR")
-        env["SMMS_CACHE_DIR"] = str(Path(cache).parent)
-    return env
 
 
 class LiveRun:
