@@ -46,10 +46,21 @@ def _configure_numba_cache() -> None:
     cache = os.path.join(base, f"numba-{__version__}-{digest.hexdigest()[:16]}")
     os.environ["SMMS_NUMBA_CACHE"] = cache
     os.environ["NUMBA_CACHE_DIR"] = cache
+    # kernels filed by their place in the package, not on the disk (smms.numba_cache): a new
+    # clone of the same kernels loads them instead of compiling them again
+    locators = None
+    if os.environ.get("SMMS_NUMBA_PATH_CACHE") != "1" and \
+            not os.environ.get("NUMBA_CACHE_LOCATOR_CLASSES"):
+        locators = ",".join(["smms.numba_cache.PackageRelativeLocator",
+                             "UserProvidedCacheLocator", "InTreeCacheLocator",
+                             "UserWideCacheLocator", "IPythonCacheLocator", "ZipCacheLocator"])
+        os.environ["NUMBA_CACHE_LOCATOR_CLASSES"] = locators
     if "numba" in sys.modules:  # numba read its configuration already
         import numba
 
         numba.config.CACHE_DIR = cache
+        if locators is not None:
+            numba.config.CACHE_LOCATOR_CLASSES = locators
 
 
 _configure_numba_cache()
