@@ -8,6 +8,7 @@ Every process here is started and stopped by the test, with bounded waits; nothi
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 import subprocess
@@ -26,8 +27,7 @@ from smms.live.launch import (  # noqa: E402
 )
 from smms.live.run import child_env  # noqa: E402
 
-FORK = pytest.mark.skipif(default_node_start() != "fork" and
-                          os.environ.get("SMMS_NODE_START") != "exec",
+FORK = pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(),
                           reason="no forkserver on this platform")
 
 
@@ -154,8 +154,6 @@ def test_node_start_choice_is_checked_and_scripts_get_exec(tmp_path, monkeypatch
                                env=env, timeout=60)
     as_c = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=env, timeout=60)
-    import multiprocessing
-
     fork = "forkserver" in multiprocessing.get_all_start_methods()
     assert as_script.stdout.strip() == "exec", as_script.stderr
     assert as_c.stdout.strip() == ("fork" if fork else "exec"), as_c.stderr

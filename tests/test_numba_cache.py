@@ -30,10 +30,8 @@ def test_smms_kernels_are_filed_by_their_place_in_the_package():
     kernel = _first_cached_kernel()
     loc = kernel._cache._impl.locator
     assert isinstance(loc, PackageRelativeLocator)
-    assert loc.get_cache_path() == os.path.join(numba.config.CACHE_DIR, "smms", "laws")
     # the path holds nothing of where the package sits on the disk
-    here = os.path.dirname(os.path.dirname(os.path.abspath(network.__file__)))
-    assert here not in loc.get_cache_path().replace(numba.config.CACHE_DIR, "")
+    assert loc.get_cache_path() == os.path.join(numba.config.CACHE_DIR, "smms", "laws")
 
 
 def test_a_function_outside_the_package_gets_numbas_locators():

@@ -5,7 +5,6 @@ a node process gets the terminal's SIGINT with its whole process group) exits 13
 line, no traceback (:func:`smms.live.cli.guarded_main`); once running, each command handles
 SIGINT itself."""
 
-import os
 import sys
 
 try:
@@ -13,11 +12,15 @@ try:
 
     code = guarded_main()
 except BaseException as exc:  # during the import itself
-    from smms.exitcodes import caused_by_interrupt
+    from smms.exitcodes import (
+        STARTUP_INTERRUPTED,
+        caused_by_interrupt,
+        exit_if_interrupted_while_starting,
+    )
 
     if not caused_by_interrupt(exc):
         raise
     sys.stderr.write("smms: interrupted while starting\n")
-    sys.stderr.flush()
-    os._exit(130)  # not sys.exit: see smms.exitcodes.exit_if_interrupted_while_starting
+    STARTUP_INTERRUPTED.set()
+    exit_if_interrupted_while_starting()  # os._exit(130): why, in its docstring
 sys.exit(code)
