@@ -265,6 +265,72 @@ def test_certificate_content_and_json():
     assert full.feasible and full.unknowns["R_s"].shape == (3, 2, 2) and full.Q.shape == (3,)
 
 
+# ---------------------------------------------------------------- kept (parametrized) forms
+
+
+@pytest.mark.parametrize("method", ["reduced", "symmetric", "scalar", "full"])
+@pytest.mark.parametrize("theorem", [1, 2])
+def test_a_kept_form_answers_as_a_fresh_one(method, theorem):
+    """Every number that h, d and p_s change is a parameter of the kept form: solved after
+    four other designs, it gives bit for bit the certificate of a form built for this one."""
+    from smms.certify import conic
+
+    base = case1(n=2, c_m=0.2, c_s=0.2) if method != "reduced" else hetero3(h=0.3, c_s=0.1)
+    others = [base.replace(h=0.05), base.replace(h=2.0), base.replace(d_m=0.2, d_s=0.01),
+              base.replace(p_s=0.45, h=0.2)]
+    target = base.replace(h=0.31, d_m=0.03, d_s=0.07, p_s=0.15)
+    conic.clear_forms()
+    fresh = certify(target, theorem, method, diagnose=False)
+    assert fresh.feasible, fresh.reason
+    conic.clear_forms()
+    for d in others:
+        certify(d, theorem, method, diagnose=False)
+    assert len(conic._local.forms) == 1  # one structure, built once
+    kept = certify(target, theorem, method, diagnose=False)
+    assert kept.status == fresh.status and kept.margin == fresh.margin
+    for k, v in fresh.unknowns.items():
+        assert np.array_equal(kept.unknowns[k], v), k
+    # other gains are another structure (a0, b0 are built in), never a stale form
+    other_gains = target.replace(alpha_m=target.alpha_m * 1.5)
+    conic.clear_forms()
+    fresh_g = certify(other_gains, theorem, method, diagnose=False)
+    certify(target, theorem, method, diagnose=False)
+    kept_g = certify(other_gains, theorem, method, diagnose=False)
+    assert len(conic._local.forms) == 2
+    assert kept_g.margin == fresh_g.margin
+
+
+@pytest.mark.parametrize("method", ["reduced", "symmetric", "scalar"])
+def test_parametrized_data_equals_direct_canonicalisation(method):
+    """The solver data of a kept (DPP) form, after other designs, is bit for bit the data
+    cvxpy builds when it canonicalises the same problem with the numbers as constants."""
+    from smms.certify import conic
+
+    base = case1(c_m=0.2, c_s=0.2) if method == "symmetric" else hetero3(c_s=0.1)
+    conic.clear_forms()
+    for theorem, c_var, with_omega in ((1, False, True), (2, False, False), (2, True, True)):
+        for h in (0.05, 0.7, 1.9):
+            form = conic.conic_form(base.replace(h=h, d_s=0.1 * h), theorem, method, 1e-6,
+                                    c_var, with_omega, "clarabel")
+            assert form.dpp
+            kept = form.problem.get_problem_data(cp.CLARABEL)[0]
+            direct = form.problem.get_problem_data(cp.CLARABEL, ignore_dpp=True)[0]
+            for k in ("A", "b", "c"):
+                a, b = kept[k], direct[k]
+                a, b = (a.toarray(), b.toarray()) if hasattr(a, "toarray") else (a, b)
+                assert np.array_equal(a, b), (theorem, c_var, h, k)
+
+
+def test_max_c_on_a_kept_form_equals_a_fresh_one():
+    from smms.certify import conic
+
+    conic.clear_forms()
+    fresh = max_c(hetero3(h=0.4), method="reduced")
+    max_c(hetero3(h=0.9), method="reduced")
+    kept = max_c(hetero3(h=0.4), method="reduced")
+    assert kept.value == fresh.value and kept.certificate.margin == fresh.certificate.margin
+
+
 # ---------------------------------------------------------------- solver failures
 
 

@@ -1,16 +1,21 @@
 """The conic (cvxpy) forms of the margined LMIs of :mod:`smms.certify.lmis`.
 
-* :func:`build_fast` — ``"reduced"`` (an SOCP linear in N) and ``"symmetric"`` (identical
-  slaves, independent of N): Schur complements of the blocks 3, 4, 6 and one epigraph scalar
-  per slave, every constraint a 2x2 LMI (a 3-dimensional second-order cone);
-* :func:`build_literal` — ``"scalar"`` (n = 1) and ``"full"`` (``n x n`` unknowns): the paper's
-  block matrices literally.
+* ``"reduced"`` (an SOCP linear in N) and ``"symmetric"`` (identical slaves, independent of N):
+  Schur complements of the blocks 3, 4, 6 and one epigraph scalar per slave, every constraint a
+  2x2 LMI (a 3-dimensional second-order cone) — :func:`build_fast`;
+* ``"scalar"`` (n = 1) and ``"full"`` (``n x n`` unknowns): the paper's block matrices
+  literally — :func:`build_literal`.
 
 Every strict inequality ``M < 0`` is imposed as ``M + eps D <= 0`` (relative margin, the
-magnitude matrix ``D`` of :mod:`smms.certify.lmis`). Each builder returns ``(problem, extract, c)``:
-the cvxpy problem, a function returning the solved unknowns (scalars, arrays (N,) or matrices,
-as :func:`smms.certify.lmis.assemble_lmis` takes them) and the variable ``c`` of ``max_c`` (or
-None).
+magnitude matrix ``D`` of :mod:`smms.certify.lmis`).
+
+A form is built once per *structure* (method, N, n, theorem, margin, solver, ...) with the
+design's numbers (:class:`smms.certify.lmis._Coef`) as cvxpy parameters, and kept (per thread,
+:func:`conic_form`): a search that solves the same form at 30 values of h or d re-uses cvxpy's
+compiled map from parameters to solver data (its "disciplined parametrized programming", DPP)
+instead of canonicalising 30 new problems. Every coefficient enters affinely (a parameter times
+an unknown, or a parameter alone), so each form is DPP. The constants fixed by the gains
+(``a0``, ``b0``) are part of the structure, not parameters.
 
 References
 ----------
@@ -21,15 +26,97 @@ docs/certificates.md ("The forms").
 from __future__ import annotations
 
 import math
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, NamedTuple
 
 import cvxpy as cp
 import numpy as np
 
-from smms.certify.lmis import Design, _coef, lemma1_theta
+from smms.certify.lmis import Design, _Coef, _coef, lemma1_theta
 
-__all__ = ["build_fast", "build_literal"]
+__all__ = ["ConicForm", "FormKey", "build_fast", "build_literal", "clear_forms", "conic_form"]
+
+#: forms kept per thread (least recently used dropped first)
+CACHE_SIZE = 16
+
+
+class FormKey(NamedTuple):
+    """What fixes a form's structure (its numbers are parameters)."""
+
+    method: str  # "symmetric" | "reduced" | "scalar" | "full"
+    N: int
+    n: int  # size of each unknown (1 except in "full")
+    theorem: int
+    eps: float
+    c_var: bool
+    with_omega: bool
+    solver: str  # a cvxpy Problem keeps the compiled data of one solver
+    a0: float  # constants of the blocks (1,1) and (2,2): fixed by the gains, not h or d;
+    b0: bytes  # kept out of the parameters (a vector parameter makes cvxpy's map O(N^2))
+
+
+@dataclass
+class ConicForm:
+    """A built form: ``problem``, its ``params`` (set by :meth:`assign`), the variable ``c`` of
+    ``max_c`` (or None) and :meth:`extract`, which returns the solved unknowns as
+    :func:`smms.certify.lmis.assemble_lmis` takes them (scalars, arrays (N,) or matrices)."""
+
+    problem: cp.Problem
+    params: dict[str, cp.Parameter]
+    c: Any
+    values: Callable[[_Coef], dict[str, Any]]
+    read: Callable[[_Coef], dict]
+    dpp: bool = True  # False: cvxpy canonicalises anew at each solve (parameters as constants)
+    coef: _Coef | None = None
+
+    def assign(self, co: _Coef) -> None:
+        """Set every parameter from the design's numbers ``co``."""
+        for name, value in self.values(co).items():
+            self.params[name].value = value
+        self.coef = co
+
+    def extract(self) -> dict:
+        """The solved unknowns (in the units of the design last assigned)."""
+        assert self.coef is not None, "assign() before extract()"
+        return self.read(self.coef)
+
+
+_local = threading.local()
+
+
+def conic_form(design: Design, theorem: int, method: str, eps: float, c_var: bool,
+               with_omega: bool, solver: str) -> ConicForm:
+    """The form of ``method`` for ``design``, its parameters set to the design's numbers.
+
+    Built at the first call for its :class:`FormKey` and kept (per thread: a cvxpy problem is
+    not safe to solve from two threads at once); later calls only set the parameters.
+    """
+    n = design.n if method == "full" else 1
+    co = _coef(design, theorem, with_c=not c_var)
+    key = FormKey(method, design.N, n, theorem, float(eps), c_var, with_omega, solver,
+                  float(co.a0), co.b0.tobytes())
+    cache: OrderedDict[FormKey, ConicForm] = getattr(_local, "forms", None) or OrderedDict()
+    _local.forms = cache
+    form = cache.get(key)
+    if form is None:
+        if method in ("symmetric", "reduced"):
+            form = build_fast(co, theorem, eps, method == "symmetric", c_var, with_omega)
+        else:
+            form = build_literal(co, theorem, eps, n, c_var, with_omega)
+        cache[key] = form
+        while len(cache) > CACHE_SIZE:
+            cache.popitem(last=False)
+    cache.move_to_end(key)
+    form.assign(co)
+    return form
+
+
+def clear_forms() -> None:
+    """Drop this thread's kept forms (the next :func:`conic_form` builds afresh)."""
+    _local.forms = OrderedDict()
 
 
 def _nsd2(m11: Any, m12: Any, m22: Any, K: int) -> cp.Constraint:
@@ -46,11 +133,18 @@ def _psd2(a: Any, b: Any, c: Any, K: int) -> cp.Constraint:
     return cp.SOC(a + c, cp.vstack([2 * b, a - c]), axis=0)
 
 
-_Built = tuple[cp.Problem, Callable[[], dict], Any]
+def _param(params: dict[str, cp.Parameter], name: str, shape: tuple = ()) -> cp.Parameter:
+    params[name] = cp.Parameter(shape, name=name)
+    return params[name]
 
 
-def build_fast(design: Design, theorem: int, eps: float, symmetric: bool, c_var: bool,
-               with_omega: bool = True) -> _Built:
+def _box(co: _Coef) -> float:
+    """Bound on every unknown when Lemma 1 is left out (diagnosis only)."""
+    return 1e6 * (1.0 + abs(co.a0) + float(np.abs(co.b0).max()))
+
+
+def build_fast(co: _Coef, theorem: int, eps: float, symmetric: bool, c_var: bool,
+               with_omega: bool = True) -> ConicForm:
     """Reduced (linear in N) or symmetric (independent of N) SOCP, relative margin ``eps``.
 
     Unknowns are scaled for conditioning (a change of variables with the same feasible set; the
@@ -58,13 +152,16 @@ def build_fast(design: Design, theorem: int, eps: float, symmetric: bool, c_var:
     ``Z = theta_N z~``, ``Q = q~/((N-1) h)``, and the rows of ``Omega_i`` by the congruence
     ``diag((N-1) sqrt(h), sqrt(h))``; near the largest h all scaled unknowns are of order one.
     See docs/certificates.md ("The forms") for the Schur complements and the epigraph.
+    ``co``'s constants ``a0``, ``b0`` are built in; its other numbers are parameters.
     """
-    N = design.N
+    N = co.N
     K = 1 if symmetric else N
-    co = _coef(design, theorem, with_c=not c_var)
     e1, e2 = 1.0 - eps, 1.0 + eps
+    prm: dict[str, cp.Parameter] = {}
     c = cp.Variable(name="c") if c_var else None
     b0c = co.b0[:1] if symmetric else co.b0
+    tau_m, tau_s = _param(prm, "tau_m"), _param(prm, "tau_s")
+    k14, k23 = _param(prm, "k14"), _param(prm, "k23")
     rm = cp.Variable(name="R_m", nonneg=True)
     rs = cp.Variable(K, name="R_s", nonneg=True)
     names: dict[str, Any] = {"R_m": rm, "R_s": rs}
@@ -76,12 +173,11 @@ def build_fast(design: Design, theorem: int, eps: float, symmetric: bool, c_var:
     else:
         a0 = co.a0 + eps * abs(co.a0)
         b0 = b0c + eps * np.abs(b0c)
-    m11 = a0 + e2 * co.tau_m * rm
+    m11 = a0 + e2 * tau_m * rm
     hp: Any = 0.0
-    scale: dict[str, float] = {}
+    th, n1 = (lemma1_theta(N), float(N - 1)) if N >= 2 else (math.nan, 0.0)
     if N >= 2:
-        th, n1, h = lemma1_theta(N), float(N - 1), co.h
-        scale = {"P": 1.0 / h, "U": th / h, "Z": th, "Q": 1.0 / (n1 * h)}
+        b16s, omp = _param(prm, "b16s"), _param(prm, "omp")
         p, u, z, q = (cp.Variable(K, name=s, nonneg=True) for s in ("P", "U", "Z", "Q"))
         w = cp.Variable(K, name="w")
         names.update({"P": p, "U": u, "Z": z, "Q": q})
@@ -89,7 +185,7 @@ def build_fast(design: Design, theorem: int, eps: float, symmetric: bool, c_var:
             cons.append(_nsd2(-e1 * q + e2 * n1 * n1 * th * u, q, -e1 * p + e2 * q / n1, K))
         cons.append(e2 * z <= e1 * u)  # block 55: -(h U_j - Z_j) + eps (h U_j + Z_j) <= 0
         # epigraph w_j >= (N-1) b16^2 / ((1-eps)(1-p_s) Z_j), Z_j = theta z~_j
-        cons.append(_psd2(w, co.b16 * math.sqrt(n1 / th), e1 * co.omp * z, K))
+        cons.append(_psd2(w, b16s, e1 * omp * z, K))
         if symmetric:
             others: Any = w
         else:  # one shared sum keeps the constraint matrix sparse (O(N) nonzeros)
@@ -99,20 +195,27 @@ def build_fast(design: Design, theorem: int, eps: float, symmetric: bool, c_var:
         m11 = m11 + others
         hp = p  # h P = p~
     if not with_omega:  # diagnosis only: a box keeps the (unbounded) set away from infinity
-        big = 1e6 * (1.0 + abs(co.a0) + float(np.abs(co.b0).max()))
-        cons += [v <= big for v in names.values()]
-    cons.append(_nsd2(m11, co.k14, -e1 * co.tau_s * rs, K))  # Schur complement of {1,4,6}
-    cons.append(_nsd2(b0 + e2 * (co.tau_s * rs + hp), co.k23, -e1 * co.tau_m * rm, K))  # {2,3}
+        cons += [v <= _box(co) for v in names.values()]
+    cons.append(_nsd2(m11, k14, -e1 * tau_s * rs, K))  # Schur complement of {1,4,6}
+    cons.append(_nsd2(b0 + e2 * (tau_s * rs + hp), k23, -e1 * tau_m * rm, K))  # {2,3}
     prob = cp.Problem(cp.Maximize(c) if c_var else cp.Minimize(0), cons)
 
-    def extract() -> dict:
+    def values(co: _Coef) -> dict[str, Any]:
+        v: dict[str, Any] = {"tau_m": co.tau_m, "tau_s": co.tau_s, "k14": co.k14, "k23": co.k23}
+        if N >= 2:
+            v.update(b16s=co.b16 * math.sqrt(n1 / th), omp=co.omp)
+        return v
+
+    def read(co: _Coef) -> dict:
+        h = co.h
+        scale = {"P": 1.0 / h, "U": th / h, "Z": th, "Q": 1.0 / (n1 * h)} if N >= 2 else {}
         out: dict[str, Any] = {}
-        for k, v in names.items():
-            val = np.asarray(v.value, dtype=float) * scale.get(k, 1.0)
+        for k, var in names.items():
+            val = np.asarray(var.value, dtype=float) * scale.get(k, 1.0)
             out[k] = float(val.reshape(-1)[0]) if symmetric or k == "R_m" else val.copy()
         return out
 
-    return prob, extract, c
+    return ConicForm(prob, prm, c, values, read)
 
 
 def _blkdiag(blocks: list[Any], n: int) -> Any:
@@ -121,14 +224,18 @@ def _blkdiag(blocks: list[Any], n: int) -> Any:
     return cp.bmat([[blocks[a] if a == b else zero for b in range(k)] for a in range(k)])
 
 
-def build_literal(design: Design, theorem: int, eps: float, n: int, c_var: bool,
-                  with_omega: bool = True) -> _Built:
+def build_literal(co: _Coef, theorem: int, eps: float, n: int, c_var: bool,
+                  with_omega: bool = True) -> ConicForm:
     """The paper's block matrices with ``n x n`` unknowns (``n = 1``: method "scalar"),
-    each imposed as ``M + eps D <= 0`` (relative margin, module docstring)."""
-    N = design.N
-    co = _coef(design, theorem, with_c=not c_var)
+    each imposed as ``M + eps D <= 0`` (relative margin, module docstring). ``co``'s
+    constants ``a0``, ``b0`` are built in; its other numbers are parameters."""
+    N = co.N
     eye = np.eye(n)
+    prm: dict[str, cp.Parameter] = {}
     c = cp.Variable(name="c") if c_var else None
+    for name in ("tau_m", "tau_s", "k14", "k23", "b16", "omp", "tau_m_D", "tau_s_D", "h_D",
+                 "h_55"):
+        _param(prm, name)
 
     def sym(name: str) -> cp.Variable:
         return cp.Variable((n, n), symmetric=True, name=name)
@@ -152,49 +259,66 @@ def build_literal(design: Design, theorem: int, eps: float, n: int, c_var: bool,
             cons.append(co.b0[i] + c <= 0)
         else:
             b0, abs_b0 = co.b0[i] * eye, abs(co.b0[i]) * eye
-        cons.append(_slave_block(design, co, allv, i, a0, abs_a0, b0, abs_b0, eps, n) << 0)
+        cons.append(_slave_block(N, prm, allv, i, a0, abs_a0, b0, abs_b0, eps, n) << 0)
         if N >= 2 and with_omega:
             Q, U_, P = allv["Q"][i], allv["U"][i], allv["P"][i]
             Om = cp.bmat([[-(1 - eps) * Q / (N - 1) + (1 + eps) * U_, Q],
                           [Q, -(1 - eps) * P + (1 + eps) * Q]])
             cons.append(Om << 0)
     if not with_omega:
-        big = 1e6 * (1.0 + abs(co.a0) + float(np.abs(co.b0).max()))
+        big = _box(co)
         cons += [v << big * eye for v in [Rm, *Rs] + sum((allv[k] for k in ("P", "U", "Z")
                                                           if k in allv), [])]
     prob = cp.Problem(cp.Maximize(c) if c_var else cp.Minimize(0), cons)
-    return prob, _extractor(allv, n), c
+
+    def values(co: _Coef) -> dict[str, Any]:
+        # a coefficient that is a sum (an entry of M plus its margin eps D) is one parameter
+        # holding the sum: cvxpy would otherwise merge e.g. (1 + eps) before multiplying
+        # by tau_m, a rounding the solver notices near the boundary
+        return {"tau_m": co.tau_m, "tau_s": co.tau_s, "k14": co.k14, "k23": co.k23,
+                "b16": co.b16, "omp": co.omp, "tau_m_D": co.tau_m + eps * co.tau_m,
+                "tau_s_D": co.tau_s + eps * co.tau_s, "h_D": co.h + eps * co.h,
+                "h_55": -co.h + eps * co.h}
+
+    extract = _extractor(allv, n)
+    # n > 1: cvxpy's parametrized map sums the halves of each symmetric unknown's entries in
+    # another order than its direct canonicalisation (1-ulp differences in the data, seen to
+    # turn Clarabel's infeasibility certificates near the boundary into numerical errors):
+    # those forms are canonicalised anew at each solve, as the scalar forms' data is
+    # bit-identical either way
+    return ConicForm(prob, prm, c, values, lambda co: extract(), dpp=n == 1)
 
 
-def _slave_block(design: Design, co, allv: dict[str, Any], i: int, a0, abs_a0, b0, abs_b0,
-                 eps: float, n: int):
+def _slave_block(N: int, prm: dict[str, cp.Parameter], allv: dict[str, Any], i: int, a0,
+                 abs_a0, b0, abs_b0, eps: float, n: int):
     """Slave i's block matrix (Ξ_i or Π_i, eqs. (lmi_c), (lmi_e)) with the margin on its
     diagonal blocks, ``M + eps D`` (symmetric by construction: symmetric blocks, mirrored)."""
-    N = design.N
     eye = np.eye(n)
     zero = np.zeros((n, n))
+    tau_m, tau_s = prm["tau_m"], prm["tau_s"]
     Rm, Rs = allv["R_m"], allv["R_s"]
     others = [j for j in range(N) if j != i]
     M = len(others)
-    hp = design.h * allv["P"][i] if N >= 2 else zero
+    hp = prm["h_D"] * allv["P"][i] if N >= 2 else zero  # (h + eps h) P_i
     # diagonal blocks with the margin: M_kk + eps D_kk
-    g11 = a0 + co.tau_m * Rm + eps * (abs_a0 + co.tau_m * Rm)
-    g22 = b0 + co.tau_s * Rs[i] + hp + eps * (abs_b0 + co.tau_s * Rs[i] + hp)
+    g11 = a0 + prm["tau_m_D"] * Rm + eps * abs_a0
+    g22 = b0 + prm["tau_s_D"] * Rs[i] + hp + eps * abs_b0
     rows = [
-        [g11, zero, zero, co.k14 * eye],
-        [zero, g22, co.k23 * eye, zero],
-        [zero, co.k23 * eye, -(1 - eps) * co.tau_m * Rm, zero],
-        [co.k14 * eye, zero, zero, -(1 - eps) * co.tau_s * Rs[i]],
+        [g11, zero, zero, prm["k14"] * eye],
+        [zero, g22, prm["k23"] * eye, zero],
+        [zero, prm["k23"] * eye, -(1 - eps) * tau_m * Rm, zero],
+        [prm["k14"] * eye, zero, zero, -(1 - eps) * tau_s * Rs[i]],
     ]
     if M:
-        b16 = np.kron(np.ones((1, M)), co.b16 * eye)
+        b16 = prm["b16"] * np.kron(np.ones((1, M)), eye)
         zr = np.zeros((n, M * n))
         rows[0] += [zr, b16]
         for r in rows[1:]:
             r += [zr, zr]
         U, Z = allv["U"], allv["Z"]
-        d5 = _blkdiag([-(co.h * U[j] - Z[j]) + eps * (co.h * U[j] + Z[j]) for j in others], n)
-        d6 = _blkdiag([-(1 - eps) * co.omp * Z[j] for j in others], n)
+        # -(h U_j - Z_j) + eps (h U_j + Z_j)
+        d5 = _blkdiag([prm["h_55"] * U[j] + Z[j] + eps * Z[j] for j in others], n)
+        d6 = _blkdiag([-(1 - eps) * prm["omp"] * Z[j] for j in others], n)
         zz = np.zeros((M * n, M * n))
         rows.append([zr.T, zr.T, zr.T, zr.T, d5, zz])
         rows.append([b16.T, zr.T, zr.T, zr.T, zz, d6])
@@ -218,4 +342,3 @@ def _extractor(allv: dict[str, Any], n: int):
         return out
 
     return extract
-

@@ -55,7 +55,7 @@ from typing import Any
 import cvxpy as cp
 import numpy as np
 
-from smms.certify.conic import _Built, build_fast, build_literal
+from smms.certify.conic import conic_form
 from smms.certify.lmis import (
     Design,
     _coef,
@@ -197,14 +197,6 @@ def _resolve_method(design: Design, method: str) -> str:
     return method
 
 
-def _build(design: Design, theorem: int, method: str, eps: float, c_var: bool = False,
-           with_omega: bool = True) -> _Built:
-    if method in ("symmetric", "reduced"):
-        return build_fast(design, theorem, eps, method == "symmetric", c_var, with_omega)
-    return build_literal(design, theorem, eps, design.n if method == "full" else 1, c_var,
-                         with_omega)
-
-
 # --------------------------------------------------------------------------------------------
 # solving with status discipline
 
@@ -224,8 +216,12 @@ def _attempt(design: Design, theorem: int, method: str, eps: float, solver: str,
     try:
         with warnings.catch_warnings():  # inaccurate solutions are handled via the status;
             warnings.simplefilter("ignore", UserWarning)  # and cvxpy's compile-speed hints
-            prob, extract, cv = _build(design, theorem, method, eps, c_var, with_omega)
-            prob.solve(solver=_SOLVERS[solver], **_SOLVER_OPTS[solver])
+            form = conic_form(design, theorem, method, eps, c_var, with_omega, solver)
+            prob, extract, cv = form.problem, form.extract, form.c
+            # a kept form is solved cold: no solver state from an earlier design (an updated
+            # Clarabel or a warm-started SCS would make the answer depend on the history)
+            prob.solve(solver=_SOLVERS[solver], warm_start=False, ignore_dpp=not form.dpp,
+                       **_SOLVER_OPTS[solver])
     except cp.SolverError as exc:
         return _Attempt("error", solver, f"{solver}: solver error ({exc})")
     st = prob.status
