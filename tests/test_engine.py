@@ -169,6 +169,28 @@ def test_chunked_run_equals_single_run():
     np.testing.assert_array_equal(a.st_ctrl, b.st_ctrl)
 
 
+def test_timed_chunks_stay_near_their_target_and_equal_one_chunk(monkeypatch):
+    """Chunks sized by their wall time (so that a Ctrl-C is seen within ~0.25 s, not after a
+    2e7-agent-step chunk: 53 s under load for 3000 slaves before) give the same run."""
+    import smms.simulate as S
+
+    assert S._next_chunk(1000, 1000, 0.025) == 4000  # 10x under target: grows by at most 4x
+    assert S._next_chunk(1000, 1000, 1.0) == 250  # 4x over target: shrinks to it
+    assert S._next_chunk(5, 5, 10.0) == 10 and S._next_chunk(7, 7, 0.0) == 28
+    sc = load_scenario("paper-etc", {"duration": 1.0})
+    sizes: list[int] = []
+    real = S._next_chunk
+    monkeypatch.setattr(S, "FIRST_CHUNK_AGENT_STEPS", 300)
+    monkeypatch.setattr(S, "_next_chunk", lambda c, n, t: sizes.append(n) or real(c, n, t))
+    a = build_state(sc)
+    run_state(a, sc.n_steps)
+    b = build_state(sc)
+    run_state(b, sc.n_steps, chunk=sc.n_steps)
+    assert sizes[0] == 300 // a.n_agents and len(sizes) > 2 and sum(sizes) == sc.n_steps
+    np.testing.assert_array_equal(a.S, b.S)
+    np.testing.assert_array_equal(a.st_ctrl, b.st_ctrl)
+
+
 def test_divergence_stops_with_time_agent_quantity_and_keeps_partial():
     sc = load_scenario("paper-etc", {"duration": 5.0, "gains.kappa": [5.0, 5.0, 4000.0, 5.0],
                                      "dt": 0.005, "network.h": 0.02, "log_dt": 0.01})

@@ -23,11 +23,30 @@ from smms.sim import engine as E
 from smms.sim import lanes as La
 from smms.sim.build import EngineState, build_any, thread_chunks
 
+#: wall time a chunk of steps aims at: a Ctrl-C (handled between chunks, never inside the
+#: compiled loop) and the progress line wait at most about this long
+CHUNK_TARGET_S = 0.25
+#: agent-steps of the first chunk, before any chunk has been timed
+FIRST_CHUNK_AGENT_STEPS = 200_000
+
+
+def _next_chunk(chunk: int, steps: int, seconds: float) -> int:
+    """Steps of the next chunk: ``steps`` took ``seconds``; aim at :data:`CHUNK_TARGET_S`
+    (at most 4x the last chunk, at least 10 steps)."""
+    if seconds <= 0:
+        return 4 * chunk
+    return max(10, min(4 * chunk, int(steps * CHUNK_TARGET_S / seconds)))
+
 
 def run_state(st, n_steps: int, *, progress: bool | None = None,
               chunk: int | None = None) -> float:
     """Run the t = 0 events and then ``n_steps`` steps on ``st`` (an :class:`EngineState`
-    or a :class:`~smms.sim.chain_state.ChainState`); returns wall time (s)."""
+    or a :class:`~smms.sim.chain_state.ChainState`); returns wall time (s).
+
+    The steps run in chunks of ``chunk`` steps, or (None) of about :data:`CHUNK_TARGET_S` s
+    each, timed as they run. The results do not depend on the chunks (the compiled loop
+    carries its whole state in ``st``).
+    """
     t0 = time.perf_counter()
     A = st.n_agents
     if isinstance(st, EngineState):
@@ -42,13 +61,17 @@ def run_state(st, n_steps: int, *, progress: bool | None = None,
         CE.initialize(*st.init_args())
         advance = lambda nxt: CE.run_chunk(nxt, *st.run_args())  # noqa: E731
         per_step = A * st.model.n * st.model.n
-    if chunk is None:
-        chunk = max(100, int(2e7 // max(per_step, 1)))
+    timed = chunk is None
+    if timed:
+        chunk = max(10, FIRST_CHUNK_AGENT_STEPS // max(per_step, 1))
     done = 0
     shown = False
     while done < n_steps and st.ist[E.S_STATUS] == E.STATUS_OK:
         nxt = min(n_steps, done + chunk)
+        t_chunk = time.perf_counter()
         advance(nxt)
+        if timed:
+            chunk = _next_chunk(chunk, nxt - done, time.perf_counter() - t_chunk)
         done = int(st.ist[E.S_STEP])
         elapsed = time.perf_counter() - t0
         show = progress if progress is not None else (elapsed > 2.0 and sys.stderr.isatty())
