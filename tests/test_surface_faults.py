@@ -100,8 +100,8 @@ def test_key_files_are_checked_before_use(tmp_path):
 
 
 # --------------------------------------------------------------------------- class 3
-def _serve(result: Path) -> tuple[subprocess.Popen, str]:
-    p = subprocess.Popen([sys.executable, "-m", "smms.cli", "view", str(result)],
+def _serve(result: Path, *args: str) -> tuple[subprocess.Popen, str]:
+    p = subprocess.Popen([sys.executable, "-m", "smms.cli", "view", str(result), *args],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV)
     deadline = time.monotonic() + 60
     url = ""
@@ -114,10 +114,16 @@ def _serve(result: Path) -> tuple[subprocess.Popen, str]:
 
 
 def test_console_server_bounds_connections_bodies_and_resets(tmp_path):
-    from smms.console.server import IO_TIMEOUT, MAX_CONNECTIONS, json_depth_ok
+    from smms.console.server import IO_TIMEOUT, MAX_CONNECTIONS, ConsoleServer, json_depth_ok
 
+    assert IO_TIMEOUT == 10.0  # the default; this test serves with a shorter one
+    io_timeout = 2.0
     assert smms("run", "paper-etc", "--out", str(tmp_path / "r"), *TINY).returncode == 0
-    p, url = _serve(tmp_path / "r")
+    refused(smms("view", str(tmp_path / "r"), "--io-timeout", "0"), "--io-timeout", "positive")
+    refused(smms("view", str(tmp_path / "r"), "--io-timeout", "nan"), "--io-timeout", "positive")
+    with pytest.raises(ValueError, match="io_timeout"):
+        ConsoleServer(None, io_timeout=-1.0)
+    p, url = _serve(tmp_path / "r", "--io-timeout", str(io_timeout))
     host, port = url.split("//")[1].split("/")[0].split(":")
     token = url.split("token=")[1]
     try:
@@ -133,7 +139,8 @@ def test_console_server_bounds_connections_bodies_and_resets(tmp_path):
                 closed += 1
         assert closed == 20
         # the idle ones are closed after the I/O timeout; then the server answers again
-        time.sleep(IO_TIMEOUT + 1.0)
+        time.sleep(io_timeout + 1.0)
+        assert all(s.recv(1) == b"" for s in idle[:5])  # closed by the server, not by us
         for s in idle:
             s.close()
         base = f"http://{host}:{port}"

@@ -13,6 +13,7 @@ Exit codes: 0 ok, 1 error, 2 bad input (an option, a result directory), 130 inte
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import threading
 import webbrowser
@@ -42,6 +43,9 @@ def add_view_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--open", action="store_true", help="open the page in the default browser")
     p.add_argument("--max-slaves", type=int, default=16, metavar="K",
                    help="draw at most K slave figures (default 16)")
+    p.add_argument("--io-timeout", type=float, default=None, metavar="S",
+                   help="close a connection whose read or write waits longer than S seconds "
+                        "(default 10)")
     p.set_defaults(func=cmd_view)
 
 
@@ -102,9 +106,13 @@ def cmd_view(args: argparse.Namespace) -> int:
 
     if args.max_slaves < 1:
         return _err(f"--max-slaves {args.max_slaves}: must be ≥ 1")
+    if args.io_timeout is not None and not (math.isfinite(args.io_timeout)
+                                            and args.io_timeout > 0):
+        return _err(f"--io-timeout {args.io_timeout}: must be a positive number of seconds")
     try:
         feed = load_replay(args.result, args.max_slaves)
-        srv = ConsoleServer(feed, port=args.port)
+        io = {} if args.io_timeout is None else {"io_timeout": args.io_timeout}
+        srv = ConsoleServer(feed, port=args.port, **io)
     except ValueError as exc:
         return _err(str(exc))
     print(f"smms view: {feed.res.scenario.name}, N = {feed.res.scenario.N} — open\n{srv.url}",

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import hmac
 import json
+import math
 import secrets
 import socket
 import sys
@@ -87,6 +88,9 @@ class _Server(ThreadingHTTPServer):
     resets (module notes)."""
 
     daemon_threads = True
+    #: listen backlog (socketserver's default, 5, drops a burst's further SYNs: each such
+    #: client then waits for TCP's 1 s retransmit; measured 8 s to open 52 connections)
+    request_queue_size = 128
 
     def __init__(self, address, handler, max_connections: int = MAX_CONNECTIONS) -> None:
         super().__init__(address, handler)
@@ -134,6 +138,9 @@ class ConsoleServer:
         Access token (default: 32 random URL-safe bytes).
     period : float
         Seconds between two snapshots on the event stream.
+    io_timeout : float
+        Seconds a connection's socket read or write may wait (default :data:`IO_TIMEOUT`);
+        an idle or stalled client is closed after it.
 
     Examples
     --------
@@ -144,7 +151,11 @@ class ConsoleServer:
     host = "127.0.0.1"
 
     def __init__(self, feed: Feed, commands: Any = None, *, port: int = 0,
-                 token: str | None = None, period: float = 0.1) -> None:
+                 token: str | None = None, period: float = 0.1,
+                 io_timeout: float = IO_TIMEOUT) -> None:
+        if not (math.isfinite(io_timeout) and io_timeout > 0):
+            raise ValueError(f"console io_timeout {io_timeout!r}: must be a positive number of "
+                             "seconds")
         self.feed = feed
         self.commands = commands
         self.token = token or secrets.token_urlsafe(32)
@@ -155,7 +166,7 @@ class ConsoleServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._cache: dict[str, bytes] = {}
-        handler = type("Handler", (_Handler,), {"console": self})
+        handler = type("Handler", (_Handler,), {"console": self, "timeout": float(io_timeout)})
         try:
             self.httpd = _Server((self.host, int(port)), handler)
         except OSError as exc:
