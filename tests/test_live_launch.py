@@ -51,6 +51,29 @@ def test_forked_node_has_its_log_name_and_exit_code(tmp_path):
 
 
 @FORK
+def test_a_long_tmpdir_still_forks(tmp_path):
+    """TMPDIR longer than an AF_UNIX path allows for the fork server's socket (as a test's
+    tmp_path can be): the server listens in a short directory instead, and the node runs."""
+    long_dir = tmp_path / ("d" * 60) / ("e" * 40)
+    long_dir.mkdir(parents=True)
+    code = ("import pathlib, sys, tempfile; from smms.live.launch import start_node; "
+            "from smms.live.run import child_env; "
+            "p = start_node(['node', 'master', 'paper-etc', '--run', 'x', '--key-file', "
+            "sys.argv[1], '--out', sys.argv[2]], pathlib.Path(sys.argv[3]), child_env(), 'fork', "
+            "'master'); "
+            "code = p.wait(60); from multiprocessing import util; "
+            "print(code, util.get_temp_dir(), tempfile.gettempdir())")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "no.key"),
+                        str(tmp_path / "nodes"), str(tmp_path / "m.log")],
+                       env={**os.environ, "TMPDIR": str(long_dir)}, capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    code, mp_dir, temp = r.stdout.split()
+    assert code == "2" and "no.key" in (tmp_path / "m.log").read_text()  # the node ran
+    assert temp == str(long_dir) and not mp_dir.startswith(str(long_dir))
+
+
+@FORK
 def test_forked_node_runs_in_the_launchers_cwd_and_never_holds_the_key(tmp_path):
     """A launcher with SMMS_KEY in its environment (and another working directory than the
     server's) forks a waiting node: its relative --out lands in the launcher's working

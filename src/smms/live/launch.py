@@ -100,6 +100,38 @@ def check_node_start(value: str, what: str = "--node-start") -> str:
     return value
 
 
+#: bytes of an AF_UNIX socket path on Linux (``sun_path``, its terminating NUL included)
+SUN_PATH_MAX = 108
+#: what multiprocessing adds to the temporary directory for the fork server's socket
+#: (Python 3.11: ``/pymp-XXXXXXXX/listener-XXXXXXXX``)
+_SOCKET_SUFFIX = len("/pymp-XXXXXXXX/listener-XXXXXXXX")
+#: short directories for the socket, tried in order, when ``TMPDIR`` is too long
+SHORT_TEMP_DIRS = ("/tmp", "/var/tmp", "/dev/shm")
+
+
+def _short_socket_dir() -> None:
+    """Put multiprocessing's temporary directory (the fork server's socket) in a short place
+    when ``TMPDIR``'s is too long for an AF_UNIX path: Python 3.11 would fail with "AF_UNIX
+    path too long" (a test's ``tmp_path`` is ~75 bytes). Only before multiprocessing has made
+    the directory (it keeps the first); the socket is private to this process tree."""
+    import tempfile
+    from multiprocessing import process, util
+
+    if process.current_process()._config.get("tempdir") is not None:  # made already
+        return
+    if len(os.fsencode(tempfile.gettempdir())) + _SOCKET_SUFFIX < SUN_PATH_MAX:
+        return
+    short = next((d for d in SHORT_TEMP_DIRS if os.access(d, os.W_OK | os.X_OK)), None)
+    if short is None:
+        return  # nothing shorter: the server's start names the failure
+    saved = tempfile.tempdir
+    try:
+        tempfile.tempdir = short
+        util.get_temp_dir()  # made (and removed at exit) by multiprocessing itself
+    finally:
+        tempfile.tempdir = saved
+
+
 def _forkserver_context():
     """The forkserver context, its server started (once per process) with :data:`PRELOAD` and
     an environment without ``SMMS_KEY``."""
@@ -108,6 +140,7 @@ def _forkserver_context():
 
     ctx = multiprocessing.get_context("forkserver")
     with _server_lock:
+        _short_socket_dir()
         ctx.set_forkserver_preload(list(PRELOAD))
         secret = os.environ.pop("SMMS_KEY", None)  # the server (and so every fork) never has it
         try:
