@@ -96,16 +96,27 @@ def _warm_kernels(parallel: bool) -> None:
 #: most one such test runs at a time (their nodes' SCHED_FIFO loops then preempt the other
 #: worker's CPU-bound tests instead of each other)
 LIVE_MODULES = ("test_live_", "test_foxglove", "test_console", "test_ros2")
+#: a live test with this in its name runs its nodes in lockstep (no real-time loop, no
+#: deadline: its result is compared bit for bit, whatever the load), so it needs no slot in
+#: the one "live" group and is scheduled like any CPU-bound test
+LOCKSTEP = "lockstep"
+
+
+def xdist_group_of(item: pytest.Item) -> str:
+    """``item``'s xdist group: its module (module-scoped fixtures are built once), the one
+    ``"live"`` group for a live test with a real-time loop, ``"<module>-lockstep"`` for a
+    live test in lockstep."""
+    module = item.path.stem
+    if not module.startswith(LIVE_MODULES):
+        return module
+    return f"{module}-{LOCKSTEP}" if LOCKSTEP in item.name else "live"
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    """Group tests for ``pytest -n N --dist loadgroup`` (``make test``): every module is one
-    group (its module-scoped fixtures, e.g. the experiment report, are built once), and the
-    live modules share one group."""
+    """Group tests for ``pytest -n N --dist loadgroup`` (``make test``): see
+    :func:`xdist_group_of`."""
     for item in items:
-        module = item.path.stem
-        group = "live" if module.startswith(LIVE_MODULES) else module
-        item.add_marker(pytest.mark.xdist_group(group))
+        item.add_marker(pytest.mark.xdist_group(xdist_group_of(item)))
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:

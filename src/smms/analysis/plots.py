@@ -211,8 +211,11 @@ def save_figures(res, out: str | Path, formats: tuple[str, ...] = ("png",)) -> l
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     paths = []
+    from smms.analysis.ticks import plain_log_ticks
+
     for name, fn in FIGURES.items():
         fig = fn(res)
+        plain_log_ticks(fig)
         for fmt in formats:
             path = out / f"{name}.{fmt}"
             fig.savefig(path, dpi=110)

@@ -90,6 +90,9 @@ def save_figure(fig, name: str, caption: str, figdir: Path, dpi: int = 110) -> F
     """Write ``fig`` as ``figdir/name.png`` and ``.svg``, close it, return a :class:`Figure`."""
     import matplotlib.pyplot as plt
 
+    from smms.analysis.ticks import plain_log_ticks
+
+    plain_log_ticks(fig)
     figdir.mkdir(parents=True, exist_ok=True)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
