@@ -34,8 +34,9 @@ $(CHROMIUM):
 	else echo "chromium missing (needs root + apt): browser tests will skip"; fi
 
 # the suite on TEST_WORKERS processes: each test module is one group (its fixtures, e.g. the
-# experiment report, are built once) and the live modules share one group, so that one live
-# run at a time meets its deadlines (tests/conftest.py); prints how long it took
+# experiment report, are built once) and the live tests with a real-time loop share one group,
+# so that one such run at a time meets its deadlines (lockstep ones run beside the others:
+# tests/conftest.py); prints how long it took
 test: $(VENV)/.stamp-test | $(CHROMIUM)
 	@start=$$(date +%s); $(PY) -m pytest -rsx -q -n $(TEST_WORKERS) --dist loadgroup; rc=$$?; \
 	  echo "make test: pytest took $$(( $$(date +%s) - start )) s (exit $$rc)"; exit $$rc
