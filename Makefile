@@ -8,13 +8,16 @@ OUT    ?= out/default
 # pytest-xdist workers of `make test` (2 = this project's 2-core reference machine)
 TEST_WORKERS ?= 2
 
-# the installer: uv where it installs (measured on this machine: the test extras in 8 s
-# against pip's 51 s, the same versions), else pip
+# the installer: uv where it installs (measured on this machine: the test extras in 15 s
+# against pip's 51 s, the same versions), else pip. uv compiles the bytecode as pip does:
+# this machine sets PYTHONDONTWRITEBYTECODE=1, and without .pyc files every test process
+# compiles NumPy, SciPy, Numba, cvxpy... anew (the suite took 421 s instead of ~300 s)
 $(VENV)/bin/python:
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet uv || $(PY) -m pip install --quiet --upgrade pip
-pip_install = if [ -x $(VENV)/bin/uv ]; then $(VENV)/bin/uv pip install --quiet --python $(PY) \
-  $(1); else $(PY) -m pip install --quiet $(1); fi
+pip_install = if [ -x $(VENV)/bin/uv ]; then \
+  $(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) $(1); \
+  else $(PY) -m pip install --quiet $(1); fi
 TEST_EXTRAS = test,sweep,live,mujoco,foxglove,ros2
 
 # stamps: reinstall when pyproject.toml changes
