@@ -37,6 +37,45 @@ def caused_by_interrupt(exc: BaseException) -> bool:
     return False
 
 
+#: set by :func:`watch_startup_interrupts`'s handlers when a Ctrl-C arrives while a command
+#: starts, even when the KeyboardInterrupt it raised was then lost
+STARTUP_SIGINT = threading.Event()
+
+
+def watch_startup_interrupts() -> None:
+    """Remember every Ctrl-C from now until the command takes SIGINT over.
+
+    Python's own SIGINT handling raises KeyboardInterrupt wherever the main thread is. Inside a
+    ctypes callback — llvmlite's object-cache notification, called while Numba compiles as a
+    node starts — the interrupt is printed as "Exception ignored on calling ctypes callback
+    function" with a traceback, and lost: the node then ran on and waited for its whole
+    ``--timeout`` (a SIGINT 0.8 s into `smms node` in a fresh clone's CI run). Here SIGINT
+    sets :data:`STARTUP_SIGINT` before raising, and a KeyboardInterrupt that Python can only
+    report as unraisable is kept silent; the command checks :data:`STARTUP_SIGINT` when it
+    installs its own handler. Main thread only; a no-op where SIGINT is ignored."""
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        return
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        return
+
+    def on_sigint(signum, frame) -> None:
+        STARTUP_SIGINT.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, on_sigint)
+    default_hook = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            STARTUP_SIGINT.set()  # already set by on_sigint; reported by the command
+            return
+        default_hook(unraisable)
+
+    sys.unraisablehook = hook
+
+
 def exit_if_interrupted_while_starting() -> None:
     """End the process now with exit 130 (after flushing stdout and stderr) if a Ctrl-C ended
     its command while it was starting (:data:`STARTUP_INTERRUPTED`); else return.
@@ -56,4 +95,5 @@ def exit_if_interrupted_while_starting() -> None:
 
 __all__ = ["EXIT_BAD_INPUT", "EXIT_DEGRADED", "EXIT_DIVERGED", "EXIT_ERROR", "EXIT_FAILED",
            "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_TERMINATED", "EXIT_USAGE", "STARTUP_INTERRUPTED",
-           "STATUS_EXIT", "caused_by_interrupt", "exit_if_interrupted_while_starting"]
+           "STARTUP_SIGINT", "STATUS_EXIT", "caused_by_interrupt",
+           "exit_if_interrupted_while_starting", "watch_startup_interrupts"]

@@ -7,6 +7,9 @@ SIGINT itself."""
 
 import sys
 
+from smms.exitcodes import watch_startup_interrupts
+
+watch_startup_interrupts()  # a Ctrl-C lost inside a ctypes callback is still seen
 try:
     from smms.live.cli import guarded_main
 

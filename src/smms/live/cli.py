@@ -27,6 +27,7 @@ from smms.exitcodes import (  # noqa: F401 - the CLI's exit codes (re-exported)
     STARTUP_INTERRUPTED,
     caused_by_interrupt,
     exit_if_interrupted_while_starting,
+    watch_startup_interrupts,
 )
 from smms.live.outcome import (
     EXIT_TERMINATED,
@@ -73,7 +74,8 @@ def _bad(msg: str) -> int:
 def cmd_node(args) -> int:
     """``smms node ROLE``: one node in this process until the run ends (a Ctrl-C before the
     node takes SIGINT over — while it imports, loads and checks — exits 130 with one line,
-    no traceback)."""
+    no traceback; one lost inside a ctypes callback is seen too: watch_startup_interrupts)."""
+    watch_startup_interrupts()
     try:
         return _cmd_node(args)
     except BaseException as exc:  # a KeyboardInterrupt, or an error Python raised from one

@@ -51,6 +51,7 @@ import signal
 import sys
 import threading
 
+from smms.exitcodes import STARTUP_SIGINT
 from smms.live.medium_nodes import GatewayNode, NetemNode
 from smms.live.messages import SessionKey
 from smms.live.node import (
@@ -109,6 +110,8 @@ def run_node(spec: NodeSpec, key: SessionKey, transport: TransportConfig) -> int
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, handler)
         signal.signal(signal.SIGTERM, handler)
+    if STARTUP_SIGINT.is_set():  # a Ctrl-C while starting whose KeyboardInterrupt was lost
+        handler(signal.SIGINT, None)
     if os.getppid() != ppid:  # the parent died before the death signal was armed
         return 0
     cls = NODE_CLASSES[spec.role]
