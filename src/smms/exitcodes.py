@@ -57,23 +57,23 @@ def watch_startup_interrupts() -> None:
 
     if threading.current_thread() is not threading.main_thread():
         return
-    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-        return
-
-    def on_sigint(signum, frame) -> None:
-        STARTUP_SIGINT.set()
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_sigint)
+    if signal.getsignal(signal.SIGINT) in (signal.SIG_IGN, _on_startup_sigint):
+        return  # ignored, or watched already (python -m smms.live, then `node`)
+    signal.signal(signal.SIGINT, _on_startup_sigint)
     default_hook = sys.unraisablehook
 
     def hook(unraisable) -> None:
         if isinstance(unraisable.exc_value, KeyboardInterrupt):
-            STARTUP_SIGINT.set()  # already set by on_sigint; reported by the command
+            STARTUP_SIGINT.set()  # already set by the handler; reported by the command
             return
         default_hook(unraisable)
 
     sys.unraisablehook = hook
+
+
+def _on_startup_sigint(signum, frame) -> None:
+    STARTUP_SIGINT.set()
+    raise KeyboardInterrupt
 
 
 def exit_if_interrupted_while_starting() -> None:

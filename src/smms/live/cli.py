@@ -25,6 +25,7 @@ from smms.exitcodes import (  # noqa: F401 - the CLI's exit codes (re-exported)
     EXIT_OK,
     EXIT_USAGE,
     STARTUP_INTERRUPTED,
+    STARTUP_SIGINT,
     caused_by_interrupt,
     exit_if_interrupted_while_starting,
     watch_startup_interrupts,
@@ -273,6 +274,8 @@ def cmd_live(args) -> int:
     # (a background job); the handler raises KeyboardInterrupt, handled below
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, on_sigterm)
+    if STARTUP_SIGINT.is_set():  # a Ctrl-C while starting whose KeyboardInterrupt was lost
+        raise KeyboardInterrupt  # guarded_main: "interrupted while starting", 130
     overrides = list(args.set)
     if args.duration is not None:
         overrides.append(f"duration={args.duration!r}")
