@@ -47,7 +47,6 @@ def test_to_plain(label, plain):
 def test_same_ticks_and_values_as_matplotlib(ylim):
     """Over many decades, one decade and less than one (minor labels shown), every label
     means the number matplotlib's own label means, at the same tick."""
-    figs = []
     for plain in (False, True):
         fig, ax = plt.subplots()
         ax.semilogy([1, 2], list(ylim))
@@ -55,7 +54,6 @@ def test_same_ticks_and_values_as_matplotlib(ylim):
         if plain:
             plain_log_ticks(fig)
         fig.canvas.draw()
-        figs.append(fig)
         labels = {k: [(t.get_position()[1], t.get_text()) for t in getattr(
             ax, f"get_y{k}ticklabels")()] for k in ("", "minor")}
         if not plain:

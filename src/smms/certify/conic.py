@@ -98,8 +98,9 @@ def conic_form(design: Design, theorem: int, method: str, eps: float, c_var: boo
     co = _coef(design, theorem, with_c=not c_var)
     key = FormKey(method, design.N, n, theorem, float(eps), c_var, with_omega, solver,
                   float(co.a0), co.b0.tobytes())
-    cache: OrderedDict[FormKey, ConicForm] = getattr(_local, "forms", None) or OrderedDict()
-    _local.forms = cache
+    cache: OrderedDict[FormKey, ConicForm] | None = getattr(_local, "forms", None)
+    if cache is None:
+        cache = _local.forms = OrderedDict()
     form = cache.get(key)
     if form is None:
         if method in ("symmetric", "reduced"):

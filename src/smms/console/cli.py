@@ -102,7 +102,7 @@ def load_replay(directory: str | Path, max_slaves: int = 16):
 
 def cmd_view(args: argparse.Namespace) -> int:
     """``smms view RESULT_DIR``: serve the replay console until Ctrl-C."""
-    from smms.console.server import ConsoleServer
+    from smms.console.server import IO_TIMEOUT, ConsoleServer
 
     if args.max_slaves < 1:
         return _err(f"--max-slaves {args.max_slaves}: must be ≥ 1")
@@ -111,8 +111,7 @@ def cmd_view(args: argparse.Namespace) -> int:
         return _err(f"--io-timeout {args.io_timeout}: must be a positive number of seconds")
     try:
         feed = load_replay(args.result, args.max_slaves)
-        io = {} if args.io_timeout is None else {"io_timeout": args.io_timeout}
-        srv = ConsoleServer(feed, port=args.port, **io)
+        srv = ConsoleServer(feed, port=args.port, io_timeout=args.io_timeout or IO_TIMEOUT)
     except ValueError as exc:
         return _err(str(exc))
     print(f"smms view: {feed.res.scenario.name}, N = {feed.res.scenario.N} — open\n{srv.url}",
