@@ -67,6 +67,33 @@ def test_agents_step_independently():
             assert np.array_equal(one.tau(k), all_.tau(k))
 
 
+def test_state_reads_the_lane_rows_the_compiled_index_names():
+    """state(k) and its parts (q, x, ẋ) read agent k's rows of the blocked lane array — the
+    flat indices the compiled kernels use (smms.sim.lanes.index), looked up from Python
+    without Numba's dispatch — for agents in the first and later lane blocks."""
+    from smms.sim import lanes as La
+    from smms.sim.lanes import index
+
+    sc = load_scenario("e7-many-slaves", {"duration": 0.1, "plant.slave.count": 9})
+    kern = AgentKernels(sc)
+    A, n = sc.N + 1, sc.n
+    kern.initialize(range(A))
+    kern.set_received(mean_slaves=np.full(n, 0.1), master=np.full(n, -0.2))
+    for step in range(3):
+        kern.step(step, range(A))
+    lg = kern.lg
+    assert A > 1 << lg  # the agents fill more than one block of lanes
+    for k in range(A):
+        rows = np.array([kern.st.ag[index(lg, k, La.R_S + c)] for c in range(La.NS)])
+        s = kern.state(k)
+        assert s.dtype == np.float64 and np.array_equal(s, rows), k
+        assert np.array_equal(kern.q(k), rows[:n]) and np.array_equal(kern.x(k),
+                                                                       rows[2 * n:3 * n])
+        assert np.array_equal(kern.dx(k), rows[3 * n:4 * n])
+        s[:] = np.nan  # a copy: the kernels' arrays are untouched
+        assert np.array_equal(kern.state(k), rows)
+
+
 @pytest.mark.parametrize("preset", ["paper-etc", "ur5-etc"])
 def test_operator_target_is_the_scripted_spring(preset):
     """The console's virtual haptic device (a target q*, spring K, damper D) drives the master

@@ -37,6 +37,11 @@ from smms.sim import engine as E
 from smms.sim import lanes as La
 from smms.sim.lanes import _lane, index
 
+#: :func:`smms.sim.lanes.index` as plain Python, for the lookups made from Python: a compiled
+#: function called from Python pays Numba's dispatch at every call (~1–3 µs, ×14 for one
+#: agent's state), which was a third of a live robot node's work per step
+_flat = index.py_func
+
 
 @njit(cache=True)
 def _step_planar2(ag, agents, lg, e0, e1, e2, opk, tgt, dt, g, continuous, ctl):
@@ -108,6 +113,7 @@ class AgentKernels:
             self._recv_master[:] = sc.q0[0]
         if self.closed_form:
             self.lg = int(self.st.icfg[E.I_LANESLOG2])
+            self._state_index: dict[int, np.ndarray] = {}
         else:
             self._targets = np.zeros((self.A, self.n))
         self._operator: tuple[np.ndarray, float, float, np.ndarray] | None = None
@@ -136,25 +142,39 @@ class AgentKernels:
 
     # ------------------------------------------------------------------ state
     def _row(self, k: int, r: int) -> float:
-        return float(self.st.ag[index(self.lg, k, r)])
+        return float(self.st.ag[_flat(self.lg, k, r)])
+
+    def _state_at(self, k: int) -> np.ndarray:
+        """Flat indices of agent k's state rows (q, q̇, x, ẋ, θ̂) in the blocked lane array."""
+        at = self._state_index.get(k)
+        if at is None:
+            at = self._state_index[k] = np.array(
+                [_flat(self.lg, k, La.R_S + c) for c in range(La.NS)], dtype=np.int64)
+        return at
 
     def state(self, k: int) -> np.ndarray:
         """(q, q̇, x, ẋ, θ̂) of agent k as one vector (a copy)."""
         if self.closed_form:
-            return np.array([self._row(k, La.R_S + c) for c in range(La.NS)])
+            return self.st.ag[self._state_at(k)]
         return self.st.ags.S[k].copy()
+
+    def _part(self, k: int, first: int, stop: int) -> np.ndarray:
+        """Entries ``first:stop`` of agent k's state (a copy)."""
+        if self.closed_form:
+            return self.st.ag[self._state_at(k)[first:stop]]
+        return self.st.ags.S[k, first:stop].copy()
 
     def x(self, k: int) -> np.ndarray:
         """The virtual-system position x_k (what agent k transmits)."""
         n = self.n
-        return self.state(k)[2 * n:3 * n]
+        return self._part(k, 2 * n, 3 * n)
 
     def dx(self, k: int) -> np.ndarray:
         n = self.n
-        return self.state(k)[3 * n:4 * n]
+        return self._part(k, 3 * n, 4 * n)
 
     def q(self, k: int) -> np.ndarray:
-        return self.state(k)[:self.n]
+        return self._part(k, 0, self.n)
 
     def tau(self, k: int) -> np.ndarray:
         """The held torque τ(t_k) of agent k; with ``trigger.hold = "model"`` the torque at the
@@ -187,13 +207,13 @@ class AgentKernels:
             k = int(k)
             if sigma is not None:
                 if self.closed_form:
-                    self.st.ag[index(self.lg, k, La.R_GAIN + La.G_SIGMA)] = sigma
+                    self.st.ag[_flat(self.lg, k, La.R_GAIN + La.G_SIGMA)] = sigma
                 else:
                     self.st.agp.sigma[k] = sigma
             if c is not None:
                 self.c[k] = c
                 if self.closed_form:
-                    self.st.ag[index(self.lg, k, La.R_GAIN + La.G_C)] = c
+                    self.st.ag[_flat(self.lg, k, La.R_GAIN + La.G_C)] = c
 
     def sigma(self, k: int) -> float:
         """σ_k as the compiled kernels read it."""
@@ -459,8 +479,8 @@ class AgentKernels:
         q = np.asarray(q_hold, dtype=float)
         if self.closed_form:
             for j in range(n):
-                self.st.ag[index(self.lg, k, La.R_S + 2 * n + j)] = q[j]
-                self.st.ag[index(self.lg, k, La.R_S + 3 * n + j)] = 0.0
+                self.st.ag[_flat(self.lg, k, La.R_S + 2 * n + j)] = q[j]
+                self.st.ag[_flat(self.lg, k, La.R_S + 3 * n + j)] = 0.0
         else:
             self.st.ags.S[k, 2 * n:3 * n] = q
             self.st.ags.S[k, 3 * n:4 * n] = 0.0
