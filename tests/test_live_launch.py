@@ -180,3 +180,65 @@ def test_node_start_choice_is_checked_and_scripts_get_exec(tmp_path, monkeypatch
     fork = "forkserver" in multiprocessing.get_all_start_methods()
     assert as_script.stdout.strip() == "exec", as_script.stderr
     assert as_c.stdout.strip() == ("fork" if fork else "exec"), as_c.stderr
+
+
+_LOADED = ("import json, os; from smms.sim import agents; "
+           "print(json.dumps([len(agents._step_planar2.signatures), "
+           "'SMMS_FORKSERVER_WARM' in os.environ]))")
+
+
+def test_the_preload_warms_the_run_it_is_given():
+    """smms.live.preload with ``SMMS_FORKSERVER_WARM`` (what a new fork server gets from
+    ensure_server) loads that run's per-agent kernels before any fork and removes the
+    variable; without it, it loads none (a fresh interpreter each)."""
+    import json
+
+    from smms.live.launch import WARM_ENV
+
+    warm = json.dumps({"scenario": "paper-etc", "overrides": ["duration=0.1"],
+                       "groups": [[1], [2], [3]]})
+    got = {}
+    for name, extra in (("with", {WARM_ENV: warm}), ("without", {})):
+        cp = subprocess.run([sys.executable, "-c", "import smms.live.preload; " + _LOADED],
+                            capture_output=True, text=True, timeout=120,
+                            env={**child_env(), **extra})
+        assert cp.returncode == 0, cp.stderr[-2000:]
+        got[name] = json.loads(cp.stdout.strip().splitlines()[-1])
+    assert got["with"][0] >= 1 and got["with"][1] is False
+    assert got["without"] == [0, False]
+
+
+@FORK
+def test_the_launcher_warms_only_when_no_new_server_did(tmp_path):
+    """LiveRun.start in fork mode: the first run of a process starts the fork server, which
+    warms the run's kernels (the launcher loads none); a second run finds the server
+    running and warms its kernels itself (the server had them loaded for the first run
+    only)."""
+    import json
+
+    code = (
+        "import json, sys\n"
+        "from pathlib import Path\n"
+        "import smms.live.run as R\n"
+        "calls = []\n"
+        "orig = R.warm_kernels\n"
+        "def spy(sc, groups=()):\n"
+        "    calls.append(sc.N)\n"
+        "    orig(sc, groups)\n"
+        "R.warm_kernels = spy\n"
+        "if __name__ == '__main__':\n"
+        "    for i in range(2):\n"
+        "        live = R.LiveRun('paper-etc', ['duration=0.05'], lockstep=True,\n"
+        "                         nodes_dir=Path(sys.argv[1]) / f'n{i}', node_start='fork')\n"
+        "        try:\n"
+        "            live.start()\n"
+        "            calls.append('started')\n"
+        "        finally:\n"
+        "            live.close()\n"
+        "    print(json.dumps(calls))\n")
+    script = tmp_path / "two_runs.py"
+    script.write_text(code)
+    cp = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True,
+                        text=True, timeout=120, env={**child_env(), "TMPDIR": "/tmp"})
+    assert cp.returncode == 0, cp.stderr[-3000:]
+    assert json.loads(cp.stdout.strip().splitlines()[-1]) == ["started", 3, "started"]

@@ -39,6 +39,9 @@ NODE_STARTS = ("fork", "exec")
 NODE_START_ENV = "SMMS_NODE_START"
 #: the modules the fork server imports before its first fork (:mod:`smms.live.preload`)
 PRELOAD = ("smms.live.preload",)
+#: environment variable through which :func:`ensure_server` asks a new fork server to warm a
+#: run's kernels before its first fork (JSON; read and removed by :mod:`smms.live.preload`)
+WARM_ENV = "SMMS_FORKSERVER_WARM"
 PR_SET_NAME = 15  #: prctl option: the calling thread's (here the process's) name
 
 _server_lock = threading.Lock()
@@ -132,9 +135,12 @@ def _short_socket_dir() -> None:
         tempfile.tempdir = saved
 
 
-def _forkserver_context():
+def _forkserver_context(warm: Mapping | None = None):
     """The forkserver context, its server started (once per process) with :data:`PRELOAD` and
-    an environment without ``SMMS_KEY``."""
+    an environment without ``SMMS_KEY`` — and, when this call starts it and ``warm`` is given,
+    with ``warm`` in :data:`WARM_ENV` (:func:`ensure_server`). Returns ``(context, started)``:
+    whether this call started the server."""
+    import json
     import multiprocessing
     from multiprocessing import forkserver
 
@@ -143,17 +149,38 @@ def _forkserver_context():
         _short_socket_dir()
         ctx.set_forkserver_preload(list(PRELOAD))
         secret = os.environ.pop("SMMS_KEY", None)  # the server (and so every fork) never has it
+        before = _server_pid()
+        if warm is not None:
+            os.environ[WARM_ENV] = json.dumps(dict(warm))
         try:
             forkserver.ensure_running()
         finally:
+            if warm is not None:
+                os.environ.pop(WARM_ENV, None)
             if secret is not None:
                 os.environ["SMMS_KEY"] = secret
-    return ctx
+        started = _server_pid() not in (None, before)
+    return ctx, started
 
 
-def ensure_server() -> None:
-    """Start the fork server now (it preloads in the background) if it does not run yet."""
-    _forkserver_context()
+def _server_pid() -> int | None:
+    """The running fork server's pid (multiprocessing's own record), or None."""
+    from multiprocessing import forkserver
+
+    return getattr(forkserver._forkserver, "_forkserver_pid", None)  # noqa: SLF001
+
+
+def ensure_server(warm: Mapping | None = None) -> bool:
+    """Start the fork server now (it preloads in the background) if it does not run yet.
+
+    ``warm`` — ``{"scenario": name or TOML path, "overrides": [...], "groups": [[slaves],
+    ...]}`` — asks a server started by this call to load (or compile into Numba's cache) that
+    run's per-agent kernels too, after its preload and before its first fork
+    (:func:`smms.live.preload.warm_run`): every node forked from it then has them loaded (a
+    node otherwise loads them from the cache itself, ~0.1 CPU-s each). Returns whether this
+    call started the server; when it did not (a server started earlier, for another run),
+    ``warm`` was not used and the caller warms the kernels itself."""
+    return _forkserver_context(warm)[1]
 
 
 def _forked_main(entry: str, argv: Sequence[str], out: str, err: str, cwd: str,
@@ -162,7 +189,36 @@ def _forked_main(entry: str, argv: Sequence[str], out: str, err: str, cwd: str,
     launcher's ``cwd`` and ``env``, process name ``title``, then ``entry``: a module run as
     ``python -m MODULE ARGV`` (``"smms.live"``: :mod:`smms.live.__main__` as the main
     module), or ``"module:function"`` called with ``ARGV`` as a console script is; exits with
-    its code."""
+    its code. A Ctrl-C before the entry takes it over ends the fork with 130 and one line
+    (``smms: interrupted while starting``), as an executed node's start does."""
+    import signal
+
+    from smms.exitcodes import EXIT_INTERRUPTED, watch_startup_interrupts
+
+    # the server's SIGINT disposition may be "ignored" (a launcher started in the background):
+    # a node must stop on its launcher's SIGINT; from here a SIGINT is remembered
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    watch_startup_interrupts()
+    try:
+        _forked_setup(out, err, cwd, env, title)
+        module, _, function = entry.partition(":")
+        sys.argv = [f"python -m {module}", *argv]
+        if function:
+            import importlib
+
+            sys.exit(getattr(importlib.import_module(module), function)(list(argv)))
+        import runpy
+
+        runpy.run_module(module, run_name="__main__", alter_sys=True)  # exits with its code
+    except KeyboardInterrupt:
+        sys.stderr.write("smms: interrupted while starting\n")
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(EXIT_INTERRUPTED)
+
+
+def _forked_setup(out: str, err: str, cwd: str, env: Mapping[str, str], title: str) -> None:
+    """A fork's own files, name, working directory and environment (:func:`_forked_main`)."""
     sys.stdout.flush()
     sys.stderr.flush()
     fd = os.open(out, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
@@ -181,15 +237,6 @@ def _forked_main(entry: str, argv: Sequence[str], out: str, err: str, cwd: str,
     os.chdir(cwd)
     os.environ.clear()
     os.environ.update(env)
-    module, _, function = entry.partition(":")
-    sys.argv = [f"python -m {module}", *argv]
-    if function:
-        import importlib
-
-        sys.exit(getattr(importlib.import_module(module), function)(list(argv)))
-    import runpy
-
-    runpy.run_module(module, run_name="__main__", alter_sys=True)  # exits with its code
 
 
 def _name_process(title: str) -> None:
@@ -243,7 +290,7 @@ class ForkedProcess:
 
     def __init__(self, entry: str, argv: Sequence[str], out: Path, err: Path,
                  env: Mapping[str, str], title: str, cwd: Path | None = None) -> None:
-        ctx = _forkserver_context()
+        ctx = _forkserver_context()[0]
         self.args = list(argv)
         self._proc = ctx.Process(target=_forked_main, name=title,
                                  daemon=True,  # SIGTERM if the launcher exits first

@@ -7,6 +7,11 @@ with SciPy's BLAS bindings). It compiles nothing and opens no session: no kernel
 (the launcher compiled the run's kernels into Numba's cache; a node loads them), and Zenoh is
 first imported in the forked node. A failure here only costs speed: the node then loads what it
 needs itself.
+
+A launcher that starts the server for one run (:func:`smms.live.launch.ensure_server`) names
+that run in ``SMMS_FORKSERVER_WARM``; the server then loads the run's per-agent kernels too
+(:func:`warm_run`: from Numba's cache, or compiled into it on a first run), once, before its
+first fork, instead of the launcher loading them and every node loading them again.
 """
 
 from __future__ import annotations
@@ -28,7 +33,27 @@ def _preload() -> None:
     cpu_target.target_context.refresh()
 
 
+def warm_run() -> None:
+    """Load (or compile) the kernels of the run named in ``SMMS_FORKSERVER_WARM`` (JSON:
+    ``scenario``, ``overrides``, ``groups``; :func:`smms.live.run.warm_kernels`), and remove
+    the variable."""
+    import json
+    import os
+
+    from smms.live.launch import WARM_ENV
+
+    spec = os.environ.pop(WARM_ENV, None)
+    if not spec:
+        return
+    from smms.live.run import warm_kernels
+    from smms.scenario import load_scenario
+
+    run = json.loads(spec)
+    warm_kernels(load_scenario(run["scenario"], run["overrides"]), run["groups"])
+
+
 try:
     _preload()
-except Exception:  # noqa: BLE001 - a node imports what is missing itself
+    warm_run()
+except Exception:  # noqa: BLE001 - a node imports (and loads) what is missing itself
     pass

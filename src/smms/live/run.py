@@ -38,6 +38,7 @@ from smms.live.transport import Keys, Transport, TransportConfig, free_port, loo
 
 SUPERVISE_S = 0.05  #: how often the coordinator checks its node processes (real time)
 GRACE_S = 1.8  #: s the nodes get to stop after Ctrl-C or SIGTERM before they are killed
+RESIGNAL_S = 0.5  #: s between two SIGINTs to a forked node that has not stopped yet
 #: nice value of a restarted node's process (its main thread; until its real-time loop takes
 #: SCHED_FIFO): under two busy cores a restart at nice 0 took over 9 s to link, past its run's
 #: end, and so never rejoined
@@ -266,11 +267,14 @@ class LiveRun:
         """Warm the kernels, open the coordinator's session and start every node."""
         self.nodes_dir.mkdir(parents=True, exist_ok=True)
         t = time.perf_counter()
-        if self.node_start == "fork":  # the server preloads while this process warms up
+        warmed = False
+        if self.node_start == "fork":  # a new server warms the run's kernels for its forks
             from smms.live.launch import ensure_server
 
-            ensure_server()
-        warm_kernels(self.sc, self.groups)
+            warmed = ensure_server({"scenario": self.scenario, "overrides": self.overrides,
+                                    "groups": [list(g) for g in self.groups]})
+        if not warmed:
+            warm_kernels(self.sc, self.groups)
         self.startup_s = time.perf_counter() - t
         # no wait in open: the coordinator waits for every node's HELLO before it sends a step
         self.tr = Transport(replace(self.transport_config("coordinator"), open_wait_ms=0))
@@ -553,6 +557,7 @@ class LiveRun:
                 p.send_signal(signal.SIGINT)
         deadline = (self._interrupt_t + GRACE_S) if self.interrupted else \
             time.monotonic() + 10.0
+        self._repeat_sigint_to_forks(deadline)
         for p in self.procs.values():
             try:
                 p.wait(max(deadline - time.monotonic(), 0.1))
@@ -569,6 +574,27 @@ class LiveRun:
             self.tr.close()
             self.tr = None
         shutil.rmtree(self._keydir, ignore_errors=True)
+
+    def _repeat_sigint_to_forks(self, deadline: float) -> None:
+        """Until ``deadline``, SIGINT again every :data:`RESIGNAL_S` to the forked nodes still
+        running. A fork ignores SIGINT until multiprocessing restores its handlers, just before
+        the node's own code runs (the server's disposition: it protects itself from Ctrl-C); a
+        SIGINT that lands there is lost, and the node ran on to the SIGKILL 10 s later (seen
+        when a run was stopped right after its nodes were forked). A node that got the first
+        SIGINT only sees the repeats as the stop it is already doing."""
+        from smms.live.launch import ForkedProcess
+
+        forks = [p for p in self.procs.values() if isinstance(p, ForkedProcess)]
+        while True:
+            running = [p for p in forks if p.poll() is None]
+            left = deadline - time.monotonic()
+            if not running or left <= 0:
+                return
+            try:
+                running[0].wait(min(RESIGNAL_S, left))
+            except subprocess.TimeoutExpired:
+                for p in running:
+                    p.send_signal(signal.SIGINT)
 
     def __enter__(self) -> LiveRun:
         return self
