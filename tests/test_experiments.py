@@ -122,13 +122,15 @@ def test_certificate_cells_recorded(report: Path):
 
 
 def test_example_subprocess(tmp_path: Path):
-    cp = subprocess.run([sys.executable, str(ROOT / "examples" / "e3_bandwidth.py"), "--tiny",
+    """One example script end to end in its own interpreter (E6, the cheapest in tiny mode:
+    6.7 s against E3's 9.3 s on this machine; every experiment runs in ``report``)."""
+    cp = subprocess.run([sys.executable, str(ROOT / "examples" / "e6_delays.py"), "--tiny",
                          "--out", str(tmp_path)], capture_output=True, text=True, timeout=180,
                         check=True)
     assert "report:" in cp.stdout
     text = (tmp_path / "report.html").read_text(encoding="utf-8")
-    assert '<section id="E3">' in text and '<section id="E4">' not in text
-    assert (tmp_path / "figures" / "E3_counts.svg").exists()
+    assert '<section id="E6">' in text and '<section id="E7">' not in text
+    assert (tmp_path / "figures" / "E6_map.svg").exists()
 
 
 def test_examples_main(tmp_path: Path, monkeypatch):

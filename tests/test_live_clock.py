@@ -396,26 +396,30 @@ def test_realtime_loop_gc_restored_when_the_step_raises():
 
 
 def test_realtime_loop_catch_up_burst_and_skip():
-    """A 30 ms stall at step 10: "burst" runs every step, late; "skip" leaves out those whose
-    deadline passed (at least 28 of them: the stall lasts 30 periods)."""
+    """A 30 ms stall at step 10 (or, under "skip", at the first step ≥ 10 that runs: a loaded
+    machine may already have skipped step 10 itself): "burst" runs every step, late; "skip"
+    leaves out those whose deadline passed (at least 28 of them: the stall lasts 30
+    periods)."""
     dt, n = 1e-3, 80
 
-    def make(calls: list[int]):
+    def make(calls: list[int], stalled: list[int]):
         def step(k: int, t: float) -> None:
             calls.append(k)
-            if k == 10:
+            if k >= 10 and not stalled:
+                stalled.append(k)
                 time.sleep(30 * dt)
         return step
 
     burst_calls: list[int] = []
-    burst = RealtimeLoop(dt, make(burst_calls), catch_up="burst").run(n)
+    burst = RealtimeLoop(dt, make(burst_calls, []), catch_up="burst").run(n)
     assert burst_calls == list(range(n)) and burst.skipped == 0
     assert burst.deadline_misses >= 2 and burst.late_max >= 25 * dt
     skip_calls: list[int] = []
-    skip = RealtimeLoop(dt, make(skip_calls), catch_up="skip").run(n)
-    assert 10 in skip_calls and skip_calls == sorted(set(skip_calls))
+    stall: list[int] = []
+    skip = RealtimeLoop(dt, make(skip_calls, stall), catch_up="skip").run(n)
+    assert stall and stall[0] in skip_calls and skip_calls == sorted(set(skip_calls))
     assert skip.skipped >= 28 and skip.steps + skip.skipped == n == len(skip_calls) + skip.skipped
-    assert skip_calls[skip_calls.index(10) + 1] >= 10 + 29  # the steps of the stall: left out
+    assert skip_calls[skip_calls.index(stall[0]) + 1] >= stall[0] + 29  # the stall: left out
     assert skip.miss_fraction == pytest.approx((skip.deadline_misses + skip.skipped) / n)
     assert skip.deadline_misses >= 1  # step 10 itself ended after its deadline
 
