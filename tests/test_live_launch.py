@@ -213,7 +213,7 @@ def test_the_launcher_warms_only_when_no_new_server_did(tmp_path):
     """LiveRun.start in fork mode: the first run of a process starts the fork server, which
     warms the run's kernels (the launcher loads none); a second run finds the server
     running and warms its kernels itself (the server had them loaded for the first run
-    only)."""
+    only). Each run is closed right after its nodes were forked."""
     import json
 
     code = (
@@ -235,10 +235,13 @@ def test_the_launcher_warms_only_when_no_new_server_did(tmp_path):
         "            calls.append('started')\n"
         "        finally:\n"
         "            live.close()\n"
+        "        calls.append(sorted(n for n, p in live.procs.items() if p.returncode == -9))\n"
         "    print(json.dumps(calls))\n")
     script = tmp_path / "two_runs.py"
     script.write_text(code)
     cp = subprocess.run([sys.executable, str(script), str(tmp_path)], capture_output=True,
                         text=True, timeout=120, env={**child_env(), "TMPDIR": "/tmp"})
     assert cp.returncode == 0, cp.stderr[-3000:]
-    assert json.loads(cp.stdout.strip().splitlines()[-1]) == ["started", 3, "started"]
+    # stopped right after the forks: every node ends on close's SIGINT, none needs the SIGKILL
+    # (a SIGINT lost while multiprocessing still ignored it in the fork is repeated)
+    assert json.loads(cp.stdout.strip().splitlines()[-1]) == ["started", [], 3, "started", []]
