@@ -130,7 +130,13 @@ def test_realtime_across_two_hosts_ends_ok(tmp_path):
     r, _ = _run_two_hosts(tmp_path, False, 2.0)
     s = json.loads(r.stdout) if r.stdout else None
     assert s is not None, r.stderr.decode()[-3000:]
-    assert {h["kind"] for h in s["health"]} <= {"deadline_misses", "netem_lag"}, s["health"]
+    # a loaded machine may miss deadlines, starve the netem, or stall a slave past the
+    # gateway's --absent-after (0.1 s): degraded, saying so — but no slave is absent for long
+    assert {h["kind"] for h in s["health"]} <= {"deadline_misses", "netem_lag",
+                                                 "slave_absent"}, s["health"]
+    absent = [(h["until"] if h.get("until") is not None else 2.0) - h["t"]
+              for h in s["health"] if h["kind"] == "slave_absent"]
+    assert sum(absent) < 0.5, s["health"]
     assert r.returncode == (4 if s["health"] else 0)
     assert all(p > 0 for p in s["tod_picks"])
     assert all(abs(nd["clock"]["offset"]) < 0.01 for name, nd in s["live"]["nodes"].items()
