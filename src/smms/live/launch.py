@@ -5,10 +5,10 @@ Started as a fresh interpreter (``exec``), each node pays ~1.5 CPU-s before its 
 Python, NumPy, SciPy and Numba imports, and Numba's CPU target set-up when the first compiled
 kernel loads — so six nodes on two cores take ~5 s to start. With ``fork`` (the default where
 the platform has it) the nodes are forked from :mod:`multiprocessing`'s *forkserver*, a server
-process started once per launcher that has imported the node modules and set Numba's target up
-(:mod:`smms.live.preload`); a forked node runs the very same entry point
-(``smms/live/__main__.py``, run as ``__main__``) with the same arguments, its own log file,
-working directory and environment, and starts in a fraction of a second.
+process started once per launcher that has imported the node modules, set Numba's target up
+and loaded the first run's kernels (:mod:`smms.live.preload`); a forked node runs the very
+same entry point (``smms/live/__main__.py``, run as ``__main__``) with the same arguments, its
+own log file, working directory and environment, and starts in a fraction of a second.
 
 The server holds no Zenoh session and no Python thread when it forks (Zenoh is first imported
 in the node), so a node opens its own session as an executed one does; its only other threads

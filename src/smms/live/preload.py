@@ -3,15 +3,15 @@
 Importing this module imports every module a node runs (the node roles, the slave groups, the
 recorders, the command-line entry point) and sets Numba's CPU target up — the typing and target
 registries that Numba otherwise builds when a process's first compiled kernel loads (~0.6 s,
-with SciPy's BLAS bindings). It compiles nothing and opens no session: no kernel is compiled here
-(the launcher compiled the run's kernels into Numba's cache; a node loads them), and Zenoh is
-first imported in the forked node. A failure here only costs speed: the node then loads what it
-needs itself.
+with SciPy's BLAS bindings). It opens no session: Zenoh is first imported in the forked node.
 
 A launcher that starts the server for one run (:func:`smms.live.launch.ensure_server`) names
 that run in ``SMMS_FORKSERVER_WARM``; the server then loads the run's per-agent kernels too
 (:func:`warm_run`: from Numba's cache, or compiled into it on a first run), once, before its
-first fork, instead of the launcher loading them and every node loading them again.
+first fork, instead of the launcher loading them and every node loading them again. Without
+that variable (a server started earlier, for another run) it loads no kernel: the launcher
+warms the cache and each node loads what it runs. A failure here only costs speed: the node
+then loads what it needs itself.
 """
 
 from __future__ import annotations

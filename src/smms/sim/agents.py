@@ -38,8 +38,8 @@ from smms.sim import lanes as La
 from smms.sim.lanes import _lane, index
 
 #: :func:`smms.sim.lanes.index` as plain Python, for the lookups made from Python: a compiled
-#: function called from Python pays Numba's dispatch at every call (~1–3 µs, ×14 for one
-#: agent's state), which was a third of a live robot node's work per step
+#: function called from Python pays Numba's dispatch at every call (one state read, 14 of them,
+#: took 12.9 µs; with precomputed indices 0.8 µs — timeit, in process)
 _flat = index.py_func
 
 
@@ -478,9 +478,9 @@ class AgentKernels:
         n = self.n
         q = np.asarray(q_hold, dtype=float)
         if self.closed_form:
-            for j in range(n):
-                self.st.ag[_flat(self.lg, k, La.R_S + 2 * n + j)] = q[j]
-                self.st.ag[_flat(self.lg, k, La.R_S + 3 * n + j)] = 0.0
+            at = self._state_at(k)
+            self.st.ag[at[2 * n:3 * n]] = q
+            self.st.ag[at[3 * n:4 * n]] = 0.0
         else:
             self.st.ags.S[k, 2 * n:3 * n] = q
             self.st.ags.S[k, 3 * n:4 * n] = 0.0
